@@ -1,0 +1,38 @@
+"""warp-pcisph: Predictive-Corrective Incompressible SPH in NVIDIA Warp, exported to USD.
+
+Quick use::
+
+    import warp_pcisph as wps
+
+    scene = wps.load_scene("dam_break")   # or build a wps.Scene yourself
+    scene.spacing = 0.04
+    sim = scene.build(device="cpu")
+    sim.add_frame_callback(lambda f: print(f.index, f.positions[:, 0].max()))
+    print(sim.run(duration=0.5).line())
+"""
+
+from .errors import InputError, SimulationDiverged, WarpPcisphError
+from .frame import Box, Frame, SceneGeometry
+from .scene import PCISPHConfig, Scene, TimeStepConfig, WCSPHConfig, builtin_scenes, load_scene
+from .simulation import RunSummary, Simulation, StepRecord
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Box",
+    "Frame",
+    "InputError",
+    "PCISPHConfig",
+    "RunSummary",
+    "Scene",
+    "SceneGeometry",
+    "Simulation",
+    "SimulationDiverged",
+    "StepRecord",
+    "TimeStepConfig",
+    "WCSPHConfig",
+    "WarpPcisphError",
+    "builtin_scenes",
+    "load_scene",
+    "__version__",
+]

@@ -1,0 +1,128 @@
+"""Sampling of static walls and obstacles into boundary particles (Akinci et al. 2012).
+
+N. Akinci, M. Ihmsen, G. Akinci, B. Solenthaler, M. Teschner, "Versatile rigid-fluid
+coupling for incompressible SPH", ACM Trans. Graph. 31(4), 2012.
+
+A fluid particle stands for a cube of side s (the spacing) around its centre, so a fluid
+block [lo, hi] holds centres at lo + s/2, lo + 3s/2, ... Each boundary particle's volume
+psi_b = 1 / sum_k W_bk is computed on the device (:func:`compute_boundary_volume`) and
+corrects for the uneven sampling at edges and corners.
+
+Where the layer goes: with a single layer sampled at the spacing, Akinci's volumes
+over-weight the wall (a plane sum of W is smaller than a volume sum), so a fluid particle
+one spacing from the layer has 6.4 % too much density and a tank at rest would start
+compressed at every wall. :func:`wall_layer_offset` finds the distance d0 (1.098 s for the
+cubic spline with h = 2 s) at which a fluid particle facing a flat wall has exactly the rest
+density, and the layer is put d0 - s/2 behind the wall surface (outside the tank, inside an
+obstacle), so that fluid filling a box up to its walls starts at rest.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from .frame import Box
+from .sph_kernels import cubic_w_np
+
+
+def _axis_samples(a: float, b: float, spacing: float) -> np.ndarray:
+    """Evenly spaced samples from a to b (both included), as close to ``spacing`` as divides evenly."""
+    length = b - a
+    n = int(round(length / spacing))
+    if n <= 0:
+        return np.array([(a + b) * 0.5])
+    return a + np.arange(n + 1) * (length / n)
+
+
+def sample_box_surface(lo, hi, spacing: float) -> np.ndarray:
+    """Points on the surface of the box [lo, hi] at about ``spacing`` apart, shape (m, 3), float32."""
+    axes = [_axis_samples(float(lo[d]), float(hi[d]), spacing) for d in range(3)]
+    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
+    on_surface = np.zeros(gx.shape, dtype=bool)
+    for d, g in enumerate((gx, gy, gz)):
+        if len(axes[d]) <= 2:
+            on_surface[...] = True
+        else:
+            on_surface |= (g == axes[d][0]) | (g == axes[d][-1])
+    pts = np.stack([gx[on_surface], gy[on_surface], gz[on_surface]], axis=1)
+    return pts.astype(np.float32)
+
+
+def wall_layer_offset(spacing: float) -> float:
+    """Distance [m] from a wall surface to its boundary-particle layer.
+
+    Solves, by bisection, rho_fluid(first layer of a half-lattice) + rho0 psi sum_b W(d0) = rho0
+    for the layer distance d0 from the first fluid layer (psi from the layer's own plane sum),
+    and returns d0 - s/2: the first fluid layer sits s/2 inside the surface.
+    """
+    return _wall_offset_unit() * spacing
+
+
+@lru_cache(maxsize=1)
+def _wall_offset_unit() -> float:
+    # in units of the spacing (s = 1, h = 2), densities in units of rho0 (m = rho0 s^3)
+    h = 2.0
+    k = np.arange(-3, 4, dtype=np.float64)
+    px, pz = np.meshgrid(k, k, indexing="ij")
+
+    def plane(d: float) -> float:
+        return float(cubic_w_np(np.sqrt(px**2 + pz**2 + d * d), h).sum())
+
+    gx, gy, gz = np.meshgrid(k, k[k >= 0], k, indexing="ij")
+    own = float(cubic_w_np(np.sqrt(gx**2 + gy**2 + gz**2), h).sum())  # first layer of a half-lattice
+    psi = 1.0 / plane(0.0)  # Akinci volume of a particle in a flat layer
+    lo, hi = 1.0, h
+    for _ in range(60):  # the wall's share decreases with the distance d on (s, h)
+        mid = 0.5 * (lo + hi)
+        if own + psi * plane(mid) > 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi) - 0.5
+
+
+def tank_layer_box(tank: Box, spacing: float) -> Box:
+    """The box through the tank's boundary-particle layer: the inner box grown by :func:`wall_layer_offset`."""
+    s = wall_layer_offset(spacing)
+    return Box(tuple(v - s for v in tank.lo), tuple(v + s for v in tank.hi))
+
+
+def obstacle_layer_box(obstacle: Box, spacing: float) -> Box:
+    """The box through an obstacle's boundary-particle layer: shrunk by :func:`wall_layer_offset` (never inverted)."""
+    lo, hi = [], []
+    off = wall_layer_offset(spacing)
+    for a, b in zip(obstacle.lo, obstacle.hi):
+        s = min(off, 0.5 * (b - a))
+        lo.append(a + s)
+        hi.append(b - s)
+    return Box(tuple(lo), tuple(hi))
+
+
+def sample_boundaries(tank: Box, obstacles, spacing: float) -> np.ndarray:
+    """All boundary particles of a closed box tank and its box obstacles, shape (m, 3), float32 [m]."""
+    parts = [sample_box_surface(*_lohi(tank_layer_box(tank, spacing)), spacing)]
+    for ob in obstacles:
+        parts.append(sample_box_surface(*_lohi(obstacle_layer_box(ob, spacing)), spacing))
+    return np.concatenate(parts, axis=0)
+
+
+def _lohi(box: Box):
+    return box.lo, box.hi
+
+
+def fill_box(box: Box, spacing: float) -> np.ndarray:
+    """Fluid particle centres filling ``box`` on a cubic lattice: lo + (k + 1/2) s; shape (n, 3), float32.
+
+    The count per axis is floor(L / s) (with a 1e-6 relative slack), so every particle's
+    cube lies inside the box.
+    """
+    axes = []
+    for d in range(3):
+        length = box.hi[d] - box.lo[d]
+        n = int(np.floor(length / spacing + 1e-6))
+        axes.append(box.lo[d] + (np.arange(n) + 0.5) * spacing)
+    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
+    return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1).astype(np.float32)

@@ -1,0 +1,85 @@
+"""Chunked kernel launches that use every CPU core.
+
+Warp runs a CPU kernel launch on one OS thread but releases the GIL while it runs
+(``../shared/design/warp_cpu_performance.md``: two threads on half the range each ran
+1.87x faster on 2 cores). :class:`Launcher` splits a per-particle launch into one
+contiguous chunk per worker, launches the chunks from a small thread pool and joins
+them before returning, so kernels run in the same order as a serial program.
+
+Kernel convention: every chunked kernel takes ``offset: int`` as its first argument
+and ``chunk: int`` as its second, and processes particle ``wp.tid() + offset``.
+``chunk`` indexes per-chunk reduction slots (``partial[chunk, ...]``), so no two
+chunks ever write the same memory and results are bit-identical for any thread count.
+On a CUDA device the launcher makes one plain launch (offset 0, chunk 0).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import warp as wp
+
+
+def default_thread_count() -> int:
+    """Cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class Launcher:
+    """Launches per-particle kernels over ``threads`` contiguous chunks.
+
+    Args:
+        device: Warp device.
+        threads: worker threads on a CPU device (>= 1); ignored on CUDA.
+    """
+
+    def __init__(self, device: wp.context.Device, threads: int = 1):
+        if threads < 1:
+            raise ValueError(f"threads: must be >= 1, got {threads!r}")
+        self.device = device
+        self.threads = 1 if device.is_cuda else int(threads)
+        self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="warp-pcisph") if self.threads > 1 else None
+
+    @property
+    def chunks(self) -> int:
+        """Number of reduction slots a chunked kernel needs."""
+        return self.threads
+
+    def ranges(self, n: int) -> list[tuple[int, int]]:
+        """(offset, count) of each chunk for ``n`` items; empty chunks are kept (count 0)."""
+        t = self.threads
+        bounds = [n * c // t for c in range(t + 1)]
+        return [(bounds[c], bounds[c + 1] - bounds[c]) for c in range(t)]
+
+    def launch(self, kernel, n: int, inputs: list) -> None:
+        """Launch ``kernel(offset, chunk, *inputs)`` over ``n`` items and wait for all chunks."""
+        if n <= 0:
+            return
+        if self._pool is None or n < 2 * self.threads:
+            wp.launch(kernel, dim=n, inputs=[0, 0, *inputs], device=self.device)
+            return
+        ranges = self.ranges(n)
+        futures = [
+            self._pool.submit(wp.launch, kernel, dim=count, inputs=[off, c, *inputs], device=self.device)
+            for c, (off, count) in enumerate(ranges[1:], start=1)
+            if count > 0
+        ]
+        off, count = ranges[0]
+        wp.launch(kernel, dim=count, inputs=[off, 0, *inputs], device=self.device)
+        for f in futures:
+            f.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self):  # pragma: no cover - interpreter shutdown order
+        try:
+            self.close()
+        except Exception:
+            pass

@@ -1,0 +1,152 @@
+"""What the SPH solvers share: scratch arrays, the neighbour search, integration, statistics."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ..neighbors import NeighborSearch
+from ..parallel import Launcher
+from . import kernels as K
+
+
+@dataclass
+class StepStats:
+    """What one time step did.
+
+    Attributes:
+        dt: step length [s].
+        iterations: pressure iterations (PCISPH; 0 for WCSPH).
+        converged: the stopping rule was met before ``max_iterations`` (always True for WCSPH).
+        density_error_max: largest compression max(ρ/ρ0 - 1, 0) over fluid particles [1]
+            (PCISPH: of the last predicted density; WCSPH: of the density at the step's start).
+        density_error_mean: mean compression over fluid particles [1].
+        max_speed: largest particle speed after the step [m/s].
+        escaped: fluid particles outside the tank (or inside an obstacle) after the step.
+        nonfinite: particles with a NaN/inf position or velocity after the step.
+    """
+
+    dt: float
+    iterations: int
+    converged: bool
+    density_error_max: float
+    density_error_mean: float
+    max_speed: float
+    escaped: int
+    nonfinite: int
+
+
+class SolverBase:
+    """Shared machinery. Subclasses implement :meth:`_pressure_solve`.
+
+    ``step(state, dt)`` advances ``state`` in place by ``dt`` seconds: neighbour lists
+    (once), density, non-pressure forces, the method's pressure solve, integration.
+    """
+
+    name = "base"
+
+    def __init__(self, model, launcher: Launcher):
+        self.model = model
+        self.launcher = launcher
+        d = model.device
+        n = model.fluid_count
+        self.neighbors = NeighborSearch(model, launcher)
+        self.a_nonp = wp.zeros(n, dtype=wp.vec3, device=d)
+        self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
+        self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
+        self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
+        self.err_partial = wp.zeros((launcher.chunks, 2), dtype=wp.float32, device=d)
+        self.int_partial = wp.zeros((launcher.chunks, 3), dtype=wp.float32, device=d)
+        self.steps = 0
+        self._lo = wp.vec3(*model.escape_lo)
+        self._hi = wp.vec3(*model.escape_hi)
+
+    # -- pieces --------------------------------------------------------------------------
+    def prepare(self, state, reorder: bool = False) -> None:
+        """Optionally re-sort by cell, then make neighbour lists and density current for ``state.x``."""
+        if reorder:
+            self.neighbors.reorder(state)
+        if self.neighbors._version != state.version:
+            self.neighbors.update(state)
+            self._compute_density(state)
+
+    def _compute_density(self, state) -> None:
+        m = self.model
+        self.launcher.launch(K.compute_density, state.particle_count,
+                             [state.x, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, state.rho])
+
+    def _nonpressure(self, state, dt: float) -> None:
+        m = self.model
+        nb = self.neighbors
+        self.launcher.launch(
+            K.compute_nonpressure_accel,
+            state.particle_count,
+            [state.x, state.v, state.rho, nb.nbr_f, nb.cnt_f, nb.max_f, m.gravity, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
+        )
+
+    def _pressure_accel(self, state, rho, dt: float) -> None:
+        m = self.model
+        self.launcher.launch(
+            K.compute_pressure_accel,
+            state.particle_count,
+            [state.x, state.v, rho, state.p, self.a_nonp, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, dt, self.a_p, self.x_pred],
+        )
+
+    def _read_errors(self) -> tuple[float, float]:
+        e = self.err_partial.numpy()
+        n = self.model.fluid_count
+        return float(e[:, K.ERR_MAX].max()), float(e[:, K.ERR_SUM].sum()) / n
+
+    def _integrate(self, state, dt: float) -> tuple[float, int, int]:
+        m = self.model
+        self.int_partial.zero_()
+        self.launcher.launch(
+            K.integrate,
+            state.particle_count,
+            [self.a_nonp, self.a_p, dt, self._lo, self._hi, m.obstacle_core_lo, m.obstacle_core_hi, state.x, state.v, self.int_partial],
+        )
+        state.version += 1
+        return self._read_tally()
+
+    def tally(self, state) -> tuple[float, int, int]:
+        """(max speed [m/s], escaped, non-finite) of ``state`` without stepping."""
+        m = self.model
+        self.int_partial.zero_()
+        self.launcher.launch(
+            K.tally_state,
+            state.particle_count,
+            [state.x, state.v, self._lo, self._hi, m.obstacle_core_lo, m.obstacle_core_hi, self.int_partial],
+        )
+        return self._read_tally()
+
+    def _read_tally(self) -> tuple[float, int, int]:
+        t = self.int_partial.numpy()
+        return float(t[:, K.INT_VMAX].max()), int(round(t[:, K.INT_ESCAPED].sum())), int(round(t[:, K.INT_NONFINITE].sum()))
+
+    # -- the step ------------------------------------------------------------------------
+    def step(self, state, dt: float, reorder: bool = False) -> StepStats:
+        """Advance ``state`` in place by ``dt`` [s]."""
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt: must be > 0 and finite, got {dt!r}")
+        self.prepare(state, reorder=reorder)
+        self._nonpressure(state, dt)
+        iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
+        vmax, escaped, nonfinite = self._integrate(state, dt)
+        self.steps += 1
+        return StepStats(dt, iterations, converged, err_max, err_mean, vmax, escaped, nonfinite)
+
+    def _pressure_solve(self, state, dt: float) -> tuple[int, bool, float, float]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def signal_speed(self, max_speed: float) -> float:
+        """Speed the CFL rule divides by [m/s]."""
+        return max_speed
+
+
+def compression_stats(rho: np.ndarray, rest_density: float) -> tuple[float, float]:
+    """Host helper: (max, mean) compression max(ρ/ρ0 - 1, 0) of a density array."""
+    c = np.maximum(np.asarray(rho, dtype=np.float64) / rest_density - 1.0, 0.0)
+    return float(c.max(initial=0.0)), float(c.mean()) if c.size else 0.0

@@ -1,0 +1,123 @@
+"""Cubic spline smoothing kernel (Monaghan 1992) in 3D and 2D.
+
+Convention: ``h`` is the **support radius** (W = 0 for r >= h), as in SPlisHSPlasH;
+with particle spacing s the project uses h = 2 s (= 4 particle radii).
+With q = r / h::
+
+    W(q) = k (6 q^3 - 6 q^2 + 1)      0   <= q <= 1/2
+    W(q) = k  2 (1 - q)^3             1/2 <  q <= 1
+    k    = 8 / (pi h^3)   (3D)        k = 40 / (7 pi h^2)   (2D)
+
+References: J. J. Monaghan, "Smoothed particle hydrodynamics", Annu. Rev. Astron.
+Astrophys. 30 (1992); the h = support-radius normalisation follows D. Koschier et al.,
+"Smoothed Particle Hydrodynamics Techniques for the Physics Based Simulation of Fluids
+and Solids", Eurographics tutorial (2019).
+
+Warp functions (``cubic_w``, ``cubic_grad_w`` ...) are used by the solver kernels; the
+numpy twins (``cubic_w_np`` ...) serve host-side set-up (the PCISPH scaling factor) and tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+PI = math.pi
+
+
+@wp.func
+def cubic_w(r: float, h: float) -> float:
+    """3D cubic spline W(r) [1/m^3] for distance r [m] and support radius h [m]."""
+    q = r / h
+    k = 8.0 / (3.14159265358979 * h * h * h)
+    w = float(0.0)
+    if q <= 0.5:
+        q2 = q * q
+        w = k * (6.0 * q2 * q - 6.0 * q2 + 1.0)
+    elif q <= 1.0:
+        a = 1.0 - q
+        w = k * 2.0 * a * a * a
+    return w
+
+
+@wp.func
+def cubic_grad_w(d: wp.vec3, h: float) -> wp.vec3:
+    """Gradient of the 3D cubic spline with respect to x_i, for d = x_i - x_j [m]; [1/m^4]."""
+    r = wp.length(d)
+    q = r / h
+    grad = wp.vec3(0.0, 0.0, 0.0)
+    if r > 1.0e-9 * h and q <= 1.0:
+        l = 48.0 / (3.14159265358979 * h * h * h)
+        gq = float(0.0)
+        if q <= 0.5:
+            gq = l * q * (3.0 * q - 2.0)
+        else:
+            a = 1.0 - q
+            gq = -l * a * a
+        grad = d * (gq / (r * h))
+    return grad
+
+
+@wp.func
+def cubic_w_2d(r: float, h: float) -> float:
+    """2D cubic spline W(r) [1/m^2]."""
+    q = r / h
+    k = 40.0 / (7.0 * 3.14159265358979 * h * h)
+    w = float(0.0)
+    if q <= 0.5:
+        q2 = q * q
+        w = k * (6.0 * q2 * q - 6.0 * q2 + 1.0)
+    elif q <= 1.0:
+        a = 1.0 - q
+        w = k * 2.0 * a * a * a
+    return w
+
+
+@wp.func
+def cubic_grad_w_2d(d: wp.vec2, h: float) -> wp.vec2:
+    """Gradient of the 2D cubic spline for d = x_i - x_j [m]; [1/m^3]."""
+    r = wp.length(d)
+    q = r / h
+    grad = wp.vec2(0.0, 0.0)
+    if r > 1.0e-9 * h and q <= 1.0:
+        l = 240.0 / (7.0 * 3.14159265358979 * h * h)
+        gq = float(0.0)
+        if q <= 0.5:
+            gq = l * q * (3.0 * q - 2.0)
+        else:
+            a = 1.0 - q
+            gq = -l * a * a
+        grad = d * (gq / (r * h))
+    return grad
+
+
+def _norm(dim: int, h: float) -> tuple[float, float]:
+    if dim == 3:
+        return 8.0 / (PI * h**3), 48.0 / (PI * h**3)
+    if dim == 2:
+        return 40.0 / (7.0 * PI * h**2), 240.0 / (7.0 * PI * h**2)
+    raise ValueError(f"dim: expected 2 or 3, got {dim!r}")
+
+
+def cubic_w_np(r: np.ndarray, h: float, dim: int = 3) -> np.ndarray:
+    """numpy twin of :func:`cubic_w` / :func:`cubic_w_2d` (float64)."""
+    k, _ = _norm(dim, h)
+    q = np.asarray(r, dtype=np.float64) / h
+    inner = k * (6.0 * q**3 - 6.0 * q**2 + 1.0)
+    outer = k * 2.0 * np.clip(1.0 - q, 0.0, None) ** 3
+    return np.where(q <= 0.5, inner, outer)
+
+
+def cubic_grad_w_np(d: np.ndarray, h: float, dim: int | None = None) -> np.ndarray:
+    """numpy twin of :func:`cubic_grad_w`: gradients for offsets ``d`` of shape (..., dim)."""
+    d = np.asarray(d, dtype=np.float64)
+    dim = d.shape[-1] if dim is None else dim
+    _, l = _norm(dim, h)
+    r = np.linalg.norm(d, axis=-1)
+    q = r / h
+    gq = np.where(q <= 0.5, l * q * (3.0 * q - 2.0), -l * np.clip(1.0 - q, 0.0, None) ** 2)
+    gq = np.where((r > 1e-9 * h) & (q <= 1.0), gq, 0.0)
+    scale = np.divide(gq, r * h, out=np.zeros_like(r), where=r > 0)
+    return d * scale[..., None]
