@@ -10,7 +10,7 @@ def make_scene() -> Scene:
     ``--spacing 0.02`` is the benchmark resolution (27,000 particles), as in the
     SPlisHSPlasH reference scene.
     """
-    scene = Scene(name="dam_break", spacing=0.04, duration=2.0, fps=30.0, viscosity=1e-4)
+    scene = Scene(name="dam_break", spacing=0.04, duration=2.0, fps=30.0)
     scene.set_tank((0.0, 0.0, 0.0), (1.6, 0.67, 0.6))
     scene.add_fluid_block((0.0, 0.0, 0.0), (0.6, 0.6, 0.6))
     return scene

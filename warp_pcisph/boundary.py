@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 
 from .frame import Box
-from .sph_kernels import cubic_w_np
+from .sph_kernels import cubic_grad_w_np, cubic_w_np
 
 
 def _axis_samples(a: float, b: float, spacing: float) -> np.ndarray:
@@ -61,27 +61,54 @@ def wall_layer_offset(spacing: float) -> float:
     return _wall_offset_unit() * spacing
 
 
+_K = np.arange(-3, 4, dtype=np.float64)  # lattice offsets reaching past h = 2 s
+_PX, _PZ = np.meshgrid(_K, _K, indexing="ij")
+
+
+def _plane(d: float) -> float:
+    """Σ W over a flat layer of unit spacing at distance d (h = 2)."""
+    return float(cubic_w_np(np.sqrt(_PX**2 + _PZ**2 + d * d), 2.0).sum())
+
+
 @lru_cache(maxsize=1)
 def _wall_offset_unit() -> float:
     # in units of the spacing (s = 1, h = 2), densities in units of rho0 (m = rho0 s^3)
     h = 2.0
-    k = np.arange(-3, 4, dtype=np.float64)
-    px, pz = np.meshgrid(k, k, indexing="ij")
-
-    def plane(d: float) -> float:
-        return float(cubic_w_np(np.sqrt(px**2 + pz**2 + d * d), h).sum())
-
-    gx, gy, gz = np.meshgrid(k, k[k >= 0], k, indexing="ij")
+    gx, gy, gz = np.meshgrid(_K, _K[_K >= 0], _K, indexing="ij")
     own = float(cubic_w_np(np.sqrt(gx**2 + gy**2 + gz**2), h).sum())  # first layer of a half-lattice
-    psi = 1.0 / plane(0.0)  # Akinci volume of a particle in a flat layer
+    psi = 1.0 / _plane(0.0)  # Akinci volume of a particle in a flat layer
     lo, hi = 1.0, h
     for _ in range(60):  # the wall's share decreases with the distance d on (s, h)
         mid = 0.5 * (lo + hi)
-        if own + psi * plane(mid) > 1.0:
+        if own + psi * _plane(mid) > 1.0:
             lo = mid
         else:
             hi = mid
     return 0.5 * (lo + hi) - 0.5
+
+
+@lru_cache(maxsize=1)
+def wall_pressure_gain() -> float:
+    """κ: factor on Akinci's boundary pressure term -m ρ0 ψ_b (p_i/ρ_i²) ∇W_ib [1].
+
+    In a fluid at uniform pressure p the symmetric pressure force on a particle vanishes
+    because Σ∇W = 0 over a full neighbourhood. At a wall, the missing fluid neighbours'
+    share 2 m (p/ρ²) Σ_missing ∇W must come from the boundary. κ makes the flat-wall layer
+    (at :func:`wall_layer_offset`, with Akinci volumes) supply exactly that share, so that
+    uniform pressure exerts no net force next to a wall and the wall-adjacent layer carries
+    the hydrostatic pressure: with κ = 1 (Akinci et al. 2012, eq. 10, as written) that
+    layer needs 1.75x the hydrostatic pressure to hold the water up. κ = 1.754 for the
+    cubic spline with h = 2 s.
+    """
+    h = 2.0
+    d0 = _wall_offset_unit() + 0.5  # layer distance from the first fluid layer
+    gx, gy, gz = np.meshgrid(_K, _K[_K < 0], _K, indexing="ij")
+    missing = np.stack([-gx.ravel(), -gy.ravel(), -gz.ravel()], axis=1)  # x_i - x_j, fluid below the wall
+    g_missing = cubic_grad_w_np(missing, h).sum(axis=0)[1]
+    psi = 1.0 / _plane(0.0)
+    layer = np.stack([-_PX.ravel(), np.full(_PX.size, d0), -_PZ.ravel()], axis=1)
+    g_layer = psi * cubic_grad_w_np(layer, h).sum(axis=0)[1]
+    return float(2.0 * g_missing / g_layer)
 
 
 def tank_layer_box(tank: Box, spacing: float) -> Box:

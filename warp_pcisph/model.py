@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .boundary import fill_box, obstacle_layer_box, sample_boundaries, tank_layer_box
+from .boundary import fill_box, obstacle_layer_box, sample_boundaries, tank_layer_box, wall_pressure_gain
 from .frame import Box, SceneGeometry
 from .solvers.kernels import compute_boundary_volume
 from .sph_kernels import cubic_grad_w_np
@@ -55,6 +55,8 @@ class Model:
         boundary_x: boundary particle centres [m], shape (boundary_count,), vec3.
         boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,).
         delta_dt2: PCISPH δ Δt^2 [m^2].
+        wall_gain: κ, the factor on the boundary pressure term (see
+            :func:`~warp_pcisph.boundary.wall_pressure_gain`) [1].
         escape_lo / escape_hi: a fluid particle outside this box (through the tank's
             boundary layer) has left the tank [m].
     """
@@ -96,6 +98,7 @@ class Model:
         wp.launch(compute_boundary_volume, dim=self.boundary_count, inputs=[self.boundary_grid.id, self.boundary_x, self.h], outputs=[self.boundary_psi], device=device)
 
         self.delta_dt2 = pcisph_delta_dt2(s, self.h, self.mass, self.rest_density)
+        self.wall_gain = wall_pressure_gain()
 
     @property
     def particle_radius(self) -> float:

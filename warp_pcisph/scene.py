@@ -43,6 +43,11 @@ class PCISPHConfig:
     """Iterations run even when the error is already below η."""
     max_iterations: int = 100
     """Iteration cap; a step that reaches it is counted and reported as unconverged."""
+    min_relaxation: float = 0.25
+    """When the error grows from one iteration to the next, the update p += δ ρ_err is
+    halved for the rest of the step, down to this factor [1]. 1 disables it (the paper's loop)."""
+    warm_start: bool = False
+    """Start each step's iteration from the previous step's pressure instead of p = 0 (the paper's)."""
 
 
 @dataclass
@@ -84,8 +89,12 @@ class Scene:
     """Particle spacing s [m]; particle radius s/2, support radius h = 2 s, mass m = ρ0 s^3."""
     rest_density: float = 1000.0
     """ρ0 [kg/m^3]."""
-    viscosity: float = 1e-4
-    """Kinematic viscosity ν of the Morris viscosity term [m^2/s]."""
+    viscosity: float = 0.01
+    """Kinematic viscosity ν of the Morris viscosity term [m^2/s].
+
+    The default 0.01 m^2/s is SPlisHSPlasH's default ("Standard" viscosity 0.01) used in
+    the reference dam break; it damps the particle noise of a tank at rest within about a
+    second. Water's 1e-6 m^2/s is far below what this resolution resolves."""
     gravity: Vec3 = (0.0, -9.81, 0.0)
     """[m/s^2]."""
     method: str = "pcisph"

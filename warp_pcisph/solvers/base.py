@@ -92,7 +92,7 @@ class SolverBase:
         self.launcher.launch(
             K.compute_pressure_accel,
             state.particle_count,
-            [state.x, state.v, rho, state.p, self.a_nonp, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, dt, self.a_p, self.x_pred],
+            [state.x, state.v, rho, state.p, self.a_nonp, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, m.wall_gain, dt, self.a_p, self.x_pred],
         )
 
     def _read_errors(self) -> tuple[float, float]:

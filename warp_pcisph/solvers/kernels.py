@@ -258,15 +258,18 @@ def compute_pressure_accel(
     mass: float,
     rho0: float,
     h: float,
+    wall_gain: float,
     dt: float,
     # outputs
     a_p: wp.array(dtype=wp.vec3),
     x_pred: wp.array(dtype=wp.vec3),
 ):
-    """a_i = -sum_j m (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij - sum_b rho0 psi_b (p_i/rho_i^2) grad W_ib.
+    """a_i = -sum_j m (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij - κ sum_b rho0 psi_b (p_i/rho_i^2) grad W_ib.
 
     The boundary term mirrors the fluid particle's pressure onto the boundary particle
-    (Akinci et al. 2012, eq. 10). Then predicts x* = x + dt (v + dt (a_nonp + a_p)).
+    (Akinci et al. 2012, eq. 10), scaled by κ = ``wall_gain`` so that a flat wall balances
+    uniform pressure (:func:`warp_pcisph.boundary.wall_pressure_gain`).
+    Then predicts x* = x + dt (v + dt (a_nonp + a_p)).
     Gradients are evaluated at the positions at the start of the step.
     """
     i = wp.tid() + offset
@@ -283,7 +286,7 @@ def compute_pressure_accel(
         for k in range(cnt_b[i]):
             b = nbr_b[i * max_b + k]
             ab += cubic_grad_w(xi - xb[b], h) * psi_b[b]
-        a -= ab * (rho0 * pi)
+        a -= ab * (wall_gain * rho0 * pi)
     a_p[i] = a
     x_pred[i] = xi + dt * (v[i] + dt * (a_nonp[i] + a))
 

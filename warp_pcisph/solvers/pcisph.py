@@ -35,28 +35,41 @@ class SolverPCISPH(SolverBase):
         super().__init__(model, launcher)
         self.config = config or PCISPHConfig()
         self.unconverged_steps = 0
+        self.relaxed_steps = 0
 
     def _pressure_solve(self, state, dt: float):
         m = self.model
         c = self.config
         n = state.particle_count
         delta = m.delta_dt2 / (dt * dt)
-        state.p.zero_()
-        # x_pred already holds x + dt (v + dt a_nonp) from the non-pressure kernel (F_p = 0)
+        if c.warm_start:
+            # F_p of the previous step's pressure at the current positions, and x* from it
+            self._pressure_accel(state, state.rho, dt)
+        else:
+            # the paper: p = 0, F_p = 0; x_pred already holds x + dt (v + dt a_nonp)
+            state.p.zero_()
         list_args = self.neighbors.list_args()
         iterations = 0
         err_max = err_mean = 0.0
+        relax = 1.0
+        prev = float("inf")
         while True:
             self.err_partial.zero_()
             self.launcher.launch(
                 K.update_pressure_pcisph,
                 n,
-                [self.x_pred, *list_args, m.mass, m.rest_density, m.h, delta, self.rho_pred, state.p, self.err_partial],
+                [self.x_pred, *list_args, m.mass, m.rest_density, m.h, relax * delta, self.rho_pred, state.p, self.err_partial],
             )
             self._pressure_accel(state, self.rho_pred, dt)
             iterations += 1
             err_max, err_mean = self._read_errors()
             err = err_max if c.error == "max" else err_mean
+            if err > prev and relax > c.min_relaxation:
+                # the error grew: δ overshoots somewhere (a sparse neighbourhood at the free
+                # surface or a wall), which shows as a period-2 oscillation; damp the update
+                relax = max(0.5 * relax, c.min_relaxation)
+                self.relaxed_steps += 1 if relax == 0.5 else 0
+            prev = err
             if iterations >= c.min_iterations and err <= c.eta:
                 converged = True
                 break
