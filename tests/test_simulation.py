@@ -1,0 +1,93 @@
+"""Stepping: frame times, ids across reordering, threads give identical bits."""
+
+import numpy as np
+import pytest
+
+import warp_pcisph as wps
+
+
+def _small_dam(spacing=0.05, method="pcisph"):
+    sc = wps.load_scene("dam_break")
+    sc.spacing = spacing
+    sc.method = method
+    sc.duration = 0.2
+    sc.fps = 20
+    return sc
+
+
+def test_frames_land_exactly_on_frame_times(device):
+    sim = _small_dam().build(threads=1)
+    frames = []
+    sim.add_frame_callback(lambda f: frames.append((f.index, f.time)))
+    recs = []
+    sim.add_step_callback(recs.append)
+    sim.run()
+    assert [k for k, _ in frames] == list(range(5))
+    assert all(t == k / 20 for k, t in frames)
+    landed = [r for r in recs if r.frame >= 0]
+    assert [r.frame for r in landed] == [1, 2, 3, 4]
+    assert all(abs(r.t - r.frame / 20) < 1e-12 for r in landed)
+    assert abs(sum(r.dt for r in recs) - 0.2) < 1e-9
+    # the CFL rule was respected on every step
+    for prev, r in zip(recs, recs[1:]):
+        assert r.dt <= max(sim.scene.time.dt_max, 0) + 1e-12
+        if prev.max_speed > 0:
+            assert r.dt <= sim.scene.time.cfl * sim.model.spacing / prev.max_speed * (1 + 1e-9)
+
+
+def test_fixed_dt_is_shortened_to_land_on_frames(device):
+    sc = _small_dam()
+    sc.time.dt = 0.0021  # does not divide 1/20 s
+    sim = sc.build(threads=1)
+    recs = []
+    sim.add_step_callback(recs.append)
+    sim.run(duration=0.05)
+    assert len(recs) == 24  # ceil(0.05 / 0.0021)
+    assert all(r.dt <= 0.0021 for r in recs)
+    assert recs[-1].frame == 1 and abs(recs[-1].t - 0.05) < 1e-12
+
+
+def test_stable_ids_follow_particles_through_reordering(device):
+    sim = _small_dam().build(threads=1)
+    assert sim.scene.reorder_interval == 1
+    prev_x = sim.positions()
+    orders = set()
+    for _ in range(15):
+        rec = sim.step()
+        x = sim.positions()
+        v = sim.velocities()
+        # each particle moved by exactly dt * its new velocity (symplectic Euler), whatever its slot
+        np.testing.assert_allclose(x, prev_x + rec.dt * v, atol=2e-6)
+        prev_x = x
+        orders.add(sim.storage_ids().tobytes())
+    assert len(orders) > 1  # the storage order did change
+    assert np.array_equal(np.sort(sim.storage_ids()), np.arange(sim.model.fluid_count))
+
+
+@pytest.mark.parametrize("method", ["pcisph", "wcsph"])
+def test_results_identical_for_any_thread_count(device, method):
+    runs = []
+    for threads in (1, 2, 3):
+        sim = _small_dam(method=method).build(threads=threads)
+        for _ in range(12):
+            sim.step()
+        runs.append((sim.positions(), sim.velocities(), sim.step_count, sim.time))
+    for other in runs[1:]:
+        assert np.array_equal(runs[0][0], other[0])
+        assert np.array_equal(runs[0][1], other[1])
+        assert runs[0][2:] == other[2:]
+
+
+def test_read_back_arrays(device):
+    sim = _small_dam().build(threads=1)
+    n = sim.model.fluid_count
+    assert sim.positions().shape == (n, 3) and sim.velocities().shape == (n, 3)
+    rho = sim.density()
+    assert rho.shape == (n,)
+    # the initial lattice is at rest density inside (free surface particles are lighter)
+    assert abs(np.median(rho) - 1000.0) < 1.0
+    assert rho.max() < 1000.0 * 1.01
+    assert np.all(sim.pressure() == 0.0)
+    sim.step()
+    assert sim.pressure().max() > 0.0
+    assert sim.model.mass == pytest.approx(1000.0 * 0.05**3)

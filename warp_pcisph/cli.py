@@ -1,0 +1,248 @@
+"""Command line: ``warp-pcisph run | scenes | info``.
+
+Exit codes: 0 success; 1 a validation metric failed; 2 bad input (one line on stderr,
+no traceback, nothing written); 3 the simulation diverged (frames written so far are
+kept); 130 interrupted by SIGINT, 143 by SIGTERM (frames written so far are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from .errors import InputError, SimulationDiverged
+
+EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_DIVERGED, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 3, 130, 143
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    """argparse that reports a bad flag as one line and exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise InputError(message)
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _ArgumentParser(prog="warp-pcisph", description="PCISPH liquids in NVIDIA Warp, written to USD.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
+
+    r = sub.add_parser("run", help="run a scene and write it to USD")
+    r.add_argument("scene", nargs="?", default="dam_break", help="built-in scene name or path to a scene script (default: dam_break)")
+    r.add_argument("--spacing", type=_positive_float, help="particle spacing [m]")
+    r.add_argument("--duration", type=_positive_float, help="simulated time [s]")
+    r.add_argument("--fps", type=_positive_float, help="output frames per second")
+    r.add_argument("--method", choices=["pcisph", "wcsph"], help="pressure solver")
+    r.add_argument("--eta", type=_positive_float, help="PCISPH density error threshold (fraction, 0.01 = 1 %%)")
+    r.add_argument("--error", choices=["max", "mean"], help="PCISPH stopping rule: max or mean compression")
+    r.add_argument("--dt", type=_positive_float, help="fixed time step [s] (default: adaptive CFL)")
+    r.add_argument("--stats", metavar="FILE.jsonl", help="write one JSON object per time step")
+    r.add_argument("--out", metavar="FILE.usd", help="USD output (.usd/.usdc binary, .usda text); default SCENE.usd")
+    r.add_argument("--no-out", action="store_true", help="write no USD file")
+    r.add_argument("--usd-boundary", action="store_true", help="also export the boundary particles")
+    r.add_argument("--usd-points", action="store_true", help="export UsdGeom.Points instead of a PointInstancer")
+    r.add_argument("--device", default="cpu", help="Warp device (default: cpu)")
+    r.add_argument("--threads", type=_positive_int, help="CPU worker threads (default: all cores)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    sub.add_parser("scenes", help="list the built-in scenes")
+
+    i = sub.add_parser("info", help="summarise a USD file written by warp-pcisph")
+    i.add_argument("file", help="the .usd/.usda/.usdc file")
+    return p
+
+
+# -- run ------------------------------------------------------------------------------------
+def _scene_from_args(args):
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    if args.spacing is not None:
+        scene.spacing = args.spacing
+    if args.duration is not None:
+        scene.duration = args.duration
+    if args.fps is not None:
+        scene.fps = args.fps
+    if args.method is not None:
+        scene.method = args.method
+    if args.eta is not None:
+        scene.pcisph.eta = args.eta
+    if args.error is not None:
+        scene.pcisph.error = args.error
+    if args.dt is not None:
+        scene.time.dt = args.dt
+    scene.validate()
+    return scene
+
+
+def _check_stats_path(text: str) -> Path:
+    path = Path(text)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InputError(f"--stats: folder {str(folder)!r} does not exist")
+    if path.exists() and path.is_dir():
+        raise InputError(f"--stats: {text!r} is a folder")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"--stats: folder {str(folder)!r} is not writable")
+    return path
+
+
+class _Progress:
+    """tqdm bar over simulated time; silent when not on a terminal or with --quiet."""
+
+    def __init__(self, total: float, enabled: bool):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(total, 6), unit="s", unit_scale=False, bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}{postfix}]")
+        self._last = time.perf_counter()
+        self._steps = 0
+
+    def update(self, rec) -> None:
+        if self.bar is None:
+            return
+        self._steps += 1
+        self.bar.n = round(rec.t, 6)
+        now = time.perf_counter()
+        if now - self._last > 0.25:
+            rate = self._steps / (now - self._last)
+            self.bar.set_postfix_str(f"{rate:.1f} steps/s, it {rec.iterations}, comp {rec.density_error_max * 100:.2f} %", refresh=False)
+            self._last, self._steps = now, 0
+            self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def cmd_run(args) -> int:
+    scene = _scene_from_args(args)
+    out_path = None
+    if not args.no_out:
+        from .export.usd import check_output_path
+
+        out_path = check_output_path(args.out if args.out else f"{scene.name}.usd")
+    elif args.out:
+        raise InputError("--out: cannot be combined with --no-out")
+    stats_path = _check_stats_path(args.stats) if args.stats else None
+
+    sim = scene.build(device=args.device, threads=args.threads)
+    exporter = None
+    stats_file = None
+    progress = _Progress(scene.frame_count / scene.fps - 1.0 / scene.fps, enabled=not args.quiet and sys.stderr.isatty())
+    status = EXIT_OK
+
+    def on_term(signum, frame):
+        raise _Terminated()
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
+    try:
+        if out_path is not None:
+            from .export.usd import UsdExporter
+
+            exporter = UsdExporter(out_path, sim.geometry, boundary_particles=args.usd_boundary, points=args.usd_points)
+            sim.add_frame_callback(exporter.write_frame)
+        if stats_path is not None:
+            stats_file = open(stats_path, "w", encoding="utf-8")
+
+            def write_stats(rec):
+                stats_file.write(json.dumps(rec.to_dict()) + "\n")
+                if rec.frame >= 0:
+                    stats_file.flush()
+
+            sim.add_step_callback(write_stats)
+        sim.add_step_callback(progress.update)
+        summary = sim.run()
+        progress.close()
+        print(summary.line())
+    except SimulationDiverged as exc:
+        progress.close()
+        kept = f"; {exporter.frames_written} frames kept in {out_path}" if exporter is not None else ""
+        print(f"warp-pcisph: error: {exc}{kept}", file=sys.stderr)
+        status = EXIT_DIVERGED
+    except (KeyboardInterrupt, _Terminated) as exc:
+        progress.close()
+        status = EXIT_SIGINT if isinstance(exc, KeyboardInterrupt) else EXIT_SIGTERM
+        kept = f"; {exporter.frames_written} frames kept in {out_path}" if exporter is not None else ""
+        print(f"warp-pcisph: interrupted at t = {sim.time:.4f} s (step {sim.step_count}){kept}", file=sys.stderr)
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        if exporter is not None:
+            exporter.close()
+        if stats_file is not None:
+            stats_file.close()
+        sim.close()
+    if status == EXIT_OK and out_path is not None:
+        print(f"wrote {out_path} ({exporter.frames_written} frames)")
+    return status
+
+
+def cmd_scenes(args) -> int:
+    from .scene import builtin_scenes
+
+    names = builtin_scenes()
+    width = max(len(n) for n in names)
+    for name, desc in names.items():
+        print(f"{name:<{width}}  {desc}")
+    return EXIT_OK
+
+
+def cmd_info(args) -> int:
+    from .export.info import describe, format_description
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise InputError(f"file: {args.file!r} does not exist")
+    print(format_description(describe(path)))
+    return EXIT_OK
+
+
+COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except InputError as exc:
+        print(f"warp-pcisph: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("warp-pcisph: interrupted", file=sys.stderr)
+        return EXIT_SIGINT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
