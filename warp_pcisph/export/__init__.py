@@ -1,0 +1,8 @@
+"""Exporters of simulation frames.
+
+* :mod:`warp_pcisph.export.usd`: streaming USD writer (:class:`~warp_pcisph.export.usd.UsdExporter`),
+  output-path checks.
+* :mod:`warp_pcisph.export.info`: read-back summary (``describe``, ``format_description``).
+
+Both import ``pxr`` (usd-core) only when used.
+"""
