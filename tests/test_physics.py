@@ -96,6 +96,7 @@ def test_mean_error_rule_stops_earlier(device):
         sc = wps.load_scene("dam_break")
         sc.spacing = 0.05
         sc.pcisph.error = rule
+        sc.time.dt = 0.008  # a fixed step twice the pressure bound, so that the max rule needs more than 3 iterations
         sim = sc.build()
         recs = []
         sim.add_step_callback(recs.append)
@@ -110,6 +111,7 @@ def test_max_iterations_is_counted_not_silent(device):
     sc.spacing = 0.05
     sc.pcisph.eta = 1e-6  # unreachable
     sc.pcisph.max_iterations = 4
+    sc.time.dt = 0.004
     sim = sc.build()
     recs = []
     sim.add_step_callback(recs.append)

@@ -48,11 +48,13 @@ def test_fixed_dt_is_shortened_to_land_on_frames(device):
 
 
 def test_stable_ids_follow_particles_through_reordering(device):
-    sim = _small_dam().build(threads=1)
+    sc = _small_dam()
+    sc.time.dt = 0.004  # large steps, so that particles change cells within a few steps
+    sim = sc.build(threads=1)
     assert sim.scene.reorder_interval == 1
     prev_x = sim.positions()
     orders = set()
-    for _ in range(15):
+    for _ in range(25):
         rec = sim.step()
         x = sim.positions()
         v = sim.velocities()

@@ -46,8 +46,6 @@ class PCISPHConfig:
     min_relaxation: float = 0.25
     """When the error grows from one iteration to the next, the update p += δ ρ_err is
     halved for the rest of the step, down to this factor [1]. 1 disables it (the paper's loop)."""
-    warm_start: bool = False
-    """Start each step's iteration from the previous step's pressure instead of p = 0 (the paper's)."""
 
 
 @dataclass
@@ -62,7 +60,12 @@ class WCSPHConfig:
 
 @dataclass
 class TimeStepConfig:
-    """Time step rule. Steps are shortened so that every frame time k/fps is hit exactly."""
+    """Time step rule. Steps are shortened so that every frame time k/fps is hit exactly.
+
+    Adaptive steps take the smallest of ``dt_max``, the CFL bound λ s / v_max and, for
+    PCISPH, the pressure bound of :meth:`~warp_pcisph.solvers.SolverPCISPH.max_dt`, which
+    depends on the depth of the water.
+    """
 
     dt: float | None = None
     """Fixed time step [s]; ``None`` picks Δt by the CFL rule each step."""
@@ -70,6 +73,8 @@ class TimeStepConfig:
     """λ in Δt <= λ s / v_max (for WCSPH v_max includes the speed of sound) [1]."""
     dt_max: float = 0.005
     """Largest adaptive step [s]."""
+    pressure_factor: float = 1.0
+    """Safety factor on the PCISPH pressure bound (see the class docstring) [1]."""
     dt_min: float = 1e-6
     """Smallest adaptive step [s]; needing less means the run diverged."""
 
@@ -162,6 +167,7 @@ class Scene:
         _positive("time.cfl", t.cfl)
         _positive("time.dt_max", t.dt_max)
         _positive("time.dt_min", t.dt_min)
+        _positive("time.pressure_factor", t.pressure_factor)
         _positive("duration", self.duration)
         _positive("fps", self.fps)
         if self.duration * self.fps < 1.0 - 1e-9:

@@ -117,7 +117,7 @@ class Simulation:
             else:
                 self.solver = SolverWCSPH(self.model, self.launcher, scene.wcsph)
             self.solver.prepare(self.state)
-            self._max_speed, escaped, _ = self.solver.tally(self.state)
+            self._max_speed, self._fluid_height, escaped, _ = self.solver.tally(self.state)
         self.frame = 0
         self._since_frame = 0.0
         self.step_count = 0
@@ -162,7 +162,9 @@ class Simulation:
         if cfg.dt is not None:
             return float(cfg.dt)
         speed = self.solver.signal_speed(self._max_speed)
-        dt = cfg.dt_max if speed <= 0 else min(cfg.dt_max, cfg.cfl * self.model.spacing / speed)
+        dt = min(cfg.dt_max, cfg.pressure_factor * self.solver.max_dt(self._fluid_height))
+        if speed > 0:
+            dt = min(dt, cfg.cfl * self.model.spacing / speed)
         if dt < cfg.dt_min:
             raise SimulationDiverged(f"CFL step {dt:.3g} s is below time.dt_min {cfg.dt_min:g} s (speed {self._max_speed:.3g} m/s)", self.step_count, self.time)
         return dt
@@ -186,6 +188,7 @@ class Simulation:
         if stats.density_error_max > self.divergence_compression:
             raise SimulationDiverged(f"compression {stats.density_error_max * 100:.1f} % exceeds {self.divergence_compression * 100:.0f} %", self.step_count, t_start)
         self._max_speed = stats.max_speed
+        self._fluid_height = stats.fluid_height
         landed = n == 1
         if landed:
             self.frame += 1

@@ -25,6 +25,7 @@ class StepStats:
             (PCISPH: of the last predicted density; WCSPH: of the density at the step's start).
         density_error_mean: mean compression over fluid particles [1].
         max_speed: largest particle speed after the step [m/s].
+        fluid_height: extent of the fluid along -gravity after the step [m].
         escaped: fluid particles outside the tank (or inside an obstacle) after the step.
         nonfinite: particles with a NaN/inf position or velocity after the step.
     """
@@ -35,6 +36,7 @@ class StepStats:
     density_error_max: float
     density_error_mean: float
     max_speed: float
+    fluid_height: float
     escaped: int
     nonfinite: int
 
@@ -59,7 +61,13 @@ class SolverBase:
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
         self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
         self.err_partial = wp.zeros((launcher.chunks, 2), dtype=wp.float32, device=d)
-        self.int_partial = wp.zeros((launcher.chunks, 3), dtype=wp.float32, device=d)
+        self.int_partial = wp.zeros((launcher.chunks, 5), dtype=wp.float32, device=d)
+        init = np.zeros((launcher.chunks, 5), dtype=np.float32)
+        init[:, K.INT_TOP] = init[:, K.INT_NEG_BOTTOM] = -np.finfo(np.float32).max
+        self._int_init = wp.array(init, dtype=wp.float32, device=d)
+        g = np.asarray(model.scene.gravity, dtype=np.float64)
+        self.gravity_norm = float(np.linalg.norm(g))
+        self._up = wp.vec3(*(-g / self.gravity_norm)) if self.gravity_norm > 0 else wp.vec3(0.0, 1.0, 0.0)
         self.steps = 0
         self._lo = wp.vec3(*model.escape_lo)
         self._hi = wp.vec3(*model.escape_hi)
@@ -87,12 +95,12 @@ class SolverBase:
             [state.x, state.v, state.rho, nb.nbr_f, nb.cnt_f, nb.max_f, m.gravity, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
         )
 
-    def _pressure_accel(self, state, rho, dt: float) -> None:
+    def _pressure_accel(self, state, rho, p, dt: float) -> None:
         m = self.model
         self.launcher.launch(
             K.compute_pressure_accel,
             state.particle_count,
-            [state.x, state.v, rho, state.p, self.a_nonp, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, m.wall_gain, dt, self.a_p, self.x_pred],
+            [state.x, state.v, rho, p, self.a_nonp, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, m.wall_gain, dt, self.a_p, self.x_pred],
         )
 
     def _read_errors(self) -> tuple[float, float]:
@@ -100,31 +108,32 @@ class SolverBase:
         n = self.model.fluid_count
         return float(e[:, K.ERR_MAX].max()), float(e[:, K.ERR_SUM].sum()) / n
 
-    def _integrate(self, state, dt: float) -> tuple[float, int, int]:
+    def _integrate(self, state, dt: float) -> tuple[float, float, int, int]:
         m = self.model
-        self.int_partial.zero_()
+        wp.copy(self.int_partial, self._int_init)
         self.launcher.launch(
             K.integrate,
             state.particle_count,
-            [self.a_nonp, self.a_p, dt, self._lo, self._hi, m.obstacle_core_lo, m.obstacle_core_hi, state.x, state.v, self.int_partial],
+            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, state.x, state.v, self.int_partial],
         )
         state.version += 1
         return self._read_tally()
 
-    def tally(self, state) -> tuple[float, int, int]:
-        """(max speed [m/s], escaped, non-finite) of ``state`` without stepping."""
+    def tally(self, state) -> tuple[float, float, int, int]:
+        """(max speed [m/s], fluid height [m], escaped, non-finite) of ``state`` without stepping."""
         m = self.model
-        self.int_partial.zero_()
+        wp.copy(self.int_partial, self._int_init)
         self.launcher.launch(
             K.tally_state,
             state.particle_count,
-            [state.x, state.v, self._lo, self._hi, m.obstacle_core_lo, m.obstacle_core_hi, self.int_partial],
+            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, self.int_partial],
         )
         return self._read_tally()
 
-    def _read_tally(self) -> tuple[float, int, int]:
+    def _read_tally(self) -> tuple[float, float, int, int]:
         t = self.int_partial.numpy()
-        return float(t[:, K.INT_VMAX].max()), int(round(t[:, K.INT_ESCAPED].sum())), int(round(t[:, K.INT_NONFINITE].sum()))
+        height = max(0.0, float(t[:, K.INT_TOP].max()) + float(t[:, K.INT_NEG_BOTTOM].max()))
+        return float(t[:, K.INT_VMAX].max()), height, int(round(t[:, K.INT_ESCAPED].sum())), int(round(t[:, K.INT_NONFINITE].sum()))
 
     # -- the step ------------------------------------------------------------------------
     def step(self, state, dt: float, reorder: bool = False) -> StepStats:
@@ -134,9 +143,9 @@ class SolverBase:
         self.prepare(state, reorder=reorder)
         self._nonpressure(state, dt)
         iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
-        vmax, escaped, nonfinite = self._integrate(state, dt)
+        vmax, height, escaped, nonfinite = self._integrate(state, dt)
         self.steps += 1
-        return StepStats(dt, iterations, converged, err_max, err_mean, vmax, escaped, nonfinite)
+        return StepStats(dt, iterations, converged, err_max, err_mean, vmax, height, escaped, nonfinite)
 
     def _pressure_solve(self, state, dt: float) -> tuple[int, bool, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -144,6 +153,10 @@ class SolverBase:
     def signal_speed(self, max_speed: float) -> float:
         """Speed the CFL rule divides by [m/s]."""
         return max_speed
+
+    def max_dt(self, fluid_height: float) -> float:
+        """A method-specific bound on the time step [s] (none by default)."""
+        return math.inf
 
 
 def compression_stats(rho: np.ndarray, rest_density: float) -> tuple[float, float]:

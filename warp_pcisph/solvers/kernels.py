@@ -31,6 +31,8 @@ ERR_SUM = 1  # sum of compression over fluid particles
 INT_VMAX = 0  # largest speed after integration [m/s]
 INT_ESCAPED = 1  # particles outside the tank's boundary layer
 INT_NONFINITE = 2  # particles with a NaN/inf position or velocity
+INT_TOP = 3  # largest height x . up of a fluid particle [m]
+INT_NEG_BOTTOM = 4  # minus the smallest height [m]
 
 
 @wp.kernel
@@ -222,17 +224,18 @@ def update_pressure_pcisph(
     rho0: float,
     h: float,
     delta: float,
+    p_in: wp.array(dtype=wp.float32),
     # outputs
     rho_pred: wp.array(dtype=wp.float32),
     p: wp.array(dtype=wp.float32),
     partial: wp.array2d(dtype=wp.float32),
 ):
-    """PCISPH correction: rho* at x*, p += delta (rho* - rho0) clamped >= 0; reduces the compression."""
+    """PCISPH correction: rho* at x*, p = p_in + delta (rho* - rho0) clamped >= 0; reduces the compression."""
     i = wp.tid() + offset
     r = density_at(i, x_pred, nbr_f, cnt_f, max_f, xb, psi_b, nbr_b, cnt_b, max_b, mass, rho0, h)
     rho_pred[i] = r
     err = r - rho0
-    p[i] = wp.max(p[i] + delta * err, 0.0)
+    p[i] = wp.max(p_in[i] + delta * err, 0.0)
     c = wp.max(err / rho0, 0.0)
     wp.atomic_max(partial, chunk, ERR_MAX, c)
     wp.atomic_add(partial, chunk, ERR_SUM, c)
@@ -298,11 +301,12 @@ def tally_particle(
     vi: wp.vec3,
     lo: wp.vec3,
     hi: wp.vec3,
+    up: wp.vec3,
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     partial: wp.array2d(dtype=wp.float32),
 ):
-    """Adds one particle to the step statistics: speed, escape, non-finite values.
+    """Adds one particle to the step statistics: speed, height along ``up``, escape, non-finite values.
 
     A particle has escaped when its centre is outside ``[lo, hi]`` (the box through the
     tank's boundary-particle layer) or inside the core ``[obst_lo, obst_hi]`` of an obstacle.
@@ -310,6 +314,9 @@ def tally_particle(
     s = wp.length(vi)
     if wp.isfinite(s) and wp.isfinite(xi[0]) and wp.isfinite(xi[1]) and wp.isfinite(xi[2]):
         wp.atomic_max(partial, chunk, INT_VMAX, s)
+        height = wp.dot(xi, up)
+        wp.atomic_max(partial, chunk, INT_TOP, height)
+        wp.atomic_max(partial, chunk, INT_NEG_BOTTOM, -height)
         out = xi[0] < lo[0] or xi[1] < lo[1] or xi[2] < lo[2] or xi[0] > hi[0] or xi[1] > hi[1] or xi[2] > hi[2]
         for k in range(obst_lo.shape[0]):
             a = obst_lo[k]
@@ -331,6 +338,7 @@ def integrate(
     dt: float,
     lo: wp.vec3,
     hi: wp.vec3,
+    up: wp.vec3,
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     # outputs
@@ -344,7 +352,7 @@ def integrate(
     xi = x[i] + dt * vi
     v[i] = vi
     x[i] = xi
-    tally_particle(chunk, xi, vi, lo, hi, obst_lo, obst_hi, partial)
+    tally_particle(chunk, xi, vi, lo, hi, up, obst_lo, obst_hi, partial)
 
 
 @wp.kernel
@@ -355,6 +363,7 @@ def tally_state(
     v: wp.array(dtype=wp.vec3),
     lo: wp.vec3,
     hi: wp.vec3,
+    up: wp.vec3,
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     # outputs
@@ -362,7 +371,7 @@ def tally_state(
 ):
     """The statistics of :func:`integrate` without moving anything (for the initial state)."""
     i = wp.tid() + offset
-    tally_particle(chunk, x[i], v[i], lo, hi, obst_lo, obst_hi, partial)
+    tally_particle(chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, partial)
 
 
 @wp.kernel

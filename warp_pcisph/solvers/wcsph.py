@@ -45,7 +45,7 @@ class SolverWCSPH(SolverBase):
         )
 
     def _pressure_solve(self, state, dt: float):
-        self._pressure_accel(state, state.rho, dt)
+        self._pressure_accel(state, state.rho, state.p, dt)
         err_max, err_mean = self._read_errors()
         return 0, True, err_max, err_mean
 
