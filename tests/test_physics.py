@@ -14,7 +14,10 @@ def hydrostatic():
     sim = sc.build()
     recs = []
     sim.add_step_callback(recs.append)
+    late_frames = []
+    sim.add_frame_callback(lambda f: late_frames.append(f) if f.time >= 1.5 else None)
     sim.run()
+    sim.late_frames = late_frames
     return sim, recs
 
 
@@ -42,8 +45,12 @@ def test_hydrostatic_tank_stays_at_rest(hydrostatic):
 
 def test_hydrostatic_pressure_supports_the_water(hydrostatic):
     sim, _ = hydrostatic
-    x = sim.positions()
-    p = sim.pressure()
+    # PCISPH re-solves p from 0 each step, so one step's pressure swings with its iteration
+    # count (3 or 4 iterations: about 0.95 or 1.25 of ρ0 g h); average the frames of the last 0.5 s
+    frames = sim.late_frames
+    assert len(frames) == 16
+    x = np.mean([f.positions for f in frames], axis=0)
+    p = np.mean([f.pressure for f in frames], axis=0)
     depth = 0.28  # 7 layers of 0.04 m
     s = sim.model.spacing
     side = np.minimum.reduce([x[:, 0], 0.4 - x[:, 0], x[:, 2], 0.4 - x[:, 2]])
@@ -51,7 +58,7 @@ def test_hydrostatic_pressure_supports_the_water(hydrostatic):
     for lo, hi in ((0.0, s), (s, 2 * s), (2 * s, 3 * s)):  # the floor layer and the two above it
         layer = inner & (x[:, 1] >= lo) & (x[:, 1] < hi)
         ratio = p[layer].mean() / (1000.0 * 9.81 * (depth - x[layer, 1])).mean()
-        # measured 1.02-1.09; with Akinci's boundary term unscaled (κ = 1) the floor layer
+        # measured 1.06, 0.98, 1.00; with Akinci's boundary term unscaled (κ = 1) the floor layer
         # carries 1.75x the hydrostatic pressure, and a wrong δ or gravity shifts them all
         assert abs(ratio - 1.0) < 0.12, (lo, ratio)
 

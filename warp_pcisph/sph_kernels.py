@@ -43,21 +43,28 @@ def cubic_w(r: float, h: float) -> float:
 
 
 @wp.func
-def cubic_grad_w(d: wp.vec3, h: float) -> wp.vec3:
-    """Gradient of the 3D cubic spline with respect to x_i, for d = x_i - x_j [m]; [1/m^4]."""
-    r = wp.length(d)
+def cubic_grad_factor(r: float, h: float) -> float:
+    """The scalar g with grad W = (x_i - x_j) g for the 3D cubic spline, at distance r [m]; [1/m^5].
+
+    The solver stores g per neighbour pair once per step, so each force loop only
+    multiplies it by the offset instead of re-evaluating the kernel.
+    """
     q = r / h
-    grad = wp.vec3(0.0, 0.0, 0.0)
+    g = float(0.0)
     if r > 1.0e-9 * h and q <= 1.0:
         l = 48.0 / (3.14159265358979 * h * h * h)
-        gq = float(0.0)
         if q <= 0.5:
-            gq = l * q * (3.0 * q - 2.0)
+            g = l * q * (3.0 * q - 2.0) / (r * h)
         else:
             a = 1.0 - q
-            gq = -l * a * a
-        grad = d * (gq / (r * h))
-    return grad
+            g = -l * a * a / (r * h)
+    return g
+
+
+@wp.func
+def cubic_grad_w(d: wp.vec3, h: float) -> wp.vec3:
+    """Gradient of the 3D cubic spline with respect to x_i, for d = x_i - x_j [m]; [1/m^4]."""
+    return d * cubic_grad_factor(wp.length(d), h)
 
 
 @wp.func

@@ -79,12 +79,10 @@ class SolverBase:
             self.neighbors.reorder(state)
         if self.neighbors._version != state.version:
             self.neighbors.update(state)
-            self._compute_density(state)
+            self._after_density(state)
 
-    def _compute_density(self, state) -> None:
-        m = self.model
-        self.launcher.launch(K.compute_density, state.particle_count,
-                             [state.x, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, state.rho])
+    def _after_density(self, state) -> None:
+        """Hook run once the density of new positions is known."""
 
     def _nonpressure(self, state, dt: float) -> None:
         m = self.model
@@ -92,7 +90,7 @@ class SolverBase:
         self.launcher.launch(
             K.compute_nonpressure_accel,
             state.particle_count,
-            [state.x, state.v, state.rho, nb.nbr_f, nb.cnt_f, nb.max_f, m.gravity, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
+            [state.x, state.v, state.rho, nb.nbr_f, nb.gf_f, nb.cnt_f, nb.max_f, m.gravity, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
@@ -100,7 +98,7 @@ class SolverBase:
         self.launcher.launch(
             K.compute_pressure_accel,
             state.particle_count,
-            [state.x, state.v, rho, p, self.a_nonp, *self.neighbors.list_args(), m.mass, m.rest_density, m.h, m.wall_gain, dt, self.a_p, self.x_pred],
+            [state.x, state.v, rho, p, self.a_nonp, *self.neighbors.force_args(), m.mass, m.rest_density, m.wall_gain, dt, self.a_p, self.x_pred],
         )
 
     def _read_errors(self) -> tuple[float, float]:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..sph_kernels import cubic_grad_w, cubic_w
+from ..sph_kernels import cubic_grad_factor, cubic_w
 
 # columns of the per-chunk reduction arrays
 NBR_MAX_FLUID = 0
@@ -39,46 +39,62 @@ INT_NEG_BOTTOM = 4  # minus the smallest height [m]
 def build_neighbor_lists(
     offset: int,
     chunk: int,
-    fluid_grid: wp.uint64,
-    x: wp.array(dtype=wp.vec3),
-    boundary_grid: wp.uint64,
-    xb: wp.array(dtype=wp.vec3),
-    has_boundary: int,
+    grid: wp.uint64,
+    points: wp.array(dtype=wp.vec3),
+    fluid_count: int,
+    psi_b: wp.array(dtype=wp.float32),
     h: float,
+    mass: float,
+    rho0: float,
     max_f: int,
     max_b: int,
     # outputs
     nbr_f: wp.array(dtype=wp.int32),
+    gf_f: wp.array(dtype=wp.float32),
     cnt_f: wp.array(dtype=wp.int32),
     nbr_b: wp.array(dtype=wp.int32),
+    gf_b: wp.array(dtype=wp.float32),
     cnt_b: wp.array(dtype=wp.int32),
+    rho: wp.array(dtype=wp.float32),
     partial: wp.array2d(dtype=wp.float32),
 ):
+    """One hash-grid query over fluid and boundary points (``points`` = fluid then boundary).
+
+    Writes both neighbour lists with each pair's gradient factor (grad W_ij = x_ij g_ij at the
+    step's positions, reused by every force loop of the step) and the density
+    rho_i = m W(0) + sum_j m W_ij + rho0 sum_b psi_b W_ib (Akinci et al. 2012) [kg/m^3].
+    """
     i = wp.tid() + offset
-    xi = x[i]
+    xi = points[i]
     h2 = h * h
     n = int(0)
-    query = wp.hash_grid_query(fluid_grid, xi, h)
+    nb = int(0)
+    wf = cubic_w(0.0, h)
+    wb = float(0.0)
+    query = wp.hash_grid_query(grid, xi, h)
     j = int(0)
     while wp.hash_grid_query_next(query, j):
         if j != i:
-            d = xi - x[j]
-            if wp.dot(d, d) < h2:
-                if n < max_f:
-                    nbr_f[i * max_f + n] = j
-                n += 1
+            d = xi - points[j]
+            r2 = wp.dot(d, d)
+            if r2 < h2:
+                r = wp.sqrt(r2)
+                if j < fluid_count:
+                    if n < max_f:
+                        nbr_f[i * max_f + n] = j
+                        gf_f[i * max_f + n] = cubic_grad_factor(r, h)
+                    n += 1
+                    wf += cubic_w(r, h)
+                else:
+                    b = j - fluid_count
+                    if nb < max_b:
+                        nbr_b[i * max_b + nb] = b
+                        gf_b[i * max_b + nb] = cubic_grad_factor(r, h)
+                    nb += 1
+                    wb += psi_b[b] * cubic_w(r, h)
     cnt_f[i] = wp.min(n, max_f)
-    nb = int(0)
-    if has_boundary != 0:
-        bquery = wp.hash_grid_query(boundary_grid, xi, h)
-        b = int(0)
-        while wp.hash_grid_query_next(bquery, b):
-            d = xi - xb[b]
-            if wp.dot(d, d) < h2:
-                if nb < max_b:
-                    nbr_b[i * max_b + nb] = b
-                nb += 1
     cnt_b[i] = wp.min(nb, max_b)
+    rho[i] = mass * wf + rho0 * wb
     wp.atomic_max(partial, chunk, NBR_MAX_FLUID, float(n))
     wp.atomic_max(partial, chunk, NBR_MAX_BOUNDARY, float(nb))
 
@@ -99,7 +115,7 @@ def density_at(
     rho0: float,
     h: float,
 ):
-    """rho_i = m W(0) + sum_j m W_ij + rho0 sum_b psi_b W_ib (Akinci et al. 2012) [kg/m^3]."""
+    """rho_i at positions ``x`` over the step's neighbour lists [kg/m^3] (see :func:`build_neighbor_lists`)."""
     xi = x[i]
     s = cubic_w(0.0, h)
     for k in range(cnt_f[i]):
@@ -113,55 +129,20 @@ def density_at(
 
 
 @wp.kernel
-def compute_density(
+def tait_pressure(
     offset: int,
     chunk: int,
-    x: wp.array(dtype=wp.vec3),
-    nbr_f: wp.array(dtype=wp.int32),
-    cnt_f: wp.array(dtype=wp.int32),
-    max_f: int,
-    xb: wp.array(dtype=wp.vec3),
-    psi_b: wp.array(dtype=wp.float32),
-    nbr_b: wp.array(dtype=wp.int32),
-    cnt_b: wp.array(dtype=wp.int32),
-    max_b: int,
-    mass: float,
-    rho0: float,
-    h: float,
-    # outputs
     rho: wp.array(dtype=wp.float32),
-):
-    i = wp.tid() + offset
-    rho[i] = density_at(i, x, nbr_f, cnt_f, max_f, xb, psi_b, nbr_b, cnt_b, max_b, mass, rho0, h)
-
-
-@wp.kernel
-def compute_density_tait(
-    offset: int,
-    chunk: int,
-    x: wp.array(dtype=wp.vec3),
-    nbr_f: wp.array(dtype=wp.int32),
-    cnt_f: wp.array(dtype=wp.int32),
-    max_f: int,
-    xb: wp.array(dtype=wp.vec3),
-    psi_b: wp.array(dtype=wp.float32),
-    nbr_b: wp.array(dtype=wp.int32),
-    cnt_b: wp.array(dtype=wp.int32),
-    max_b: int,
-    mass: float,
     rho0: float,
-    h: float,
     tait_b: float,
     gamma: float,
     # outputs
-    rho: wp.array(dtype=wp.float32),
     p: wp.array(dtype=wp.float32),
     partial: wp.array2d(dtype=wp.float32),
 ):
-    """WCSPH: density, then the Tait equation p = B ((rho/rho0)^gamma - 1), B = k rho0 / gamma, clamped >= 0."""
+    """WCSPH: the Tait equation p = B ((rho/rho0)^gamma - 1), B = k rho0 / gamma, clamped >= 0."""
     i = wp.tid() + offset
-    r = density_at(i, x, nbr_f, cnt_f, max_f, xb, psi_b, nbr_b, cnt_b, max_b, mass, rho0, h)
-    rho[i] = r
+    r = rho[i]
     p[i] = wp.max(tait_b * (wp.pow(r / rho0, gamma) - 1.0), 0.0)
     c = wp.max(r / rho0 - 1.0, 0.0)
     wp.atomic_max(partial, chunk, ERR_MAX, c)
@@ -176,6 +157,7 @@ def compute_nonpressure_accel(
     v: wp.array(dtype=wp.vec3),
     rho: wp.array(dtype=wp.float32),
     nbr_f: wp.array(dtype=wp.int32),
+    gf_f: wp.array(dtype=wp.float32),
     cnt_f: wp.array(dtype=wp.int32),
     max_f: int,
     gravity: wp.vec3,
@@ -200,8 +182,9 @@ def compute_nonpressure_accel(
     for k in range(cnt_f[i]):
         j = nbr_f[i * max_f + k]
         d = xi - x[j]
-        g = cubic_grad_w(d, h)
-        av += (vi - v[j]) * (wp.dot(d, g) / (rho[j] * (wp.dot(d, d) + eps)))
+        r2 = wp.dot(d, d)
+        # x_ij . grad W_ij = r^2 g_ij
+        av += (vi - v[j]) * (r2 * gf_f[i * max_f + k] / (rho[j] * (r2 + eps)))
     a = gravity + av * (2.0 * nu * mass)
     a_nonp[i] = a
     x_pred[i] = xi + dt * (vi + dt * a)
@@ -251,16 +234,17 @@ def compute_pressure_accel(
     p: wp.array(dtype=wp.float32),
     a_nonp: wp.array(dtype=wp.vec3),
     nbr_f: wp.array(dtype=wp.int32),
+    gf_f: wp.array(dtype=wp.float32),
     cnt_f: wp.array(dtype=wp.int32),
     max_f: int,
     xb: wp.array(dtype=wp.vec3),
     psi_b: wp.array(dtype=wp.float32),
     nbr_b: wp.array(dtype=wp.int32),
+    gf_b: wp.array(dtype=wp.float32),
     cnt_b: wp.array(dtype=wp.int32),
     max_b: int,
     mass: float,
     rho0: float,
-    h: float,
     wall_gain: float,
     dt: float,
     # outputs
@@ -283,12 +267,12 @@ def compute_pressure_accel(
     for k in range(cnt_f[i]):
         j = nbr_f[i * max_f + k]
         rj = rho[j]
-        a -= cubic_grad_w(xi - x[j], h) * (mass * (pi + p[j] / (rj * rj)))
+        a -= (xi - x[j]) * (gf_f[i * max_f + k] * mass * (pi + p[j] / (rj * rj)))
     if pi > 0.0:
         ab = wp.vec3(0.0, 0.0, 0.0)
         for k in range(cnt_b[i]):
             b = nbr_b[i * max_b + k]
-            ab += cubic_grad_w(xi - xb[b], h) * psi_b[b]
+            ab += (xi - xb[b]) * (gf_b[i * max_b + k] * psi_b[b])
         a -= ab * (wall_gain * rho0 * pi)
     a_p[i] = a
     x_pred[i] = xi + dt * (v[i] + dt * (a_nonp[i] + a))

@@ -32,16 +32,15 @@ class SolverWCSPH(SolverBase):
         self.config = config or WCSPHConfig()
         self.sound_speed = math.sqrt(self.config.stiffness)
 
-    def _compute_density(self, state) -> None:
-        """Density at x and its Tait pressure, with the compression reductions."""
+    def _after_density(self, state) -> None:
+        """The Tait pressure of the new density, with the compression reductions."""
         m = self.model
         c = self.config
         self.err_partial.zero_()
         self.launcher.launch(
-            K.compute_density_tait,
+            K.tait_pressure,
             state.particle_count,
-            [state.x, *self.neighbors.list_args(), m.mass, m.rest_density, m.h,
-             c.stiffness * m.rest_density / c.gamma, c.gamma, state.rho, state.p, self.err_partial],
+            [state.rho, m.rest_density, c.stiffness * m.rest_density / c.gamma, c.gamma, state.p, self.err_partial],
         )
 
     def _pressure_solve(self, state, dt: float):
