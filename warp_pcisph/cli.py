@@ -80,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="summarise a USD file written by warp-pcisph")
     i.add_argument("file", help="the .usd/.usda/.usdc file")
+
+    from .validation import add_arguments as add_validation_arguments
+
+    v = sub.add_parser("validate", help="compare with experiments and exact solutions; writes a report and plots")
+    add_validation_arguments(v)
     return p
 
 
@@ -229,7 +234,13 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info}
+def cmd_validate(args) -> int:
+    from .validation import run_validation
+
+    return run_validation(args)
+
+
+COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "validate": cmd_validate}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,230 @@
+"""The validation suite (warp_pcisph.validation): the --quick cases, and checks that its
+tolerances catch real bugs.
+
+The quick validation (dam break at a/s = 10 and 20, hydrostatic tank at s = 0.01 m) runs
+once per module (about 25 s on 2 cores). The "catches a bug" tests each run a small,
+deliberately broken simulation (or a fabricated result) and assert that the metric meant
+to catch that bug fails:
+
+- gravity doubled in the dam break (the front then runs sqrt(2) too fast in the
+  non-dimensional time): surge front MAE and max-error tolerances;
+- a fabricated front 0.5 T ahead of the experiment: surge front MAE tolerance;
+- gravity doubled in the hydrostatic tank (pressure twice rho0 g (H - y)): pressure L2 and
+  slope tolerances;
+- boundary volumes psi_b = 0 (walls that push nothing: no boundary density or pressure term):
+  the particles fall out of the tank, escaped-particle tolerance;
+- PCISPH scaling factor delta 20x too small (a wrong kernel constant in the prototype
+  sum): mean iterations and unconverged-steps tolerances;
+- a step flagged converged with a compression above eta: the compression bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+import pytest
+
+import warp_pcisph as wps
+from warp_pcisph import validation as V
+
+
+def _by_name(metrics, prefix):
+    found = [m for m in metrics if m.name.startswith(prefix)]
+    assert found, f"no metric named {prefix!r} in {[m.name for m in metrics]}"
+    return found
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory, device):
+    out = tmp_path_factory.mktemp("validation") / "out"
+    args = argparse.Namespace(cases=[], spacing=None, out_dir=str(out), quick=True)
+    rc = V.run_validation(args)
+    report = json.loads((out / "report.json").read_text())
+    return rc, report, out
+
+
+# -- the quick validation ---------------------------------------------------------------------
+def test_quick_validation_passes(quick):
+    rc, report, out = quick
+    failed = [m for m in report["metrics"] if not m["passed"]]
+    assert rc == 0, failed
+    assert report["passed"] and not failed
+    assert set(report["cases"]) == set(V.CASES)
+    assert (out / "report.md").is_file()
+    for name in ("validation_surge_front.png", "validation_hydrostatic.png", "validation_compression.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size < 200_000
+
+
+def test_quick_surge_front_metrics(quick):
+    _, report, _ = quick
+    d = report["cases"]["surge_front"]
+    coarse = d["runs"]["coarse"]["errors"][V.REFERENCE_SERIES]
+    fine = d["runs"]["fine"]["errors"][V.REFERENCE_SERIES]
+    assert len(fine["T"]) >= 8  # most of the reference points are compared
+    assert fine["mae"] <= V.TOL["surge_mae"]
+    assert fine["max_abs"] <= V.TOL["surge_max_err"]
+    assert fine["mae"] <= coarse["mae"] + V.TOL["surge_refine_slack"]
+    # the front travels past Z/a = 5 before the far wall, and starts at Z = a
+    Z = np.array(d["runs"]["fine"]["Z_over_a"])
+    assert Z[0] == pytest.approx(1.0, abs=1e-3)
+    assert Z.max() >= 5.0 and Z.max() < V.DAM_TANK_LENGTH
+
+
+def test_quick_hydrostatic_metrics(quick):
+    _, report, _ = quick
+    d = report["cases"]["hydrostatic"]
+    assert d["pressure_l2"] <= V.TOL["pressure_l2"]
+    assert abs(d["slope_ratio"] - 1) <= V.TOL["pressure_slope"]
+    assert d["rms_speed_late"] / math.sqrt(2 * V.G * V.HYD_DEPTH) <= V.TOL["rest_speed"]
+    bins = d["bins"][: -V.HYD_SKIP_SURFACE_LAYERS]
+    assert all(abs(b["rho"] / V.RHO0 - 1) <= V.TOL["density_dev"] for b in bins)
+
+
+def test_quick_incompressibility_and_conservation(quick):
+    _, report, _ = quick
+    for label, d in report["cases"]["incompressibility"].items():
+        assert d["max_compression_converged"] <= V.ETA + 1e-6, label
+        assert d["unconverged_steps"] == 0, label
+        assert d["mean_iterations"] <= V.TOL["mean_iterations"], label
+    cons = report["cases"]["conservation"]
+    for key, d in cons.items():
+        if key != "kinetic_energy":
+            assert d["max_escaped"] == 0, key
+    assert cons["kinetic_energy"]["ratio"] <= V.TOL["ke_ratio"]
+
+
+# -- the tolerances catch bugs ------------------------------------------------------------------
+def test_doubled_gravity_dam_break_fails_surge_front(device):
+    """Catches a wrong gravity (or time scale) in the dam break: the front runs far ahead."""
+    run = V.run_dam_break(0.01, device=device, gravity_scale=2.0, log=lambda *_: None)
+    metrics, _ = V.surge_metrics(None, run, V.load_martin_moyce())
+    for m in _by_name(metrics, "MAE Z/a") + _by_name(metrics, "max |error|"):
+        assert not m.passed, m
+
+
+def test_fake_front_ahead_fails_and_reference_front_passes():
+    """A front 0.5 T ahead of the data fails the MAE tolerance; the data itself passes."""
+    ref = V.load_martin_moyce()
+    pts = ref[V.REFERENCE_SERIES]
+    T = np.linspace(0, V.DAM_T_END, 200)
+    a = V.DAM_A
+    t = T / math.sqrt(2 * V.G / a)
+
+    def fake(Z_of_T):
+        return V.RunData("dam_break", 0.01, 1, 1.0, frame_t=list(t), front=list(Z_of_T(T) * a))
+
+    exact = fake(lambda TT: np.interp(TT, pts[:, 0], pts[:, 1]))
+    ahead = fake(lambda TT: np.interp(TT + 0.5, pts[:, 0], pts[:, 1]))
+    ok, _ = V.surge_metrics(None, exact, ref)
+    bad, _ = V.surge_metrics(None, ahead, ref)
+    assert all(m.passed for m in ok)
+    assert not _by_name(bad, "MAE Z/a")[0].passed
+
+
+def test_doubled_gravity_fails_hydrostatic(device):
+    """Catches a pressure off by a factor (here: gravity doubled, p = 2 rho0 g (H - y))."""
+    run = V.run_hydrostatic(0.01, device=device, gravity_scale=2.0, duration=0.5, log=lambda *_: None)
+    metrics, data = V.hydrostatic_metrics(run)
+    assert not _by_name(metrics, "pressure rel. L2")[0].passed
+    assert not _by_name(metrics, "|dp/dy")[0].passed
+    assert data["slope_ratio"] == pytest.approx(2.0, rel=0.15)
+
+
+def test_invisible_walls_fail_conservation(device):
+    """Catches a dropped boundary term: with psi_b = 0 the walls add no density and no pressure force."""
+    run = V.run_hydrostatic(0.02, device=device, duration=0.3, configure=lambda sim: sim.model.boundary_psi.zero_(),
+                            log=lambda *_: None)
+    metrics, _ = V.conservation_metrics([("broken", run)], None)
+    escaped = _by_name(metrics, "broken: escaped")[0]
+    assert escaped.value > 0 and not escaped.passed
+
+
+def test_weak_pcisph_factor_fails_incompressibility(device):
+    """Catches a wrong PCISPH scaling factor (delta 20x too small): many iterations, unconverged steps."""
+
+    def weaken(sim):
+        sim.model.delta_dt2 *= 0.05
+        # the time step bound scales with sqrt(delta); undo that so only the correction is weak
+        sim.scene.time.pressure_factor /= 0.05**0.5
+
+    run = V.run_dam_break(0.01, device=device, configure=weaken, log=lambda *_: None)
+    metrics, _ = V.compression_metrics(run, "weak")
+    assert not _by_name(metrics, "weak: mean iterations")[0].passed
+    assert not _by_name(metrics, "weak: steps at max_iterations")[0].passed
+
+
+def test_converged_step_above_eta_fails_compression_bound():
+    """Catches a stopping rule that reports convergence with the compression above eta."""
+
+    def rec(k, err, converged=True):
+        return wps.StepRecord(k, k * 1e-3, 1e-3, 3, converged, err, err / 4, 0.0, 10, 0, -1, 0.0)
+
+    good = V.RunData("x", 0.01, 10, 1.0, records=[rec(1, 0.005), rec(2, 0.0099), rec(3, 0.05, converged=False)])
+    bad = V.RunData("x", 0.01, 10, 1.0, records=[rec(1, 0.005), rec(2, 0.0125)])
+    assert _by_name(V.compression_metrics(good, "g")[0], "g: max compression")[0].passed
+    assert not _by_name(V.compression_metrics(good, "g")[0], "g: steps at max_iterations")[0].passed
+    assert not _by_name(V.compression_metrics(bad, "b")[0], "b: max compression")[0].passed
+
+
+# -- front detection ------------------------------------------------------------------------------
+def test_surge_front_ignores_droplets():
+    s = 0.01
+    g = np.arange(0, 10) * s + s / 2
+    x, y, z = np.meshgrid(g, g[:3], g[:4], indexing="ij")
+    block = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    droplet = np.array([[0.5, s / 2, s / 2], [0.5 + s, s / 2, s / 2]])
+    high = np.array([[0.8, 0.5, s / 2]])  # far above the floor band
+    front = V.surge_front(np.concatenate([block, droplet, high]), s)
+    assert front == pytest.approx(0.1, abs=1e-6)
+
+
+def test_reference_data_is_packaged():
+    text = V.reference_path().read_text()
+    assert "Martin & Moyce (1952)" in text and "doi:10.1098/rsta.1952.0006" in text
+    ref = V.load_martin_moyce()
+    assert set(ref) == {"a=1.125in", "a=2.25in"}
+    assert all(np.all(np.diff(v[:, 0]) > 0) for v in ref.values())
+
+
+# -- input handling ----------------------------------------------------------------------------------
+def test_arguments_and_bad_input(tmp_path):
+    p = argparse.ArgumentParser()
+    V.add_arguments(p)
+    a = p.parse_args([])
+    assert a.cases == [] and a.out_dir == "validation_out" and not a.quick and a.spacing is None
+    a = p.parse_args(["hydrostatic", "surge_front", "--quick", "--spacing", "0.02", "--out-dir", "x"])
+    assert a.cases == ["hydrostatic", "surge_front"] and a.quick and a.spacing == 0.02
+    with pytest.raises(SystemExit):
+        p.parse_args(["no_such_case"])
+
+    def ns(**kw):
+        base = dict(cases=[], spacing=0.01, out_dir=str(tmp_path / "o"), quick=True)
+        base.update(kw)
+        return argparse.Namespace(**base)
+
+    for bad in (0.0, -0.01, float("nan"), float("inf"), 0.2):
+        with pytest.raises(wps.InputError, match="spacing"):
+            V.run_validation(ns(spacing=bad))
+    with pytest.raises(wps.InputError, match="out-dir"):
+        V.run_validation(ns(out_dir=str(tmp_path / "missing" / "o")))
+    (tmp_path / "file").write_text("")
+    with pytest.raises(wps.InputError, match="out-dir"):
+        V.run_validation(ns(out_dir=str(tmp_path / "file")))
+    with pytest.raises(wps.InputError, match="case"):
+        V.run_validation(ns(cases=["nope"]))
+    assert not (tmp_path / "o").exists()
+
+
+def test_report_without_matplotlib(tmp_path, monkeypatch, device):
+    """With matplotlib missing the numbers are still written, with a note and no plots."""
+    monkeypatch.setattr(V, "_pyplot", lambda: None)
+    out = tmp_path / "o"
+    rc = V.run_validation(argparse.Namespace(cases=["conservation"], spacing=0.025, out_dir=str(out), quick=True))
+    assert rc in (0, 1)
+    report = json.loads((out / "report.json").read_text())
+    assert report["plots"] == [] and not list(out.glob("*.png"))
+    assert "matplotlib is not installed" in (out / "report.md").read_text()
+    assert "conservation" in report["cases"]
