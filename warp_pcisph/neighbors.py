@@ -40,7 +40,7 @@ class NeighborSearch:
         self.cnt_f = wp.zeros(n, dtype=wp.int32, device=self.device)
         self.cnt_b = wp.zeros(n, dtype=wp.int32, device=self.device)
         self._alloc_lists(n)
-        self.partial = wp.zeros((launcher.chunks, 2), dtype=wp.float32, device=self.device)
+        self.partial = launcher.reduction_array(2)
         self.grown = 0
         self.max_fluid_neighbors = 0
         self.max_boundary_neighbors = 0

@@ -6,6 +6,13 @@ Warp runs a CPU kernel launch on one OS thread but releases the GIL while it run
 contiguous chunk per worker, launches the chunks from a small thread pool and joins
 them before returning, so kernels run in the same order as a serial program.
 
+The calling thread only waits: packing a launch's arguments holds the GIL, so the chunks
+are handed to ``threads`` workers and start as soon as each is packed. Measured on the
+canonical dam break (27k particles): 1.5x over one thread on 2 cores; a chunk that runs
+in 2.6 ms alone takes 3.6 ms while the other chunk runs, so the kernels share a resource
+(memory bandwidth or the cores of the virtual machine). Splitting into 4 chunks per
+thread was slower (60 vs 54 ms per step).
+
 Kernel convention: every chunked kernel takes ``offset: int`` as its first argument
 and ``chunk: int`` as its second, and processes particle ``wp.tid() + offset``.
 ``chunk`` indexes per-chunk reduction slots (``partial[chunk, ...]``), so no two
@@ -19,6 +26,9 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
+
+REDUCTION_ROW = 32
+"""float32 slots per chunk row of a reduction array (128 bytes, two cache lines)."""
 
 
 def default_thread_count() -> int:
@@ -42,16 +52,27 @@ class Launcher:
             raise ValueError(f"threads: must be >= 1, got {threads!r}")
         self.device = device
         self.threads = 1 if device.is_cuda else int(threads)
-        self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="warp-pcisph") if self.threads > 1 else None
+        self._chunks = self.threads
+        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="warp-pcisph") if self.threads > 1 else None
 
     @property
     def chunks(self) -> int:
         """Number of reduction slots a chunked kernel needs."""
-        return self.threads
+        return self._chunks
+
+    def reduction_array(self, columns: int) -> wp.array:
+        """A zeroed float32 array of one row per chunk for ``columns`` per-chunk reductions.
+
+        Rows are padded to 128 bytes: two chunks updating adjacent slots on every particle
+        would otherwise share a cache line and bounce it between the cores.
+        """
+        if columns > REDUCTION_ROW:
+            raise ValueError(f"columns: at most {REDUCTION_ROW}, got {columns!r}")
+        return wp.zeros((self.chunks, REDUCTION_ROW), dtype=wp.float32, device=self.device)
 
     def ranges(self, n: int) -> list[tuple[int, int]]:
         """(offset, count) of each chunk for ``n`` items; empty chunks are kept (count 0)."""
-        t = self.threads
+        t = self._chunks
         bounds = [n * c // t for c in range(t + 1)]
         return [(bounds[c], bounds[c + 1] - bounds[c]) for c in range(t)]
 
@@ -59,17 +80,14 @@ class Launcher:
         """Launch ``kernel(offset, chunk, *inputs)`` over ``n`` items and wait for all chunks."""
         if n <= 0:
             return
-        if self._pool is None or n < 2 * self.threads:
+        if self._pool is None or n < 2 * self._chunks:
             wp.launch(kernel, dim=n, inputs=[0, 0, *inputs], device=self.device)
             return
-        ranges = self.ranges(n)
         futures = [
             self._pool.submit(wp.launch, kernel, dim=count, inputs=[off, c, *inputs], device=self.device)
-            for c, (off, count) in enumerate(ranges[1:], start=1)
+            for c, (off, count) in enumerate(self.ranges(n))
             if count > 0
         ]
-        off, count = ranges[0]
-        wp.launch(kernel, dim=count, inputs=[off, 0, *inputs], device=self.device)
         for f in futures:
             f.result()
 

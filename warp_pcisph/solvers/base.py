@@ -60,9 +60,9 @@ class SolverBase:
         self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
         self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
-        self.err_partial = wp.zeros((launcher.chunks, 2), dtype=wp.float32, device=d)
-        self.int_partial = wp.zeros((launcher.chunks, 5), dtype=wp.float32, device=d)
-        init = np.zeros((launcher.chunks, 5), dtype=np.float32)
+        self.err_partial = launcher.reduction_array(2)
+        self.int_partial = launcher.reduction_array(5)
+        init = np.zeros(self.int_partial.shape, dtype=np.float32)
         init[:, K.INT_TOP] = init[:, K.INT_NEG_BOTTOM] = -np.finfo(np.float32).max
         self._int_init = wp.array(init, dtype=wp.float32, device=d)
         g = np.asarray(model.scene.gravity, dtype=np.float64)
