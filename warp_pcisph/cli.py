@@ -85,6 +85,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="compare with experiments and exact solutions; writes a report and plots")
     add_validation_arguments(v)
+
+    from .bench import add_arguments as add_bench_arguments
+
+    b = sub.add_parser("bench", help="benchmarks: tables and JSON (dam break, WCSPH, scaling, SPlisHSPlasH)")
+    add_bench_arguments(b)
     return p
 
 
@@ -240,7 +245,13 @@ def cmd_validate(args) -> int:
     return run_validation(args)
 
 
-COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "validate": cmd_validate}
+def cmd_bench(args) -> int:
+    from .bench import run_bench
+
+    return run_bench(args)
+
+
+COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "validate": cmd_validate, "bench": cmd_bench}
 
 
 def main(argv: list[str] | None = None) -> int:

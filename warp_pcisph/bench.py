@@ -1,0 +1,388 @@
+"""Benchmarks: ``warp-pcisph bench`` prints a table and writes JSON.
+
+Cases (all run in the same invocation, so their ratios are comparable on a shared machine):
+
+* ``dam_break``: the canonical dam break (tank [0,1.6]x[0,0.67]x[0,0.6] m, water
+  [0,0.6]^3 m, spacing 0.02 m, 27,000 fluid particles, 0.5 s, η = 1 % on the max
+  compression) on 1 thread and on all threads.
+* ``wcsph``: the WCSPH baseline on the same scene at the same accuracy (a stiffness whose
+  max compression also stays near 1 %, Δt from the CFL rule with the speed of sound),
+  against PCISPH at the same spacing (0.03 m by default, see DEFAULT_WCSPH_SPACING).
+* ``scaling``: time per particle-step of a block of water at rest from ~10k to ~1M particles.
+* ``splishsplash``: SPlisHSPlasH 2.19 PCISPH on the same scene, same thread counts, run
+  through its headless anchor driver (``../shared/anchors/splishsplash``) when available:
+  timed with ``--light`` (solver only), plus one run with its per-step statistics for its
+  compression. "max comp %" is the largest per-step max compression over all converged
+  steps; "step max comp, mean %" averages the per-step max over steps (the figure the
+  SPlisHSPlasH driver reports).
+
+Every case runs in its own subprocess, so peak memory (ru_maxrss) is per case; bytes per
+particle are the growth of the resident set over the process before the scene was built,
+divided by fluid + boundary particles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .errors import InputError
+
+CASES = ("dam_break", "wcsph", "scaling", "splishsplash")
+DEFAULT_WCSPH_STIFFNESS = 400_000.0
+"""k = c0^2 [m^2/s^2] of WCSPH in the equal-accuracy case. Measured max compression over the
+0.5 s dam break at spacing 0.03 m: k = 2,500: 12.0 %; 5,000: 7.1 %; 10,000: 5.1 %;
+250,000: 1.17 % (c ~ k^-0.46), so about 350,000 reaches 1 %; the impact on the far wall
+sets it, the collapse alone would need only k ~ 600."""
+DEFAULT_WCSPH_SPACING = 0.03
+"""Spacing [m] of the WCSPH comparison: at 1 % WCSPH needs ~20 us steps, which at 0.02 m would
+take about 25 minutes; PCISPH runs at the same spacing in the same benchmark for the ratio."""
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# -- one case, in a child process ------------------------------------------------------------
+def _dam_break_scene(spacing: float, duration: float, method: str, stiffness: float):
+    from .scene import load_scene
+
+    sc = load_scene("dam_break")
+    sc.spacing = spacing
+    sc.duration = duration
+    sc.fps = 30.0
+    sc.method = method
+    sc.wcsph.stiffness = stiffness
+    sc.pcisph.eta = 0.01
+    return sc
+
+
+def _block_scene(particles: int, spacing: float):
+    from .scene import Scene
+
+    side = max(2, round(particles ** (1 / 3)))
+    length = side * spacing
+    sc = Scene(name=f"block_{side}", spacing=spacing, duration=1.0, fps=30.0)
+    sc.set_tank((0.0, 0.0, 0.0), (length, length * 1.2, length))
+    sc.add_fluid_block((0.0, 0.0, 0.0), (length, length, length))
+    return sc
+
+
+def run_case(spec: dict) -> dict:
+    """Run one benchmark case in this process and return its row."""
+    import warp as wp
+
+    wp.config.log_level = 40
+    wp.init()
+    rss0 = _rss_mib()
+    kind = spec["kind"]
+    if kind == "scaling":
+        sc = _block_scene(spec["particles"], spec["spacing"])
+    else:
+        sc = _dam_break_scene(spec["spacing"], spec["duration"], spec["method"], spec["stiffness"])
+    sim = sc.build(device=spec.get("device", "cpu"), threads=spec["threads"])
+    loops = 0
+    recs = []
+
+    def on_step(r):
+        recs.append(r)
+
+    sim.add_step_callback(on_step)
+    # compile / load kernels and fill caches outside the timing
+    sim.step()
+    warm = len(recs)
+    t0 = time.perf_counter()
+    if kind == "scaling":
+        for _ in range(spec["steps"]):
+            sim.step()
+    else:
+        sim.run()
+    wall = time.perf_counter() - t0
+    timed = recs[warm:]
+    nb = sim.solver.neighbors
+    pairs = int(nb.cnt_f.numpy().sum()) + int(nb.cnt_b.numpy().sum())
+    for r in timed:
+        # list build + non-pressure forces + two loops per PCISPH iteration (WCSPH: one pressure loop)
+        loops += 2 + (2 * r.iterations if r.iterations else 1)
+    steps = len(timed)
+    n_all = sim.model.fluid_count + sim.model.boundary_count
+    converged = [r.density_error_max for r in timed if r.converged]
+    simulated = sum(r.dt for r in timed)
+    peak = _peak_rss_mib()
+    row = {
+        "case": spec["name"],
+        "method": sc.method,
+        "threads": sim.launcher.threads,
+        "fluid_particles": sim.model.fluid_count,
+        "boundary_particles": sim.model.boundary_count,
+        "steps": steps,
+        "simulated_s": simulated,
+        "mean_dt_ms": 1e3 * simulated / max(steps, 1),
+        "mean_iterations": sum(r.iterations for r in timed) / max(steps, 1),
+        "max_compression_pct": 100 * max(converged, default=float("nan")),
+        "step_max_compression_mean_pct": 100 * sum(r.density_error_max for r in timed) / max(steps, 1),
+        "mean_compression_pct": 100 * sum(r.density_error_mean for r in timed) / max(steps, 1),
+        "unconverged_steps": sum(1 for r in timed if not r.converged),
+        "escaped": max((r.escaped for r in timed), default=0),
+        "wall_s": wall,
+        "wall_per_simulated_s": wall / simulated if simulated else float("nan"),
+        "wall_per_step_ms": 1e3 * wall / max(steps, 1),
+        "ns_per_particle_step": 1e9 * wall / max(steps, 1) / sim.model.fluid_count,
+        "pairs_per_s": pairs * loops / wall if wall else float("nan"),
+        "peak_rss_mib": peak,
+        "bytes_per_particle": (peak - rss0) * 2**20 / n_all,
+    }
+    sim.close()
+    return row
+
+
+def _child(spec: dict, timeout: float) -> dict:
+    cmd = [sys.executable, "-m", "warp_pcisph.bench", "--child", json.dumps(spec)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BENCH_ROW ")]
+    if proc.returncode != 0 or not lines:
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"case": spec["name"], "error": f"exit {proc.returncode}: {tail}"}
+    return json.loads(lines[-1][len("BENCH_ROW "):])
+
+
+# -- SPlisHSPlasH ---------------------------------------------------------------------------------
+def find_anchor(explicit: str | None) -> Path | None:
+    """The SPlisHSPlasH anchor folder (run.sh, run_sph.py), or None."""
+    cands = [Path(explicit)] if explicit else [Path(__file__).resolve().parents[2] / "shared" / "anchors" / "splishsplash",
+                                              Path.cwd().parent / "shared" / "anchors" / "splishsplash"]
+    for c in cands:
+        if (c / "run.sh").is_file() and (c / "run_sph.py").is_file():
+            return c
+    return None
+
+
+def run_splishsplash(anchor: Path, threads: int, stop_at: float, timeout: float, light: bool = True) -> dict:
+    """One SPlisHSPlasH PCISPH run (maxError 1 %) through the anchor's run.sh; returns a table row.
+
+    ``light`` skips its per-step statistics (the solver alone is timed); without it the run
+    also measures the compression, at some extra Python cost per step.
+    """
+    import re
+
+    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"warp_pcisph_bench_sph_{os.getpid()}_{threads}_{int(light)}"
+    shutil.rmtree(out, ignore_errors=True)
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    cmd = ["bash", str(anchor / "run.sh"), str(out), "--method", "1", "--max-error", "1.0", "--stop-at", str(stop_at)]
+    if light:
+        cmd.append("--light")
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    summary = out / "summary.json"
+    if proc.returncode != 0 or not summary.is_file():
+        tail = (proc.stderr.strip().splitlines() or proc.stdout.strip().splitlines() or ["no output"])[-1]
+        return {"case": "splishsplash", "threads": threads, "error": f"exit {proc.returncode}: {tail}"}
+    sm = json.loads(summary.read_text())
+    rss = float("nan")
+    tv = out / "time_v.txt"
+    if tv.is_file():
+        m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", tv.read_text())
+        if m:
+            rss = int(m.group(1)) / 1024.0
+    steps = int(sm["steps"])
+    sim_t = float(sm["t_end"])
+    wall = float(sm["wall_runSimulation_s"])
+    fluid = int(sm["n_fluid"])
+    bnd = int(sm.get("n_boundary_particles") or 0)
+    return {
+        "case": "splishsplash" + ("" if light else " (with stats)"),
+        "method": "SPlisHSPlasH 2.19 PCISPH",
+        "threads": threads,
+        "fluid_particles": fluid,
+        "boundary_particles": bnd,
+        "steps": steps,
+        "simulated_s": sim_t,
+        "mean_dt_ms": 1e3 * sim_t / steps,
+        "mean_iterations": float(sm["mean_iterations"]),
+        # its per-step max compression averaged over steps, and its mean compression (only without --light)
+        "max_compression_pct": float("nan"),
+        "step_max_compression_mean_pct": float(sm.get("mean_rho_err_max_pct", float("nan"))),
+        "mean_compression_pct": float(sm.get("mean_rho_err_pos_pct", float("nan"))),
+        "escaped": int(sm.get("n_outside_tank_end", 0)),
+        "wall_s": wall,
+        "wall_per_simulated_s": wall / sim_t,
+        "wall_per_step_ms": 1e3 * wall / steps,
+        "ns_per_particle_step": 1e9 * wall / steps / fluid,
+        "peak_rss_mib": rss,
+        "bytes_per_particle": rss * 2**20 / (fluid + bnd) if rss == rss else float("nan"),
+    }
+
+
+# -- the command -------------------------------------------------------------------------------
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("cases", nargs="*", metavar="CASE", help=f"cases to run (default all): {', '.join(CASES)}")
+    p.add_argument("--quick", action="store_true", help="tiny sizes, a few seconds: checks that the benchmark runs")
+    p.add_argument("--threads", type=int, default=None, help="thread count of the 'all threads' runs (default: every core)")
+    p.add_argument("--spacing", type=float, default=0.02, help="dam break spacing [m] (default 0.02)")
+    p.add_argument("--duration", type=float, default=0.5, help="dam break simulated time [s] (default 0.5)")
+    p.add_argument("--wcsph-stiffness", type=float, default=DEFAULT_WCSPH_STIFFNESS, help="WCSPH k = c0^2 [m^2/s^2]")
+    p.add_argument("--wcsph-spacing", type=float, default=DEFAULT_WCSPH_SPACING, help="spacing of the WCSPH comparison [m]")
+    p.add_argument("--sizes", default="10000,100000,1000000", help="particle counts of the scaling case")
+    p.add_argument("--anchor", default=None, help="SPlisHSPlasH anchor folder (default ../shared/anchors/splishsplash)")
+    p.add_argument("--json", default="bench.json", help="where to write the results (default bench.json)")
+    p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per case")
+
+
+def _check(args) -> list[str]:
+    cases = list(args.cases) or list(CASES)
+    for c in cases:
+        if c not in CASES:
+            raise InputError(f"case: unknown benchmark case {c!r} (expected {', '.join(CASES)})")
+    if not (args.spacing > 0):
+        raise InputError(f"--spacing: must be > 0, got {args.spacing!r}")
+    if not (args.duration > 0):
+        raise InputError(f"--duration: must be > 0, got {args.duration!r}")
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads: must be >= 1, got {args.threads!r}")
+    try:
+        sizes = [int(s) for s in str(args.sizes).split(",") if s.strip()]
+    except ValueError:
+        raise InputError(f"--sizes: expected comma-separated integers, got {args.sizes!r}") from None
+    if not sizes or min(sizes) < 8:
+        raise InputError(f"--sizes: expected particle counts >= 8, got {args.sizes!r}")
+    args.size_list = sizes
+    folder = Path(args.json).parent
+    if not folder.is_dir():
+        raise InputError(f"--json: folder {str(folder)!r} does not exist")
+    return cases
+
+
+def _fmt(v, digits=3) -> str:
+    if isinstance(v, float):
+        if v != v:
+            return "-"
+        if abs(v) >= 1e5:
+            return f"{v:.3g}"
+        return f"{v:.{digits}g}" if abs(v) < 1 else f"{v:,.{max(0, digits - len(str(int(abs(v)))))}f}"
+    return str(v)
+
+
+COLUMNS = [
+    ("case", "case"), ("method", "method"), ("threads", "thr"), ("fluid_particles", "fluid"), ("boundary_particles", "bnd"),
+    ("steps", "steps"), ("mean_dt_ms", "dt ms"), ("mean_iterations", "iter"), ("max_compression_pct", "max comp %"),
+    ("step_max_compression_mean_pct", "step max comp, mean %"), ("mean_compression_pct", "mean comp %"), ("wall_s", "wall s"), ("wall_per_simulated_s", "wall/sim s"),
+    ("wall_per_step_ms", "ms/step"), ("ns_per_particle_step", "ns/particle-step"), ("pairs_per_s", "pairs/s"),
+    ("peak_rss_mib", "peak MiB"), ("bytes_per_particle", "B/particle"),
+]
+
+
+def format_table(rows: list[dict]) -> str:
+    head = "| " + " | ".join(h for _, h in COLUMNS) + " |"
+    sep = "|" + "|".join("---" for _ in COLUMNS) + "|"
+    lines = [head, sep]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['case']} | error: {r['error']} |")
+            continue
+        lines.append("| " + " | ".join(_fmt(r.get(k, float("nan"))) for k, _ in COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def run_bench(args) -> int:
+    from .parallel import default_thread_count
+
+    cases = _check(args)
+    threads = args.threads or default_thread_count()
+    quick = args.quick
+    spacing = 0.1 if quick else args.spacing
+    duration = 0.05 if quick else args.duration
+    sizes = [300, 2000] if quick else args.size_list
+    rows: list[dict] = []
+    ratios: dict[str, float] = {}
+
+    def emit(row):
+        rows.append(row)
+        print(format_table([row]).splitlines()[-1], flush=True)
+
+    print(format_table([]))
+    base = {"spacing": spacing, "duration": duration, "stiffness": args.wcsph_stiffness}
+    if "dam_break" in cases:
+        one = _child({**base, "kind": "dam", "name": "dam_break", "method": "pcisph", "threads": 1}, args.timeout)
+        emit(one)
+        if threads > 1:
+            many = _child({**base, "kind": "dam", "name": "dam_break", "method": "pcisph", "threads": threads}, args.timeout)
+            emit(many)
+            if "error" not in one and "error" not in many:
+                ratios["threads_speedup"] = one["wall_s"] / many["wall_s"]
+    if "wcsph" in cases:
+        wbase = {**base, "spacing": 0.1 if quick else args.wcsph_spacing}
+        if quick:
+            wbase["stiffness"] = 2000.0
+        pci = _child({**wbase, "kind": "dam", "name": "wcsph_vs_pcisph", "method": "pcisph", "threads": threads}, args.timeout)
+        emit(pci)
+        wc = _child({**wbase, "kind": "dam", "name": "wcsph_vs_pcisph", "method": "wcsph", "threads": threads}, args.timeout)
+        emit(wc)
+        if "error" not in wc and "error" not in pci:
+            ratios["pcisph_over_wcsph_speedup"] = wc["wall_s"] / pci["wall_s"]
+    if "scaling" in cases:
+        scal = []
+        for n in sizes:
+            r = _child({"kind": "scaling", "name": f"scaling_{n}", "particles": n, "spacing": 0.02, "steps": 3 if quick else 5, "threads": threads}, args.timeout)
+            emit(r)
+            if "error" not in r:
+                scal.append(r)
+        if len(scal) >= 2:
+            per = [r["ns_per_particle_step"] for r in scal]
+            ratios["scaling_max_over_min_time_per_particle_step"] = max(per) / min(per)
+    if "splishsplash" in cases:
+        anchor = find_anchor(args.anchor)
+        if quick:
+            print("splishsplash: skipped in --quick mode", flush=True)
+        elif anchor is None:
+            print("splishsplash: skipped, no anchor folder found (pass --anchor DIR)", flush=True)
+            rows.append({"case": "splishsplash", "error": "anchor folder not found"})
+        else:
+            for t in sorted({1, threads}):
+                row = run_splishsplash(anchor, t, args.duration, args.timeout, light=True)
+                emit(row)
+                ours = next((r for r in rows if r.get("case") == "dam_break" and r.get("threads") == t and "error" not in r), None)
+                if ours is not None and "error" not in row:
+                    ratios[f"splishsplash_over_ours_wall_{t}_threads"] = row["wall_s"] / ours["wall_s"]
+            emit(run_splishsplash(anchor, threads, args.duration, args.timeout, light=False))
+    print()
+    for k, v in ratios.items():
+        print(f"{k}: {v:.2f}")
+    import platform
+
+    machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "python": platform.python_version()}
+    try:
+        import warp
+
+        machine["warp"] = warp.__version__
+    except Exception:  # pragma: no cover
+        pass
+    Path(args.json).write_text(json.dumps({"machine": machine, "quick": quick, "rows": rows, "ratios": ratios}, indent=2, default=str))
+    print(f"wrote {args.json}")
+    return 0 if all("error" not in r for r in rows if r.get("case") != "splishsplash") else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--child":
+        row = run_case(json.loads(argv[1]))
+        print("BENCH_ROW " + json.dumps(row), flush=True)
+        return 0
+    p = argparse.ArgumentParser(prog="warp-pcisph bench")
+    add_arguments(p)
+    return run_bench(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
