@@ -128,3 +128,38 @@ def test_divergence_exits_3_and_keeps_frames(tmp_path):
 
     stage = Usd.Stage.Open(str(tmp_path / "b.usd"))
     assert stage is not None and stage.GetEndTimeCode() >= 0
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_interrupted_run_keeps_finished_frames(tmp_path, sig, code):
+    import signal
+    import time
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "warp_pcisph", "run", "dam_break", "--spacing", "0.05", "--duration", "20", "--fps", "60",
+         "--out", "x.usd", "--quiet"],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    frames_dir = tmp_path / "x.frames"
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        if frames_dir.is_dir() and len(list(frames_dir.glob("frame.*.usdc"))) >= 4:
+            break
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(getattr(signal, sig))
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert "interrupted at t = " in err and "Traceback" not in err
+    kept = int(err.split("; ")[-1].split(" frames kept")[0])
+    assert kept >= 4
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(tmp_path / "x.usd"))
+    assert stage.GetEndTimeCode() == kept - 1
+    inst = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Fluid"))
+    for k in range(kept):
+        assert len(inst.GetPositionsAttr().Get(k)) == 1728  # 12^3 particles at 0.05 m

@@ -73,8 +73,11 @@ class TimeStepConfig:
     """λ in Δt <= λ s / v_max (for WCSPH v_max includes the speed of sound) [1]."""
     dt_max: float = 0.005
     """Largest adaptive step [s]."""
-    pressure_factor: float = 1.0
-    """Safety factor on the PCISPH pressure bound (see the class docstring) [1]."""
+    pressure_factor: float = 0.7
+    """Safety factor on the PCISPH pressure bound (see the class docstring) [1]. At 1 the
+    minimum iterations leave exactly η at the bottom of a column at rest; wall-dominated
+    flows (a dam break in a slab 4 particles deep, 60 layers tall) then stalled in 5 of 899
+    steps, at 0.7 in none."""
     dt_min: float = 1e-6
     """Smallest adaptive step [s]; needing less means the run diverged."""
 

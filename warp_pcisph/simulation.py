@@ -259,9 +259,9 @@ class Simulation:
             self.solver.prepare(self.state)
 
     def _by_id(self, a: np.ndarray) -> np.ndarray:
-        ids = self.state.ids.numpy()
+        """A host copy of a storage-order array, re-ordered so that row i is particle id i."""
         out = np.empty_like(a)
-        out[ids] = a
+        out[self.state.ids.numpy()] = a
         return out
 
     def positions(self) -> np.ndarray:
@@ -293,21 +293,15 @@ class Simulation:
     def frame_data(self) -> Frame:
         """A :class:`Frame` of the current state (arrays in id order)."""
         self._refresh()
-        ids = self.state.ids.numpy()
-        order = np.empty_like(ids)
-        order[ids] = np.arange(ids.shape[0], dtype=ids.dtype)
-
-        def by_id(a):
-            return np.ascontiguousarray(a[order])
-
+        s = self.state
         return Frame(
             index=self.frame,
             time=self.frame / self.fps,
-            positions=by_id(self.state.x.numpy()),
-            velocities=by_id(self.state.v.numpy()),
-            density=by_id(self.state.rho.numpy()),
-            pressure=by_id(self.state.p.numpy()),
-            ids=np.arange(ids.shape[0], dtype=np.int32),
+            positions=self._by_id(s.x.numpy()),
+            velocities=self._by_id(s.v.numpy()),
+            density=self._by_id(s.rho.numpy()),
+            pressure=self._by_id(s.p.numpy()),
+            ids=np.arange(s.particle_count, dtype=np.int32),
         )
 
     def _emit_frame(self) -> None:

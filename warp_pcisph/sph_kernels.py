@@ -28,18 +28,22 @@ PI = math.pi
 
 
 @wp.func
-def cubic_w(r: float, h: float) -> float:
-    """3D cubic spline W(r) [1/m^3] for distance r [m] and support radius h [m]."""
-    q = r / h
-    k = 8.0 / (3.14159265358979 * h * h * h)
+def cubic_shape(q: float) -> float:
+    """The unnormalised spline: 6 q^3 - 6 q^2 + 1 (q <= 1/2), 2 (1 - q)^3 (q <= 1), else 0."""
     w = float(0.0)
     if q <= 0.5:
         q2 = q * q
-        w = k * (6.0 * q2 * q - 6.0 * q2 + 1.0)
+        w = 6.0 * q2 * q - 6.0 * q2 + 1.0
     elif q <= 1.0:
         a = 1.0 - q
-        w = k * 2.0 * a * a * a
+        w = 2.0 * a * a * a
     return w
+
+
+@wp.func
+def cubic_w(r: float, h: float) -> float:
+    """3D cubic spline W(r) [1/m^3] for distance r [m] and support radius h [m]."""
+    return 8.0 / (3.14159265358979 * h * h * h) * cubic_shape(r / h)
 
 
 @wp.func
@@ -70,16 +74,7 @@ def cubic_grad_w(d: wp.vec3, h: float) -> wp.vec3:
 @wp.func
 def cubic_w_2d(r: float, h: float) -> float:
     """2D cubic spline W(r) [1/m^2]."""
-    q = r / h
-    k = 40.0 / (7.0 * 3.14159265358979 * h * h)
-    w = float(0.0)
-    if q <= 0.5:
-        q2 = q * q
-        w = k * (6.0 * q2 * q - 6.0 * q2 + 1.0)
-    elif q <= 1.0:
-        a = 1.0 - q
-        w = k * 2.0 * a * a * a
-    return w
+    return 40.0 / (7.0 * 3.14159265358979 * h * h) * cubic_shape(r / h)
 
 
 @wp.func
