@@ -311,6 +311,8 @@ def run_bench(args) -> int:
         rows.append(row)
         print(format_table([row]).splitlines()[-1], flush=True)
 
+    # compile (or load) the kernels once, so that no case's timing or peak memory includes it
+    _child({"kind": "scaling", "name": "warm-up", "particles": 300, "spacing": 0.02, "steps": 1, "threads": 1}, args.timeout)
     print(format_table([]))
     base = {"spacing": spacing, "duration": duration, "stiffness": args.wcsph_stiffness}
     if "dam_break" in cases:
