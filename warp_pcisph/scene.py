@@ -19,7 +19,6 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import math
-import pkgutil
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -273,17 +272,49 @@ def _fmt(b: Box) -> str:
 BUILTIN_PACKAGE = "warp_pcisph.scenes"
 
 
+def builtin_dir() -> Path:
+    """The folder of the built-in scene scripts.
+
+    Installed, it is the package ``warp_pcisph.scenes`` (pyproject maps the repository's
+    ``scenes/`` onto it); run from a source checkout, it is ``scenes/`` beside the package.
+    """
+    try:
+        spec = importlib.util.find_spec(BUILTIN_PACKAGE)
+    except ModuleNotFoundError:
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        return Path(next(iter(spec.submodule_search_locations)))
+    return Path(__file__).resolve().parent.parent / "scenes"
+
+
+def _first_doc_line(module) -> str:
+    doc = (module.__doc__ or "").strip().splitlines()
+    return doc[0] if doc else ""
+
+
+def _exec_script(path: Path, label: str):
+    """Run a scene script as a fresh module; its errors become :class:`InputError`."""
+    mod_name = f"_warp_pcisph_scene_{abs(hash(str(path.resolve())))}"
+    try:
+        spec = importlib.util.spec_from_file_location(mod_name, path)
+        if spec is None or spec.loader is None:
+            raise InputError(f"scene: {label!r} is not a Python script")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[mod_name] = module
+        spec.loader.exec_module(module)
+    except InputError:
+        raise
+    except Exception as exc:  # the script's own error, reported as bad input
+        raise InputError(f"scene: {label!r} failed to load: {type(exc).__name__}: {exc}") from None
+    finally:
+        sys.modules.pop(mod_name, None)
+    return module
+
+
 def builtin_scenes() -> dict[str, str]:
     """Built-in scene names and their one-line descriptions."""
-    pkg = importlib.import_module(BUILTIN_PACKAGE)
-    out = {}
-    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        mod = importlib.import_module(f"{BUILTIN_PACKAGE}.{info.name}")
-        doc = (mod.__doc__ or "").strip().splitlines()
-        out[info.name] = doc[0] if doc else ""
-    return out
+    folder = builtin_dir()
+    return {p.stem: _first_doc_line(_exec_script(p, p.stem)) for p in sorted(folder.glob("*.py")) if not p.name.startswith("_")}
 
 
 def load_scene(name_or_path: str | Path) -> Scene:
@@ -297,27 +328,12 @@ def load_scene(name_or_path: str | Path) -> Scene:
     if text.endswith(".py") or path.exists() or "/" in text:
         if not path.is_file():
             raise InputError(f"scene: file {text!r} does not exist")
-        mod_name = f"_warp_pcisph_scene_{abs(hash(str(path.resolve())))}"
-        try:
-            spec = importlib.util.spec_from_file_location(mod_name, path)
-            if spec is None or spec.loader is None:
-                raise InputError(f"scene: {text!r} is not a Python script")
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[mod_name] = module
-            spec.loader.exec_module(module)
-        except InputError:
-            raise
-        except Exception as exc:  # the script's own error, reported as bad input
-            raise InputError(f"scene: {text!r} failed to load: {type(exc).__name__}: {exc}") from None
-        finally:
-            sys.modules.pop(mod_name, None)
-        default_name = path.stem
     else:
-        names = builtin_scenes()
-        if text not in names:
-            raise InputError(f"scene: unknown scene {text!r} (built-in: {', '.join(names)}; or give a path to a .py script)")
-        module = importlib.import_module(f"{BUILTIN_PACKAGE}.{text}")
-        default_name = text
+        path = builtin_dir() / f"{text}.py"
+        if text.startswith("_") or not path.is_file():
+            names = ", ".join(builtin_scenes())
+            raise InputError(f"scene: unknown scene {text!r} (built-in: {names}; or give a path to a .py script)")
+    module = _exec_script(path, text)
     try:
         if hasattr(module, "make_scene"):
             scene = module.make_scene()
@@ -332,8 +348,7 @@ def load_scene(name_or_path: str | Path) -> Scene:
     if not isinstance(scene, Scene):
         raise InputError(f"scene: {text!r} make_scene() returned {type(scene).__name__}, not a Scene")
     if not scene.description:
-        doc = (module.__doc__ or "").strip().splitlines()
-        scene.description = doc[0] if doc else ""
+        scene.description = _first_doc_line(module)
     if scene.name == "scene":
-        scene.name = default_name
+        scene.name = path.stem
     return scene
