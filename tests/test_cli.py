@@ -144,7 +144,7 @@ def test_interrupted_run_keeps_finished_frames(tmp_path, sig, code):
     frames_dir = tmp_path / "x.frames"
     deadline = time.time() + 240
     while time.time() < deadline:
-        if frames_dir.is_dir() and len(list(frames_dir.glob("frame.*.usdc"))) >= 4:
+        if frames_dir.is_dir() and len(list(frames_dir.glob("frame.*.usdc"))) >= 5:
             break
         if proc.poll() is not None:
             break
@@ -155,7 +155,7 @@ def test_interrupted_run_keeps_finished_frames(tmp_path, sig, code):
     assert proc.returncode == code, err
     assert "interrupted at t = " in err and "Traceback" not in err
     kept = int(err.split("; ")[-1].split(" frames kept")[0])
-    assert kept >= 4
+    assert kept >= 4  # 5 frame files were seen; the newest may not be referenced by the root yet
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(tmp_path / "x.usd"))

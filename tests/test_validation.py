@@ -54,6 +54,11 @@ def test_quick_validation_passes(quick):
     assert report["passed"] and not failed
     assert set(report["cases"]) == set(V.CASES)
     assert (out / "report.md").is_file()
+    try:
+        import matplotlib  # noqa: F401  (the optional 'plot' extra)
+    except ImportError:
+        assert not list(out.glob("*.png"))  # the numbers came out all the same
+        return
     for name in ("validation_surge_front.png", "validation_hydrostatic.png", "validation_compression.png"):
         assert (out / name).is_file() and (out / name).stat().st_size < 200_000
 

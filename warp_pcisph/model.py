@@ -93,9 +93,10 @@ class Model:
 
         self.boundary_x = wp.array(bx, dtype=wp.vec3, device=device)
         self.boundary_psi = wp.zeros(self.boundary_count, dtype=wp.float32, device=device)
-        self.boundary_grid = wp.HashGrid(*self.grid_dims, device=device)
-        self.boundary_grid.build(self.boundary_x, self.h)
-        wp.launch(compute_boundary_volume, dim=self.boundary_count, inputs=[self.boundary_grid.id, self.boundary_x, self.h], outputs=[self.boundary_psi], device=device)
+        if self.boundary_count:
+            grid = wp.HashGrid(*self.grid_dims, device=device)
+            grid.build(self.boundary_x, self.h)
+            wp.launch(compute_boundary_volume, dim=self.boundary_count, inputs=[grid.id, self.boundary_x, self.h], outputs=[self.boundary_psi], device=device)
 
         self.delta_dt2 = pcisph_delta_dt2(s, self.h, self.mass, self.rest_density)
         self.wall_gain = wall_pressure_gain()

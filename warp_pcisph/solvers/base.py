@@ -68,7 +68,6 @@ class SolverBase:
         g = np.asarray(model.scene.gravity, dtype=np.float64)
         self.gravity_norm = float(np.linalg.norm(g))
         self._up = wp.vec3(*(-g / self.gravity_norm)) if self.gravity_norm > 0 else wp.vec3(0.0, 1.0, 0.0)
-        self.steps = 0
         self._lo = wp.vec3(*model.escape_lo)
         self._hi = wp.vec3(*model.escape_hi)
 
@@ -142,7 +141,6 @@ class SolverBase:
         self._nonpressure(state, dt)
         iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
         vmax, height, escaped, nonfinite = self._integrate(state, dt)
-        self.steps += 1
         return StepStats(dt, iterations, converged, err_max, err_mean, vmax, height, escaped, nonfinite)
 
     def _pressure_solve(self, state, dt: float) -> tuple[int, bool, float, float]:  # pragma: no cover - abstract
@@ -155,9 +153,3 @@ class SolverBase:
     def max_dt(self, fluid_height: float) -> float:
         """A method-specific bound on the time step [s] (none by default)."""
         return math.inf
-
-
-def compression_stats(rho: np.ndarray, rest_density: float) -> tuple[float, float]:
-    """Host helper: (max, mean) compression max(ρ/ρ0 - 1, 0) of a density array."""
-    c = np.maximum(np.asarray(rho, dtype=np.float64) / rest_density - 1.0, 0.0)
-    return float(c.max(initial=0.0)), float(c.mean()) if c.size else 0.0
