@@ -479,7 +479,7 @@ def test_check_output_path(tmp_path):
     assert not (tmp_path / "nope").exists()
 
 
-def test_check_output_path_unwritable(tmp_path):
+def test_check_output_path_unwritable(tmp_path, monkeypatch):
     """A read-only folder. Root may write anywhere, so as root the check runs as 'nobody'
     (via setpriv) when that is possible, else the test is skipped."""
     is_root = hasattr(os, "geteuid") and os.geteuid() == 0
@@ -510,8 +510,15 @@ def test_check_output_path_unwritable(tmp_path):
         )
         cmd = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-c", code]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
-        if proc.returncode != 0 and "Permission denied" in proc.stderr:
-            pytest.skip(f"'nobody' cannot run the interpreter or read the checkout: {proc.stderr[-200:]}")
+        if proc.returncode != 0 and ("Permission denied" in proc.stderr or "ModuleNotFoundError" in proc.stderr):
+            # 'nobody' cannot read the interpreter's packages (e.g. a virtualenv in a 0700
+            # temp folder, as CI makes): check the same branch with the permission faked
+            real_access = os.access
+            monkeypatch.setattr(os, "access", lambda path, mode: False if pathlib.Path(path) == ro else real_access(path, mode))
+            with pytest.raises(InputError) as err:
+                check_output_path(ro / "x.usd")
+            assert str(err.value) == f"--out: folder '{ro}' is not writable"
+            return
         assert proc.returncode == 0, proc.stderr
         assert proc.stdout.strip() == f"--out: folder '{ro}' is not writable"
     finally:

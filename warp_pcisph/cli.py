@@ -254,9 +254,41 @@ def cmd_bench(args) -> int:
 COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "validate": cmd_validate, "bench": cmd_bench}
 
 
+def _init_warp_quietly() -> None:
+    """wp.init() without its banner, module-load lines or the native 'no CUDA driver' warning.
+
+    The warning is printed by Warp's native library straight to file descriptor 2, so it is
+    caught there and replayed only if initialisation fails. WARP_PCISPH_VERBOSE=1 keeps it all.
+    """
+    import tempfile
+
+    import warp as wp
+
+    if os.environ.get("WARP_PCISPH_VERBOSE", "") not in ("", "0"):
+        wp.init()
+        return
+    wp.config.log_level = 40
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as buf:
+        os.dup2(buf.fileno(), 2)
+        try:
+            wp.init()
+        except BaseException:
+            os.dup2(saved, 2)
+            buf.seek(0)
+            sys.stderr.write(buf.read().decode(errors="replace"))
+            raise
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        if args.command in ("run", "validate", "bench"):
+            _init_warp_quietly()
         return COMMANDS[args.command](args)
     except InputError as exc:
         print(f"warp-pcisph: error: {exc}", file=sys.stderr)
