@@ -93,3 +93,28 @@ def test_read_back_arrays(device):
     sim.step()
     assert sim.pressure().max() > 0.0
     assert sim.model.mass == pytest.approx(1000.0 * 0.05**3)
+
+
+def test_unconverged_adaptive_steps_are_halved_and_still_land_on_frames(device):
+    sc = _small_dam()
+    sc.pcisph.eta = 1e-7  # unreachable: every step fails to converge
+    sc.pcisph.max_iterations = 3
+    sc.time.retries = 2
+    sc.time.dt_max = 0.004
+    sc.time.pressure_factor = 1e6  # the depth bound scales with sqrt(eta): keep it out of the way
+    sim = sc.build(threads=1)
+    recs = []
+    sim.add_step_callback(recs.append)
+    summary = sim.run(duration=0.05)
+    unconverged = [r for r in recs if not r.converged]
+    assert len(unconverged) >= len(recs) - 1  # the last, short step that lands on the frame may converge
+    assert all(r.halvings == 2 and r.iterations == 9 for r in unconverged)
+    assert all(r.halvings == 0 for r in recs if r.converged)
+    assert summary.halved_steps == summary.unconverged_steps == len(unconverged)
+    assert abs(sum(r.dt for r in recs) - 0.05) < 1e-12  # the halved steps still add up to the frame
+    assert recs[-1].frame == 1 and recs[-1].t == pytest.approx(0.05, abs=1e-12)
+    # a fixed step is never halved
+    sc.time.dt = 0.005
+    sim = sc.build(threads=1)
+    rec = sim.step()
+    assert rec.halvings == 0 and rec.dt == 0.005

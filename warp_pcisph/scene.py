@@ -77,6 +77,11 @@ class TimeStepConfig:
     minimum iterations leave exactly η at the bottom of a column at rest; wall-dominated
     flows (a dam break in a slab 4 particles deep, 60 layers tall) then stalled in 5 of 899
     steps, at 0.7 in none."""
+    retries: int = 3
+    """Adaptive steps only: a step whose PCISPH iteration reaches ``max_iterations`` is halved
+    and solved again, up to this many times (0: keep the unconverged result). A jet slamming
+    into the tank's lid at 9 m/s otherwise left one step at 3.5 % compression that shot a
+    particle out at 26 m/s."""
     dt_min: float = 1e-6
     """Smallest adaptive step [s]; needing less means the run diverged."""
 
@@ -170,6 +175,8 @@ class Scene:
         _positive("time.dt_max", t.dt_max)
         _positive("time.dt_min", t.dt_min)
         _positive("time.pressure_factor", t.pressure_factor)
+        if not isinstance(t.retries, int) or t.retries < 0:
+            raise InputError(f"time.retries: must be an integer >= 0, got {t.retries!r}")
         _positive("duration", self.duration)
         _positive("fps", self.fps)
         if self.duration * self.fps < 1.0 - 1e-9:

@@ -33,6 +33,7 @@ class StepRecord:
         escaped: particles outside the tank or inside an obstacle after the step.
         frame: index of the frame this step completed, or -1.
         wall_s: wall-clock time of the step [s].
+        halvings: times the step was halved because its pressure solve did not converge.
     """
 
     step: int
@@ -47,6 +48,7 @@ class StepRecord:
     escaped: int
     frame: int
     wall_s: float
+    halvings: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -67,6 +69,7 @@ class RunSummary:
     max_compression_converged: float
     mean_compression: float
     unconverged_steps: int
+    halved_steps: int
     max_escaped: int
     wall_s: float
 
@@ -75,7 +78,8 @@ class RunSummary:
             f"{self.fluid_particles} fluid + {self.boundary_particles} boundary particles, {self.steps} steps, "
             f"{self.frames} frames, t = {self.simulated_time:.4f} s, mean dt {self.mean_dt * 1e3:.3f} ms, "
             f"mean iterations {self.mean_iterations:.2f}, max compression {self.max_compression * 100:.3f} % "
-            f"({self.unconverged_steps} unconverged steps), escaped {self.max_escaped}, wall {self.wall_s:.1f} s"
+            f"({self.unconverged_steps} unconverged, {self.halved_steps} halved steps), escaped {self.max_escaped}, "
+            f"wall {self.wall_s:.1f} s"
         )
 
 
@@ -130,6 +134,7 @@ class Simulation:
         self._max_err = 0.0
         self._max_err_conv = 0.0
         self._unconverged = 0
+        self._halved = 0
         self._max_escaped = escaped
         self._wall = 0.0
 
@@ -180,8 +185,9 @@ class Simulation:
         dt = remaining / n
         reorder = self.scene.reorder_interval > 0 and self.step_count % self.scene.reorder_interval == 0
         t_start = self.time
+        retries = self.scene.time.retries if self.scene.time.dt is None else 0
         with wp.ScopedDevice(self.device):
-            stats: StepStats = self.solver.step(self.state, dt, reorder=reorder)
+            stats: StepStats = self.solver.step(self.state, dt, reorder=reorder, retries=retries)
         self.step_count += 1
         if stats.nonfinite:
             raise SimulationDiverged(f"{stats.nonfinite} particles have NaN/inf positions or velocities", self.step_count, t_start)
@@ -189,17 +195,17 @@ class Simulation:
             raise SimulationDiverged(f"compression {stats.density_error_max * 100:.1f} % exceeds {self.divergence_compression * 100:.0f} %", self.step_count, t_start)
         self._max_speed = stats.max_speed
         self._fluid_height = stats.fluid_height
-        landed = n == 1
+        landed = n == 1 and stats.halvings == 0
         if landed:
             self.frame += 1
             self._since_frame = 0.0
         else:
-            self._since_frame += dt
+            self._since_frame += stats.dt
         wall = _time.perf_counter() - t0
         self._account(stats, wall)
-        rec = StepRecord(self.step_count, self.time, dt, stats.iterations, stats.converged, stats.density_error_max,
+        rec = StepRecord(self.step_count, self.time, stats.dt, stats.iterations, stats.converged, stats.density_error_max,
                          stats.density_error_mean, stats.max_speed, self.model.fluid_count, stats.escaped,
-                         self.frame if landed else -1, wall)
+                         self.frame if landed else -1, wall, stats.halvings)
         for fn in self.step_callbacks:
             fn(rec)
         if landed:
@@ -215,6 +221,7 @@ class Simulation:
             self._max_err_conv = max(self._max_err_conv, s.density_error_max)
         else:
             self._unconverged += 1
+        self._halved += 1 if s.halvings else 0
         self._max_escaped = max(self._max_escaped, s.escaped)
         self._wall += wall
 
@@ -249,6 +256,7 @@ class Simulation:
             max_compression_converged=self._max_err_conv,
             mean_compression=self._sum_mean_err / n,
             unconverged_steps=self._unconverged,
+            halved_steps=self._halved,
             max_escaped=self._max_escaped,
             wall_s=self._wall,
         )

@@ -28,6 +28,7 @@ class StepStats:
         fluid_height: extent of the fluid along -gravity after the step [m].
         escaped: fluid particles outside the tank (or inside an obstacle) after the step.
         nonfinite: particles with a NaN/inf position or velocity after the step.
+        halvings: times the step was halved because its pressure solve did not converge.
     """
 
     dt: float
@@ -39,6 +40,7 @@ class StepStats:
     fluid_height: float
     escaped: int
     nonfinite: int
+    halvings: int = 0
 
 
 class SolverBase:
@@ -133,15 +135,29 @@ class SolverBase:
         return float(t[:, K.INT_VMAX].max()), height, int(round(t[:, K.INT_ESCAPED].sum())), int(round(t[:, K.INT_NONFINITE].sum()))
 
     # -- the step ------------------------------------------------------------------------
-    def step(self, state, dt: float, reorder: bool = False) -> StepStats:
-        """Advance ``state`` in place by ``dt`` [s]."""
+    def step(self, state, dt: float, reorder: bool = False, retries: int = 0) -> StepStats:
+        """Advance ``state`` in place by ``dt`` [s], or by less: see ``retries``.
+
+        Args:
+            retries: when the pressure solve does not converge, halve the step and solve again,
+                up to this many times. Nothing has moved before integration, so a retry reuses
+                the step's neighbour lists. The returned ``dt`` is the step actually taken.
+        """
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt: must be > 0 and finite, got {dt!r}")
         self.prepare(state, reorder=reorder)
-        self._nonpressure(state, dt)
-        iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
+        total = 0
+        halved = 0
+        while True:
+            self._nonpressure(state, dt)
+            iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
+            total += iterations
+            if converged or halved >= retries:
+                break
+            dt *= 0.5
+            halved += 1
         vmax, height, escaped, nonfinite = self._integrate(state, dt)
-        return StepStats(dt, iterations, converged, err_max, err_mean, vmax, height, escaped, nonfinite)
+        return StepStats(dt, total, converged, err_max, err_mean, vmax, height, escaped, nonfinite, halved)
 
     def _pressure_solve(self, state, dt: float) -> tuple[int, bool, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError
