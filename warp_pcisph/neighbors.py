@@ -70,10 +70,13 @@ class NeighborSearch:
         state.ids, self._ids2 = self._ids2, state.ids
         state.version += 1
 
-    def update(self, state) -> None:
-        """Build the lists and the density ``state.rho`` for the current positions (skipped when current)."""
+    def update(self, state) -> bool:
+        """Build the lists and the density ``state.rho`` for the current positions.
+
+        Returns False (and does nothing) when they are already current.
+        """
         if self._version == state.version:
-            return
+            return False
         m = self.model
         n = state.particle_count
         wp.copy(self.points, state.x, count=n)
@@ -93,6 +96,7 @@ class NeighborSearch:
                 break
             self._grow(max(need_f, self.max_f), max(need_b, self.max_b), n)
         self._version = state.version
+        return True
 
     def _alloc_lists(self, n: int) -> None:
         d = self.device

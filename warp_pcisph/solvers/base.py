@@ -78,8 +78,7 @@ class SolverBase:
         """Optionally re-sort by cell, then make neighbour lists and density current for ``state.x``."""
         if reorder:
             self.neighbors.reorder(state)
-        if self.neighbors._version != state.version:
-            self.neighbors.update(state)
+        if self.neighbors.update(state):
             self._after_density(state)
 
     def _after_density(self, state) -> None:
