@@ -1,14 +1,18 @@
 """The validation suite (warp_pcisph.validation): the --quick cases, and checks that its
 tolerances catch real bugs.
 
-The quick validation (dam break at a/s = 10 and 20, hydrostatic tank at s = 0.01 m) runs
-once per module (about 25 s on 2 cores). The "catches a bug" tests each run a small,
+The quick validation (dam break at a/s = 5, 10 and 20, hydrostatic tank at s = 0.01 m)
+runs once per module (about 16 s on 2 cores). The "catches a bug" tests each run a small,
 deliberately broken simulation (or a fabricated result) and assert that the metric meant
 to catch that bug fails:
 
 - gravity doubled in the dam break (the front then runs sqrt(2) too fast in the
   non-dimensional time): surge front MAE and max-error tolerances;
 - a fabricated front 0.5 T ahead of the experiment: surge front MAE tolerance;
+- a viscosity term that lost the |x_ij|^2 of x_ij . grad W_ij (its strength then grows as
+  1/s^2): the self-convergence of the front fails (and its MAE);
+- fabricated fronts that move away from the data as the spacing is refined: the
+  refinement metric;
 - gravity doubled in the hydrostatic tank (pressure twice rho0 g (H - y)): pressure L2 and
   slope tolerances;
 - boundary volumes psi_b = 0 (walls that push nothing: no boundary density or pressure term):
@@ -66,12 +70,15 @@ def test_quick_validation_passes(quick):
 def test_quick_surge_front_metrics(quick):
     _, report, _ = quick
     d = report["cases"]["surge_front"]
-    coarse = d["runs"]["coarse"]["errors"][V.REFERENCE_SERIES]
-    fine = d["runs"]["fine"]["errors"][V.REFERENCE_SERIES]
+    assert [r["a_over_s"] for r in d["runs"].values()] == pytest.approx([5, 10, 20])
+    coarse, medium, fine = (d["runs"][k]["errors"][V.REFERENCE_SERIES] for k in ("coarse", "medium", "fine"))
     assert len(fine["T"]) >= 8  # most of the reference points are compared
     assert fine["mae"] <= V.TOL["surge_mae"]
     assert fine["max_abs"] <= V.TOL["surge_max_err"]
-    assert fine["mae"] <= coarse["mae"] + V.TOL["surge_refine_slack"]
+    assert medium["mae"] - coarse["mae"] <= V.TOL["surge_refine_gain"]  # refinement improves the agreement
+    conv = d["convergence"]
+    assert 0 < conv["change_medium_fine"] <= V.TOL["surge_convergence_ratio"] * conv["change_coarse_medium"]
+    assert conv["fine_error_estimate"] < fine["mae"]  # the remaining error is not the spacing's
     # the front travels past Z/a = 5 before the far wall, and starts at Z = a
     Z = np.array(d["runs"]["fine"]["Z_over_a"])
     assert Z[0] == pytest.approx(1.0, abs=1e-3)
@@ -105,7 +112,7 @@ def test_quick_incompressibility_and_conservation(quick):
 def test_doubled_gravity_dam_break_fails_surge_front(device):
     """Catches a wrong gravity (or time scale) in the dam break: the front runs far ahead."""
     run = V.run_dam_break(0.01, device=device, gravity_scale=2.0, log=lambda *_: None)
-    metrics, _ = V.surge_metrics(None, run, V.load_martin_moyce())
+    metrics, _ = V.surge_metrics({"fine": run}, V.load_martin_moyce())
     for m in _by_name(metrics, "MAE Z/a") + _by_name(metrics, "max |error|"):
         assert not m.passed, m
 
@@ -123,10 +130,51 @@ def test_fake_front_ahead_fails_and_reference_front_passes():
 
     exact = fake(lambda TT: np.interp(TT, pts[:, 0], pts[:, 1]))
     ahead = fake(lambda TT: np.interp(TT + 0.5, pts[:, 0], pts[:, 1]))
-    ok, _ = V.surge_metrics(None, exact, ref)
-    bad, _ = V.surge_metrics(None, ahead, ref)
+    ok, _ = V.surge_metrics({"fine": exact}, ref)
+    bad, _ = V.surge_metrics({"fine": ahead}, ref)
     assert all(m.passed for m in ok)
     assert not _by_name(bad, "MAE Z/a")[0].passed
+
+
+def _fake_run(spacing, Z_of_T):
+    T = np.linspace(0, V.DAM_T_END, 200)
+    t = T / math.sqrt(2 * V.G / V.DAM_A)
+    return V.RunData("dam_break", spacing, 1, 1.0, frame_t=list(t), front=list(Z_of_T(T) * V.DAM_A))
+
+
+def test_front_moving_away_from_data_fails_refinement():
+    """Fronts that converge, but away from the experiment as the spacing is refined, fail the refinement metric."""
+    ref = V.load_martin_moyce()
+    pts = ref[V.REFERENCE_SERIES]
+    data = lambda TT: np.interp(TT, pts[:, 0], pts[:, 1])  # noqa: E731
+    away = {label: _fake_run(0.01 * k, lambda TT, lead=lead: data(TT + lead))
+            for (label, k), lead in zip(V.DAM_LEVELS, (0.0, 0.1, 0.15))}
+    toward = {label: _fake_run(0.01 * k, lambda TT, lead=lead: data(TT + lead))
+              for (label, k), lead in zip(V.DAM_LEVELS, (0.2, 0.05, 0.0))}
+    bad, d = V.surge_metrics(away, ref)
+    assert not _by_name(bad, "MAE(medium) - MAE(coarse)")[0].passed
+    assert d["convergence"]["ratio"] == pytest.approx(0.5, abs=0.1)  # it does converge, to the wrong place
+    ok, _ = V.surge_metrics(toward, ref)
+    assert all(m.passed for m in ok), [m for m in ok if not m.passed]
+
+
+def test_viscosity_that_scales_with_spacing_fails_convergence(device):
+    """Catches a resolution-dependent term: a Morris viscosity that lost the |x_ij|^2 of
+    x_ij . grad W_ij is 1/s^2 too strong (here: nu scaled by (M/s)^2 on the quick ladder).
+    The front then does not converge (change M -> M/2 six times the change 2M -> M)."""
+    ref = V.load_martin_moyce()
+    runs = {}
+    for label, k in V.DAM_LEVELS:
+        s = V.QUICK_SPACING * k
+
+        def bug(sim, k=k):
+            sim.model.viscosity = V.VISCOSITY / k**2
+
+        runs[label] = V.run_dam_break(s, device=device, configure=bug, log=lambda *_: None)
+    metrics, d = V.surge_metrics(runs, ref)
+    assert not _by_name(metrics, "front change")[0].passed, d["convergence"]
+    assert d["convergence"]["ratio"] > 1.0
+    assert not _by_name(metrics, "MAE Z/a vs a=1.125in, a/s=20")[0].passed
 
 
 def test_doubled_gravity_fails_hydrostatic(device):
@@ -210,7 +258,7 @@ def test_arguments_and_bad_input(tmp_path):
         base.update(kw)
         return argparse.Namespace(**base)
 
-    for bad in (0.0, -0.01, float("nan"), float("inf"), 0.2):
+    for bad in (0.0, -0.01, float("nan"), float("inf"), 0.2, 0.02):  # 0.02: the coarse dam break 2M has a/(2M) < 4
         with pytest.raises(wps.InputError, match="spacing"):
             V.run_validation(ns(spacing=bad))
     with pytest.raises(wps.InputError, match="out-dir"):

@@ -5,9 +5,10 @@ Cases (``warp-pcisph validate [CASE ...] [--quick] [--spacing M] [--out-dir DIR]
 ``surge_front``
     Dam break surge front Z(t) against Martin & Moyce (1952), column width a = 0.1 m,
     height 2a (n^2 = 2), in a quasi-2D tank (4 spacings deep, free-slip side walls) of
-    length 8a. Run at two resolutions (spacing M and M/2); the error of Z/a is taken at
-    every reference time T = t sqrt(2g/a) (the simulated curve interpolated), and the
-    agreement must not get worse when the spacing is halved.
+    length 8a. Run at three resolutions (spacing 2M, M and M/2); the error of Z/a is
+    taken at every reference time T = t sqrt(2g/a) (the simulated curve interpolated).
+    The agreement must improve from 2M to M, and the simulated front itself must
+    converge: the change from M to M/2 must be at most half the change from 2M to M.
 ``hydrostatic``
     A pool of depth H = 0.1 m at rest in a 0.1 m x 0.1 m tank; after settling the pressure,
     averaged over the last quarter of the run, binned by height, against rho0 g (H - y);
@@ -80,14 +81,19 @@ HYD_SKIP_SURFACE_LAYERS = 2
 """Layers under the free surface left out of the pressure and density errors (their kernel support is cut by the surface)."""
 
 QUICK_SPACING = 0.01
+"""--quick: the tank at 0.01 m, the dam break at a/s = 5, 10 and 20."""
 FULL_SPACING = DAM_A / 15
-"""a/s = 15 and 30 in the dam break; at a/s = 40 (80 layers) PCISPH diverges at the start (docs/validation.md)."""
+"""The tank at a/15, the dam break at a/s = 7.5, 15 and 30. At a/s = 40 (80 layers) the
+default time step is not converged (docs/validation.md, "Findings")."""
+DAM_LEVELS = (("coarse", 2.0), ("medium", 1.0), ("fine", 0.5))
+"""The dam-break resolutions: label and spacing in units of M (``--spacing``)."""
 
 # -- tolerances ------------------------------------------------------------------------------
 TOL = {
     "surge_mae": 0.2,  # mean |Z/a - Z_ref/a| on the fine run
     "surge_max_err": 0.5,  # largest |error| of Z/a at any reference time (fine run)
-    "surge_refine_slack": 0.05,  # MAE(fine) <= MAE(coarse) + slack
+    "surge_refine_gain": 0.0,  # MAE(medium) - MAE(coarse) <= 0: refining from 2M to M improves the agreement
+    "surge_convergence_ratio": 0.5,  # |Z(M/2) - Z(M)| / |Z(M) - Z(2M)| <= 0.5: at least first-order convergence
     "pressure_l2": 0.15,  # relative L2 error of binned p below the surface layers
     "pressure_slope": 0.10,  # |dp/dy / (-rho0 g) - 1| of a linear fit
     "density_dev": 0.01,  # max |rho_bin / rho0 - 1| below the surface layers
@@ -312,17 +318,50 @@ def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = N
 
 
 # -- case evaluation ----------------------------------------------------------------------------
-def surge_metrics(coarse: RunData | None, fine: RunData, ref: dict[str, np.ndarray], a: float = DAM_A):
-    """Metrics of the surge front; returns (metrics, data for the report and plot)."""
+def front_change(a_run: tuple[np.ndarray, np.ndarray], b_run: tuple[np.ndarray, np.ndarray],
+                 t_from: float = 0.5, z_limit: float = DAM_Z_LIMIT, samples: int = 200) -> float:
+    """Mean |Z_b/a - Z_a/a| of two simulated fronts (T, Z/a) on a common grid of T.
+
+    The grid runs from ``t_from`` to the first time either front reaches ``z_limit`` (or
+    the end of the shorter run). This is how much the front moved when the spacing
+    changed, the quantity a self-convergence study compares between levels.
+    """
+    ends = []
+    for T, Z in (a_run, b_run):
+        ok = np.isfinite(Z)
+        T, Z = T[ok], Z[ok]
+        past = np.nonzero(Z >= z_limit)[0]
+        ends.append(T[past[0]] if past.size else T[-1])
+    t_to = min(ends)
+    if not t_to > t_from:
+        return float("nan")
+    grid = np.linspace(t_from, t_to, samples)
+    za = np.interp(grid, a_run[0], a_run[1])
+    zb = np.interp(grid, b_run[0], b_run[1])
+    return float(np.abs(zb - za).mean())
+
+
+def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a: float = DAM_A):
+    """Metrics of the surge front; returns (metrics, data for the report and plot).
+
+    ``runs`` maps the labels of :data:`DAM_LEVELS` ("coarse", "medium", "fine") to their
+    runs; "fine" is required, the others may be missing (then the refinement metrics are
+    left out). The fine run must agree with the experiment (MAE, max error); with all three
+    levels, the agreement must improve from coarse to medium and the front must converge
+    (the change medium -> fine at most half the change coarse -> medium).
+    """
     scale = math.sqrt(2 * G / a)
-    data = {"series_used": REFERENCE_SERIES, "runs": {}}
+    data: dict = {"series_used": REFERENCE_SERIES, "runs": {}}
     metrics = []
     mae = {}
-    for label, run in (("coarse", coarse), ("fine", fine)):
+    curves = {}
+    for label, _ in DAM_LEVELS:
+        run = runs.get(label)
         if run is None:
             continue
-        T = np.asarray(run.frame_t) * scale
-        Z = np.asarray(run.front) / a
+        T = np.asarray(run.frame_t, dtype=np.float64) * scale
+        Z = np.asarray(run.front, dtype=np.float64) / a
+        curves[label] = (T, Z)
         per = {}
         for series, pts in ref.items():
             e = front_errors(T, Z, pts)
@@ -335,17 +374,31 @@ def surge_metrics(coarse: RunData | None, fine: RunData, ref: dict[str, np.ndarr
         data["runs"][label] = {"spacing": run.spacing, "a_over_s": a / run.spacing, "fluid_particles": run.fluid_count,
                                "T": T.tolist(), "Z_over_a": Z.tolist(), "errors": per}
         mae[label] = per[REFERENCE_SERIES]["mae"]
-        if label == "fine" or coarse is None:
-            metrics.append(Metric("surge_front", f"MAE Z/a vs {REFERENCE_SERIES}, a/s={a / run.spacing:g}", per[REFERENCE_SERIES]["mae"],
-                                  TOL["surge_mae"], note="mean |Z/a - Z_ref/a| at the reference times"))
+        name = f"MAE Z/a vs {REFERENCE_SERIES}, a/s={a / run.spacing:g}"
+        if label == "fine":
+            metrics.append(Metric("surge_front", name, mae[label], TOL["surge_mae"],
+                                  note="mean |Z/a - Z_ref/a| at the reference times"))
             metrics.append(Metric("surge_front", f"max |error| Z/a, a/s={a / run.spacing:g}", per[REFERENCE_SERIES]["max_abs"],
                                   TOL["surge_max_err"]))
         else:
-            metrics.append(Metric("surge_front", f"MAE Z/a vs {REFERENCE_SERIES}, a/s={a / run.spacing:g}", per[REFERENCE_SERIES]["mae"],
-                                  float("inf"), note="coarse run, reported"))
-    if coarse is not None:
-        metrics.append(Metric("surge_front", "MAE(fine) - MAE(coarse)", mae["fine"] - mae["coarse"], TOL["surge_refine_slack"],
-                              note="agreement must not get worse when the spacing is halved"))
+            metrics.append(Metric("surge_front", name, mae[label], float("inf"), note=f"{label} run, reported"))
+    if "fine" not in curves:
+        raise ValueError("surge_metrics needs the fine run")
+    if "coarse" in curves and "medium" in curves:
+        metrics.append(Metric("surge_front", "MAE(medium) - MAE(coarse)", mae["medium"] - mae["coarse"], TOL["surge_refine_gain"],
+                              note="halving the spacing from 2M to M must improve the agreement"))
+        metrics.append(Metric("surge_front", "MAE(fine) - MAE(medium)", mae["fine"] - mae["medium"], float("inf"),
+                              note="reported: once the front has converged this is the model's error, not the spacing's"))
+        d1 = front_change(curves["coarse"], curves["medium"])
+        d2 = front_change(curves["medium"], curves["fine"])
+        ratio = d2 / d1 if d1 > 0 else float("inf")
+        metrics.append(Metric("surge_front", "front change M->M/2 over change 2M->M", ratio, TOL["surge_convergence_ratio"],
+                              note=f"mean |dZ/a| {d2:.4f} over {d1:.4f}; <= 0.5 is at least first-order convergence"))
+        # geometric (Richardson) estimate of the fine front's remaining discretisation error
+        est = d2 * ratio / (1.0 - ratio) if ratio < 1 else float("inf")
+        order = math.log2(d1 / d2) if d1 > 0 and d2 > 0 else float("nan")
+        data["convergence"] = {"change_coarse_medium": d1, "change_medium_fine": d2, "ratio": ratio,
+                               "observed_order": order, "fine_error_estimate": est}
     return metrics, data
 
 
@@ -552,7 +605,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("cases", nargs="*", type=_case_name, metavar="CASE",
                         help=f"cases to run (default: all), from: {', '.join(CASES)}")
     parser.add_argument("--spacing", type=float, metavar="M",
-                        help=f"coarse particle spacing [m]; the dam break also runs at M/2 "
+                        help=f"particle spacing M [m] of the tank at rest; the dam break runs at 2M, M and M/2 "
                              f"(default {FULL_SPACING:g}, with --quick {QUICK_SPACING:g})")
     parser.add_argument("--out-dir", default="validation_out", metavar="DIR",
                         help="where report.json, report.md and the plots go (default: validation_out)")
@@ -575,9 +628,12 @@ def _check_args(args) -> tuple[list[str], float, Path]:
         raise InputError(f"--spacing: expected a number, got {spacing!r}") from None
     if not math.isfinite(spacing) or spacing <= 0:
         raise InputError(f"--spacing: must be a finite number > 0, got {spacing!r}")
-    largest = min(DAM_A / 4, HYD_DEPTH / 4)
+    # at least 4 particles across the dam column in its coarsest run, and across the pool
+    coarsest = max(k for label, k in DAM_LEVELS if label == "fine" or "surge_front" in cases)
+    largest = min(DAM_A / 4 / coarsest, HYD_DEPTH / 4)
     if spacing > largest:
-        raise InputError(f"--spacing: must be <= {largest:g} m (at least 4 particles across the dam column and the pool), got {spacing!r}")
+        raise InputError(f"--spacing: must be <= {largest:g} m (at least 4 particles across the dam column "
+                         f"at {coarsest:g} M and across the pool), got {spacing!r}")
     out = Path(getattr(args, "out_dir", None) or "validation_out")
     if out.exists() and not out.is_dir():
         raise InputError(f"--out-dir: {str(out)!r} exists and is not a directory")
@@ -618,7 +674,7 @@ def run_validation(args) -> int:
     t_start = time.perf_counter()
     ref = load_martin_moyce()
 
-    need_dam_coarse = "surge_front" in cases
+    need_dam_levels = "surge_front" in cases  # coarse and medium: only the surge front needs them
     need_dam_fine = bool({"surge_front", "incompressibility", "conservation"} & set(cases))
     need_hyd = bool({"hydrostatic", "incompressibility", "conservation"} & set(cases))
     print(f"validation ({'quick' if quick else 'full'}), spacing {spacing:g} m, cases: {', '.join(cases)}")
@@ -634,17 +690,21 @@ def run_validation(args) -> int:
             metrics.append(Metric("run", f"{label} completed (diverged: {exc})", 0.0, 1.0, ">="))
             return None
 
-    dam_coarse = guarded(run_dam_break, f"dam break s={spacing:g}", spacing, device, threads) if need_dam_coarse else None
-    dam_fine = guarded(run_dam_break, f"dam break s={spacing / 2:g}", spacing / 2, device, threads) if need_dam_fine else None
+    dams: dict[str, RunData | None] = {}
+    for label, factor in DAM_LEVELS:
+        if label == "fine" and need_dam_fine or label != "fine" and need_dam_levels:
+            s_level = spacing * factor
+            dams[label] = guarded(run_dam_break, f"dam break s={s_level:g}", s_level, device, threads)
+    dam_fine = dams.get("fine")
     hyd = guarded(run_hydrostatic, f"hydrostatic s={spacing:g}", spacing, device, threads) if need_hyd else None
-    if need_dam_coarse and dam_coarse is None or need_dam_fine and dam_fine is None:
+    if any(r is None for r in dams.values()):
         cases = [c for c in cases if c not in ("surge_front", "incompressibility", "conservation")]
     if need_hyd and hyd is None:
         cases = [c for c in cases if c not in ("hydrostatic", "incompressibility", "conservation")]
 
     report: dict = {"quick": quick, "spacing": spacing, "eta": ETA, "viscosity": VISCOSITY, "cases": {}, "tolerances": TOL}
     if "surge_front" in cases:
-        m, d = surge_metrics(dam_coarse, dam_fine, ref)
+        m, d = surge_metrics(dams, ref)
         metrics += m
         report["cases"]["surge_front"] = d
     if "hydrostatic" in cases:
@@ -663,7 +723,7 @@ def run_validation(args) -> int:
         report["cases"]["conservation"] = d
 
     wall = time.perf_counter() - t_start
-    report["runs_wall_s"] = {r.name + f" s={r.spacing:g}": r.wall_s for r in (dam_coarse, dam_fine, hyd) if r is not None}
+    report["runs_wall_s"] = {r.name + f" s={r.spacing:g}": r.wall_s for r in (*dams.values(), hyd) if r is not None}
     report["wall_s"] = wall
     report["metrics"] = [m.to_dict() for m in metrics]
     report["passed"] = all(m.passed for m in metrics)
@@ -676,7 +736,7 @@ def run_validation(args) -> int:
         print(note.strip())
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     md = [f"# warp-pcisph validation ({'quick' if quick else 'full'})", "",
-          f"Spacing {spacing:g} m (dam break also {spacing / 2:g} m), eta {ETA:g}, viscosity {VISCOSITY:g} m^2/s, wall time {wall:.1f} s.", "",
+          f"Spacing M = {spacing:g} m (dam break at {', '.join(f'{spacing * k:g}' for _, k in DAM_LEVELS)} m), eta {ETA:g}, viscosity {VISCOSITY:g} m^2/s, wall time {wall:.1f} s.", "",
           table, "", note]
     if "surge_front" in report["cases"]:
         md += ["## Surge front errors (Z/a, simulated - reference)", ""]
@@ -685,6 +745,12 @@ def run_validation(args) -> int:
                 pts = ", ".join(f"T={t:.2f}: {err:+.3f}" for t, err in zip(e["T"], e["error"]))
                 md.append(f"- {label} (a/s = {run['a_over_s']:g}) vs {series}: MAE {e['mae']:.3f}, mean {e['mean_signed']:+.3f}; {pts}")
         md.append("")
+        conv = report["cases"]["surge_front"].get("convergence")
+        if conv:
+            md += [f"Self-convergence of the simulated front: mean |dZ/a| coarse -> medium {conv['change_coarse_medium']:.4f}, "
+                   f"medium -> fine {conv['change_medium_fine']:.4f} (ratio {conv['ratio']:.2f}, observed order "
+                   f"{conv['observed_order']:.2f}); estimated remaining discretisation error of the fine front "
+                   f"{conv['fine_error_estimate']:.4f} in Z/a.", ""]
     md += [f"![{p}]({p})" for p in report["plots"]]
     (out / "report.md").write_text("\n".join(md) + "\n")
     passed = report["passed"]
