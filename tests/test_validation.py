@@ -281,3 +281,27 @@ def test_report_without_matplotlib(tmp_path, monkeypatch, device):
     assert report["plots"] == [] and not list(out.glob("*.png"))
     assert "matplotlib is not installed" in (out / "report.md").read_text()
     assert "conservation" in report["cases"]
+
+
+# -- the study tool --------------------------------------------------------------------------------
+def test_surge_study_tool_runs(tmp_path):
+    """tools/surge_study.py (the spacing / viscosity / time-step study in docs/validation.md) still runs."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "study.json"
+    env = dict(os.environ, PYTHONPATH=str(root))
+    cmd = [sys.executable, str(root / "tools" / "surge_study.py"), "--aos", "5", "--nu", "0.01", "0.001", "--json", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = json.loads(out.read_text())["runs"]
+    assert [(r["a_over_s"], r["nu"]) for r in rows] == [(5, 0.01), (5, 0.001)]
+    for r in rows:
+        assert r["steps"] > 0 and r["unconverged"] == 0
+        assert r[V.REFERENCE_SERIES]["mae_delayed"] <= r[V.REFERENCE_SERIES]["mae"]
+    assert rows[0]["T"][0] == 0 and len(rows[0]["Z_over_a"]) == len(rows[0]["T"])
+    bad = subprocess.run(cmd[:2] + ["--aos", "2"], capture_output=True, text=True, env=env, timeout=120)
+    assert bad.returncode == 2 and "--aos" in bad.stderr and "Traceback" not in bad.stderr
