@@ -126,3 +126,31 @@ def test_max_iterations_is_counted_not_silent(device):
     assert all(r.iterations == 4 and not r.converged for r in recs)
     assert summary.unconverged_steps == len(recs) > 0
     assert "unconverged" in summary.line()
+
+
+def _viscous_tank(viscous_factor: float):
+    """A 0.1 m pool at s = 0.02 m with a honey-like ν = 0.2 m²/s, where the viscous bound sets Δt."""
+    from warp_pcisph import validation as V
+
+    sc = V.hydrostatic_scene(0.02, duration=0.3)
+    sc.viscosity = 0.2
+    sc.time.viscous_factor = viscous_factor
+    sim = sc.build(threads=1)
+    recs = []
+    sim.add_step_callback(recs.append)
+    sim.run()
+    return recs
+
+
+def test_viscous_time_step_bound_keeps_a_viscous_tank_at_rest(device):
+    """Explicit viscosity is unstable above Δt ≈ 0.35–0.4 s²/ν: one particle's viscous
+    acceleration flips sign every step and grows. At the default bound (0.25 s²/ν) the
+    tank comes to rest; at 0.5 s²/ν particles are kicked to metres per second."""
+    recs = _viscous_tank(wps.TimeStepConfig().viscous_factor)
+    bound = wps.TimeStepConfig().viscous_factor * 0.02**2 / 0.2
+    assert all(r.dt <= bound * (1 + 1e-9) for r in recs)
+    assert max(r.dt for r in recs) > 0.9 * bound  # the bound is what sets the step here
+    late = max(r.max_speed for r in recs if r.t >= 0.1)
+    assert late < 0.02, late  # measured 0.005 m/s
+    unstable = _viscous_tank(0.5)
+    assert max(r.max_speed for r in unstable if r.t >= 0.1) > 1.0  # measured 8 m/s

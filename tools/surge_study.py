@@ -2,7 +2,8 @@
 
 Runs the ``surge_front`` dam break of :mod:`warp_pcisph.validation` (Martin & Moyce 1952,
 n^2 = 2, a = 0.1 m, quasi-2D slab) for every combination of ``--aos`` (a / spacing),
-``--nu`` (kinematic viscosity [m^2/s]) and ``--pressure-factor`` (``time.pressure_factor``),
+``--nu`` (kinematic viscosity [m^2/s]), ``--pressure-factor`` (``time.pressure_factor``) and
+``--viscous-factor`` (``time.viscous_factor``),
 and prints one row per run: the mean |error| of Z/a against both experimental series,
 the best release delay of the experiment (the shift dT >= 0 of the simulated curve that
 minimises that error, and the error after it), steps, mean iterations, the largest
@@ -10,6 +11,7 @@ particle speed and wall time. Writes every front curve to ``--json``.
 
     python tools/surge_study.py --aos 15 30 --nu 0.01 1e-6
     python tools/surge_study.py --aos 30 40 --pressure-factor 0.7 0.35
+    python tools/surge_study.py --aos 30 40 --viscous-factor 0.2 0.3 1e9
 
 docs/validation.md quotes the numbers of these runs.
 """
@@ -39,7 +41,8 @@ def best_delay(T: np.ndarray, Z: np.ndarray, pts: np.ndarray, max_delay: float =
     return best
 
 
-def run_one(aos: float, nu: float, pressure_factor: float | None, threads: int | None) -> dict:
+def run_one(aos: float, nu: float, pressure_factor: float | None, viscous_factor: float | None,
+            threads: int | None) -> dict:
     spacing = V.DAM_A / aos
     max_speed = []
 
@@ -47,13 +50,16 @@ def run_one(aos: float, nu: float, pressure_factor: float | None, threads: int |
         sim.model.viscosity = nu
         if pressure_factor is not None:
             sim.scene.time.pressure_factor = pressure_factor
+        if viscous_factor is not None:
+            sim.scene.time.viscous_factor = viscous_factor
         sim.add_step_callback(lambda rec: max_speed.append(rec.max_speed))
 
     run = V.run_dam_break(spacing, threads=threads, configure=configure, log=lambda *_: None)
     T = np.asarray(run.frame_t) * math.sqrt(2 * V.G / V.DAM_A)
     Z = np.asarray(run.front) / V.DAM_A
     ref = V.load_martin_moyce()
-    row = {"a_over_s": aos, "nu": nu, "pressure_factor": pressure_factor, "steps": len(run.records),
+    row = {"a_over_s": aos, "nu": nu, "pressure_factor": pressure_factor, "viscous_factor": viscous_factor,
+           "steps": len(run.records),
            "mean_iterations": float(np.mean([r.iterations for r in run.records])),
            "unconverged": int(sum(not r.converged for r in run.records)),
            "max_speed": float(max(max_speed)), "wall_s": run.wall_s, "T": T.tolist(), "Z_over_a": Z.tolist()}
@@ -70,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--nu", type=float, nargs="+", default=[V.VISCOSITY], help="kinematic viscosities [m^2/s]")
     p.add_argument("--pressure-factor", type=float, nargs="+", default=[None],
                    help="time.pressure_factor values (default: the library default)")
+    p.add_argument("--viscous-factor", type=float, nargs="+", default=[None],
+                   help="time.viscous_factor values (default: the library default)")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--json", default="surge_study.json", help="output file (default surge_study.json)")
     a = p.parse_args(argv)
@@ -80,16 +88,17 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     rows = []
     series = list(V.load_martin_moyce())
-    head = (f"{'a/s':>5} {'nu':>8} {'pf':>5} | " + " | ".join(f"{s:>9} MAE  delay  MAE@delay" for s in series)
+    head = (f"{'a/s':>5} {'nu':>8} {'pf':>5} {'vf':>5} | " + " | ".join(f"{s:>9} MAE  delay  MAE@delay" for s in series)
             + f" | {'steps':>6} {'iter':>5} {'unconv':>6} {'vmax':>6} {'wall':>6}")
     print(head)
     print("-" * len(head))
-    for aos, nu, pf in itertools.product(a.aos, a.nu, a.pressure_factor):
-        r = run_one(aos, nu, pf, a.threads)
+    for aos, nu, pf, vf in itertools.product(a.aos, a.nu, a.pressure_factor, a.viscous_factor):
+        r = run_one(aos, nu, pf, vf, a.threads)
         rows.append(r)
         cols = " | ".join(f"{r[s]['mae']:>13.3f} {r[s]['delay']:>6.2f} {r[s]['mae_delayed']:>10.3f}" for s in series)
         pf_s = "dflt" if pf is None else f"{pf:g}"
-        print(f"{aos:>5g} {nu:>8.0e} {pf_s:>5} | {cols} | {r['steps']:>6d} {r['mean_iterations']:>5.2f} "
+        vf_s = "dflt" if vf is None else f"{vf:g}"
+        print(f"{aos:>5g} {nu:>8.0e} {pf_s:>5} {vf_s:>5} | {cols} | {r['steps']:>6d} {r['mean_iterations']:>5.2f} "
               f"{r['unconverged']:>6d} {r['max_speed']:>6.2f} {r['wall_s']:>5.1f}s", flush=True)
     with open(a.json, "w") as f:
         json.dump({"runs": rows}, f, indent=1)

@@ -61,9 +61,9 @@ class WCSPHConfig:
 class TimeStepConfig:
     """Time step rule. Steps are shortened so that every frame time k/fps is hit exactly.
 
-    Adaptive steps take the smallest of ``dt_max``, the CFL bound λ s / v_max and, for
-    PCISPH, the pressure bound of :meth:`~warp_pcisph.solvers.SolverPCISPH.max_dt`, which
-    depends on the depth of the water.
+    Adaptive steps take the smallest of ``dt_max``, the CFL bound λ s / v_max, the viscous
+    bound C s² / ν and, for PCISPH, the pressure bound of
+    :meth:`~warp_pcisph.solvers.SolverPCISPH.max_dt`, which depends on the depth of the water.
     """
 
     dt: float | None = None
@@ -77,6 +77,13 @@ class TimeStepConfig:
     minimum iterations leave exactly η at the bottom of a column at rest; wall-dominated
     flows (a dam break in a slab 4 particles deep, 60 layers tall) then stalled in 5 of 899
     steps, at 0.7 in none."""
+    viscous_factor: float = 0.25
+    """C in the bound Δt <= C s² / ν of the explicit viscosity term [1] (s: particle
+    spacing; Morris et al. 1997 give 0.125 h²/ν for their kernel). Above it, single
+    particles start a period-2 oscillation of the viscous acceleration that grows until
+    they are kicked out of the flow. Measured: a tank at rest with ν = 0.2 m²/s is stable at
+    0.35 and blows up at 0.4 (12 m/s); a 0.2 m dam-break column at s = 2.5 mm, ν = 0.01,
+    kicked particles to 5.6 m/s at 0.38 and stayed below 2.1 m/s at 0.25 and 0.3."""
     retries: int = 3
     """Adaptive steps only: a step whose PCISPH iteration reaches ``max_iterations`` is halved
     and solved again, up to this many times (0: keep the unconverged result). A jet slamming
@@ -175,6 +182,7 @@ class Scene:
         _positive("time.dt_max", t.dt_max)
         _positive("time.dt_min", t.dt_min)
         _positive("time.pressure_factor", t.pressure_factor)
+        _positive("time.viscous_factor", t.viscous_factor)
         if not isinstance(t.retries, int) or t.retries < 0:
             raise InputError(f"time.retries: must be an integer >= 0, got {t.retries!r}")
         _positive("duration", self.duration)

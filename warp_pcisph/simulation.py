@@ -168,6 +168,10 @@ class Simulation:
             return float(cfg.dt)
         speed = self.solver.signal_speed(self._max_speed)
         dt = min(cfg.dt_max, cfg.pressure_factor * self.solver.max_dt(self._fluid_height))
+        if self.model.viscosity > 0:
+            # explicit viscosity: beyond ~0.3 s^2/nu a particle's viscous acceleration
+            # flips sign every step and grows (Morris et al. 1997: 0.125 h^2/nu)
+            dt = min(dt, cfg.viscous_factor * self.model.spacing ** 2 / self.model.viscosity)
         if speed > 0:
             dt = min(dt, cfg.cfl * self.model.spacing / speed)
         if dt < cfg.dt_min:
