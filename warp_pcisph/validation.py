@@ -83,8 +83,8 @@ HYD_SKIP_SURFACE_LAYERS = 2
 QUICK_SPACING = 0.01
 """--quick: the tank at 0.01 m, the dam break at a/s = 5, 10 and 20."""
 FULL_SPACING = DAM_A / 15
-"""The tank at a/15, the dam break at a/s = 7.5, 15 and 30. At a/s = 40 (80 layers) the
-default time step is not converged (docs/validation.md, "Findings")."""
+"""The tank at a/15, the dam break at a/s = 7.5, 15 and 30 (a/s = 40 gives the same front
+to 0.003 in Z/a at 2.5x the cost; docs/validation.md)."""
 DAM_LEVELS = (("coarse", 2.0), ("medium", 1.0), ("fine", 0.5))
 """The dam-break resolutions: label and spacing in units of M (``--spacing``)."""
 
