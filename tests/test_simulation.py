@@ -118,3 +118,22 @@ def test_unconverged_adaptive_steps_are_halved_and_still_land_on_frames(device):
     sim = sc.build(threads=1)
     rec = sim.step()
     assert rec.halvings == 0 and rec.dt == 0.005
+
+
+def test_fixed_step_above_the_viscous_bound_warns(device):
+    """A fixed time.dt above viscous_factor s^2/nu (where explicit viscosity goes unstable) warns once, naming both."""
+    import warnings
+
+    sc = _small_dam()  # s = 0.05 m
+    sc.viscosity = 1.0  # bound 0.25 * 0.05^2 / 1 = 0.625 ms
+    sc.time.dt = 0.001
+    with pytest.warns(RuntimeWarning, match=r"time.dt = 0.001 s is above the explicit-viscosity bound 0.25 s\^2/nu = 0.000625 s"):
+        sc.build(threads=1)
+    sc.time.dt = 0.0005
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sc.build(threads=1)
+    # adaptive steps obey the bound instead
+    sc.time.dt = None
+    rec = sc.build(threads=1).step()
+    assert rec.dt <= 0.25 * 0.05**2 / 1.0 * (1 + 1e-9)

@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from .errors import InputError, SimulationDiverged
@@ -284,7 +285,12 @@ def _init_warp_quietly() -> None:
             os.close(saved)
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warp-pcisph: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
+    warnings.showwarning = _one_line_warning  # one line on stderr, no source location
     try:
         args = build_parser().parse_args(argv)
         if args.command in ("run", "validate", "bench"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+import warnings
 from dataclasses import asdict, dataclass
 from typing import Callable
 
@@ -112,6 +113,11 @@ class Simulation:
             raise InputError(f"threads: must be an integer >= 1, got {threads!r}")
         self.scene = scene
         self.fps = float(scene.fps)
+        t = scene.time
+        if t.dt is not None and scene.viscosity > 0 and t.dt > t.viscous_factor * scene.spacing ** 2 / scene.viscosity:
+            bound = t.viscous_factor * scene.spacing ** 2 / scene.viscosity
+            warnings.warn(f"time.dt = {t.dt:g} s is above the explicit-viscosity bound {t.viscous_factor:g} s^2/nu = "
+                          f"{bound:.3g} s; particles may oscillate and be kicked out of the flow", RuntimeWarning, stacklevel=2)
         self.launcher = Launcher(self.device, threads or default_thread_count())
         with wp.ScopedDevice(self.device):
             self.model = Model(scene, self.device)
