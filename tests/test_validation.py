@@ -161,7 +161,7 @@ def test_front_moving_away_from_data_fails_refinement():
 def test_viscosity_that_scales_with_spacing_fails_convergence(device):
     """Catches a resolution-dependent term: a Morris viscosity that lost the |x_ij|^2 of
     x_ij . grad W_ij is 1/s^2 too strong (here: nu scaled by (M/s)^2 on the quick ladder).
-    The front then does not converge (change M -> M/2 six times the change 2M -> M)."""
+    The front then does not converge (change M -> M/2 seven times the change 2M -> M)."""
     ref = V.load_martin_moyce()
     runs = {}
     for label, k in V.DAM_LEVELS:
