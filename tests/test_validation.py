@@ -117,29 +117,23 @@ def test_doubled_gravity_dam_break_fails_surge_front(device):
         assert not m.passed, m
 
 
+def _fake_run(spacing, Z_of_T):
+    """A RunData whose front follows Z_of_T(T) (Z/a against T = t sqrt(2g/a)) at 200 frames."""
+    T = np.linspace(0, V.DAM_T_END, 200)
+    t = T / math.sqrt(2 * V.G / V.DAM_A)
+    return V.RunData("dam_break", spacing, 1, 1.0, frame_t=list(t), front=list(Z_of_T(T) * V.DAM_A))
+
+
 def test_fake_front_ahead_fails_and_reference_front_passes():
     """A front 0.5 T ahead of the data fails the MAE tolerance; the data itself passes."""
     ref = V.load_martin_moyce()
     pts = ref[V.REFERENCE_SERIES]
-    T = np.linspace(0, V.DAM_T_END, 200)
-    a = V.DAM_A
-    t = T / math.sqrt(2 * V.G / a)
-
-    def fake(Z_of_T):
-        return V.RunData("dam_break", 0.01, 1, 1.0, frame_t=list(t), front=list(Z_of_T(T) * a))
-
-    exact = fake(lambda TT: np.interp(TT, pts[:, 0], pts[:, 1]))
-    ahead = fake(lambda TT: np.interp(TT + 0.5, pts[:, 0], pts[:, 1]))
+    exact = _fake_run(0.01, lambda TT: np.interp(TT, pts[:, 0], pts[:, 1]))
+    ahead = _fake_run(0.01, lambda TT: np.interp(TT + 0.5, pts[:, 0], pts[:, 1]))
     ok, _ = V.surge_metrics({"fine": exact}, ref)
     bad, _ = V.surge_metrics({"fine": ahead}, ref)
     assert all(m.passed for m in ok)
     assert not _by_name(bad, "MAE Z/a")[0].passed
-
-
-def _fake_run(spacing, Z_of_T):
-    T = np.linspace(0, V.DAM_T_END, 200)
-    t = T / math.sqrt(2 * V.G / V.DAM_A)
-    return V.RunData("dam_break", spacing, 1, 1.0, frame_t=list(t), front=list(Z_of_T(T) * V.DAM_A))
 
 
 def test_front_moving_away_from_data_fails_refinement():

@@ -113,11 +113,6 @@ class Simulation:
             raise InputError(f"threads: must be an integer >= 1, got {threads!r}")
         self.scene = scene
         self.fps = float(scene.fps)
-        t = scene.time
-        if t.dt is not None and scene.viscosity > 0 and t.dt > t.viscous_factor * scene.spacing ** 2 / scene.viscosity:
-            bound = t.viscous_factor * scene.spacing ** 2 / scene.viscosity
-            warnings.warn(f"time.dt = {t.dt:g} s is above the explicit-viscosity bound {t.viscous_factor:g} s^2/nu = "
-                          f"{bound:.3g} s; particles may oscillate and be kicked out of the flow", RuntimeWarning, stacklevel=2)
         self.launcher = Launcher(self.device, threads or default_thread_count())
         with wp.ScopedDevice(self.device):
             self.model = Model(scene, self.device)
@@ -128,6 +123,10 @@ class Simulation:
                 self.solver = SolverWCSPH(self.model, self.launcher, scene.wcsph)
             self.solver.prepare(self.state)
             self._max_speed, self._fluid_height, escaped, _ = self.solver.tally(self.state)
+        t = scene.time
+        if t.dt is not None and t.dt > self.viscous_dt():
+            warnings.warn(f"time.dt = {t.dt:g} s is above the explicit-viscosity bound {t.viscous_factor:g} s^2/nu = "
+                          f"{self.viscous_dt():.3g} s; particles may oscillate and be kicked out of the flow", RuntimeWarning, stacklevel=2)
         self.frame = 0
         self._since_frame = 0.0
         self.step_count = 0
@@ -168,16 +167,22 @@ class Simulation:
     def geometry(self) -> SceneGeometry:
         return self.model.geometry(self.fps)
 
+    def viscous_dt(self) -> float:
+        """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0).
+
+        Beyond about 0.35 s²/ν a particle's viscous acceleration flips sign every step and
+        grows (Morris et al. 1997 give 0.125 h²/ν for their kernel).
+        """
+        nu = self.model.viscosity
+        return self.scene.time.viscous_factor * self.model.spacing ** 2 / nu if nu > 0 else math.inf
+
     def _target_dt(self) -> float:
         cfg = self.scene.time
         if cfg.dt is not None:
             return float(cfg.dt)
         speed = self.solver.signal_speed(self._max_speed)
         dt = min(cfg.dt_max, cfg.pressure_factor * self.solver.max_dt(self._fluid_height))
-        if self.model.viscosity > 0:
-            # explicit viscosity: beyond ~0.3 s^2/nu a particle's viscous acceleration
-            # flips sign every step and grows (Morris et al. 1997: 0.125 h^2/nu)
-            dt = min(dt, cfg.viscous_factor * self.model.spacing ** 2 / self.model.viscosity)
+        dt = min(dt, self.viscous_dt())
         if speed > 0:
             dt = min(dt, cfg.cfl * self.model.spacing / speed)
         if dt < cfg.dt_min:

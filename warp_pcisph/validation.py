@@ -326,18 +326,20 @@ def front_change(a_run: tuple[np.ndarray, np.ndarray], b_run: tuple[np.ndarray, 
     the end of the shorter run). This is how much the front moved when the spacing
     changed, the quantity a self-convergence study compares between levels.
     """
-    ends = []
+    curves, ends = [], []
     for T, Z in (a_run, b_run):
-        ok = np.isfinite(Z)
+        ok = np.isfinite(Z)  # frames without a front (none expected) are skipped, as in front_errors
         T, Z = T[ok], Z[ok]
+        if T.size < 2:
+            return float("nan")
         past = np.nonzero(Z >= z_limit)[0]
         ends.append(T[past[0]] if past.size else T[-1])
+        curves.append((T, Z))
     t_to = min(ends)
     if not t_to > t_from:
         return float("nan")
     grid = np.linspace(t_from, t_to, samples)
-    za = np.interp(grid, a_run[0], a_run[1])
-    zb = np.interp(grid, b_run[0], b_run[1])
+    za, zb = (np.interp(grid, T, Z) for T, Z in curves)
     return float(np.abs(zb - za).mean())
 
 
