@@ -4,7 +4,7 @@ import itertools
 
 import numpy as np
 
-from warp_pcisph.model import pcisph_delta_dt2
+from warp_pcisph.solvers.pcisph import pcisph_delta_dt2
 from warp_pcisph.sph_kernels import cubic_w_np
 
 

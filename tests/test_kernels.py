@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warp_pcisph.model import prototype_neighbors
+from warp_pcisph.solvers.pcisph import prototype_neighbors
 from warp_pcisph.sph_kernels import cubic_grad_w, cubic_grad_w_2d, cubic_grad_w_np, cubic_w, cubic_w_2d, cubic_w_np
 
 

@@ -1,7 +1,6 @@
 """Neighbour lists equal brute force (negative coordinates too), and reordering keeps ids."""
 
 import numpy as np
-import warp as wp
 
 import warp_pcisph as wps
 
@@ -26,9 +25,10 @@ def _lists(sim):
     nb = sim.solver.neighbors
     nb.update(sim.state)
     n = sim.state.particle_count
-    cf, cb = nb.cnt_f.numpy(), nb.cnt_b.numpy()
-    lf = nb.nbr_f.numpy().reshape(n, nb.max_f)
-    lb = nb.nbr_b.numpy().reshape(n, nb.max_b)
+    nl = nb.lists
+    cf, cb = nl.fluid_count.numpy(), nl.boundary_count.numpy()
+    lf = nl.fluid.numpy().reshape(n, nl.fluid_slots)
+    lb = nl.boundary.numpy().reshape(n, nl.boundary_slots)
     return [set(lf[i, : cf[i]].tolist()) for i in range(n)], [set(lb[i, : cb[i]].tolist()) for i in range(n)]
 
 
@@ -85,5 +85,5 @@ def test_lists_grow_when_a_particle_has_more_neighbours_than_slots(device):
     sim.state.x.assign(x)
     sim.state.version += 1
     lf, _ = _lists(sim)
-    assert nb.grown >= 1 and nb.max_f >= 79
+    assert nb.grown >= 1 and nb.lists.fluid_slots >= 79
     assert len(lf[0]) >= 79

@@ -18,14 +18,9 @@ pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom, UsdValidation  # noqa: E402
 
 from warp_pcisph.errors import InputError  # noqa: E402
-from warp_pcisph.export.usd import (  # noqa: E402
-    FLUID_PATH,
-    UsdExporter,
-    check_output_path,
-    describe,
-    format_description,
-    speed_colors,
-)
+from warp_pcisph.export.info import describe, format_description  # noqa: E402
+from warp_pcisph.export.schema import FLUID_PATH  # noqa: E402
+from warp_pcisph.export.usd import UsdExporter, check_output_path, speed_colors  # noqa: E402
 from warp_pcisph.frame import Box, Frame, SceneGeometry  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parents[1]

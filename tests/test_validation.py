@@ -193,7 +193,7 @@ def test_weak_pcisph_factor_fails_incompressibility(device):
     """Catches a wrong PCISPH scaling factor (delta 20x too small): many iterations, unconverged steps."""
 
     def weaken(sim):
-        sim.model.delta_dt2 *= 0.05
+        sim.solver.delta_dt2 *= 0.05
         # the time step bound scales with sqrt(delta); undo that so only the correction is weak
         sim.scene.time.pressure_factor /= 0.05**0.5
 
@@ -207,7 +207,8 @@ def test_converged_step_above_eta_fails_compression_bound():
     """Catches a stopping rule that reports convergence with the compression above eta."""
 
     def rec(k, err, converged=True):
-        return wps.StepRecord(k, k * 1e-3, 1e-3, 3, converged, err, err / 4, 0.0, 10, 0, -1, 0.0)
+        stats = wps.StepStats(1e-3, 3, converged, err, err / 4, 0.0, 0.0, 0, 0)
+        return wps.StepRecord(k, k * 1e-3, -1, 0.0, 10, stats)
 
     good = V.RunData("x", 0.01, 10, 1.0, records=[rec(1, 0.005), rec(2, 0.0099), rec(3, 0.05, converged=False)])
     bad = V.RunData("x", 0.01, 10, 1.0, records=[rec(1, 0.005), rec(2, 0.0125)])
@@ -267,7 +268,7 @@ def test_arguments_and_bad_input(tmp_path):
 
 def test_report_without_matplotlib(tmp_path, monkeypatch, device):
     """With matplotlib missing the numbers are still written, with a note and no plots."""
-    monkeypatch.setattr(V, "_pyplot", lambda: None)
+    monkeypatch.setattr(V.report, "_pyplot", lambda: None)
     out = tmp_path / "o"
     rc = V.run_validation(argparse.Namespace(cases=["conservation"], spacing=0.025, out_dir=str(out), quick=True))
     assert rc in (0, 1)

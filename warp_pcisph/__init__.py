@@ -13,8 +13,16 @@ Quick use::
 
 from .errors import InputError, SimulationDiverged, WarpPcisphError
 from .frame import Box, Frame, SceneGeometry
-from .scene import PCISPHConfig, Scene, TimeStepConfig, WCSPHConfig, builtin_scenes, load_scene
-from .simulation import RunSummary, Simulation, StepRecord
+from .scene import Scene, builtin_scenes, load_scene
+from .simulation import Simulation
+from .solvers import METHODS, SolverPCISPH, SolverWCSPH
+from .stats import RunSummary, StepRecord, StepStats
+from .timestep import TimeStepConfig
+
+PCISPHConfig = SolverPCISPH.Config
+"""Alias of :class:`SolverPCISPH.Config` (``Scene.pcisph``)."""
+WCSPHConfig = SolverWCSPH.Config
+"""Alias of :class:`SolverWCSPH.Config` (``Scene.wcsph``)."""
 
 __version__ = "0.1.0"
 
@@ -22,13 +30,17 @@ __all__ = [
     "Box",
     "Frame",
     "InputError",
+    "METHODS",
     "PCISPHConfig",
     "RunSummary",
     "Scene",
     "SceneGeometry",
     "Simulation",
     "SimulationDiverged",
+    "SolverPCISPH",
+    "SolverWCSPH",
     "StepRecord",
+    "StepStats",
     "TimeStepConfig",
     "WCSPHConfig",
     "WarpPcisphError",

@@ -9,12 +9,9 @@ Cases (all run in the same invocation, so their ratios are comparable on a share
   max compression also stays near 1 %, Δt from the CFL rule with the speed of sound),
   against PCISPH at the same spacing (0.03 m by default, see DEFAULT_WCSPH_SPACING).
 * ``scaling``: time per particle-step of a block of water at rest from ~10k to ~1M particles.
-* ``splishsplash``: SPlisHSPlasH 2.19 PCISPH on the same scene, same thread counts, run
-  through its headless anchor driver (``../shared/anchors/splishsplash``) when available:
-  timed with ``--light`` (solver only), plus one run with its per-step statistics for its
-  compression. "max comp %" is the largest per-step max compression over all converged
-  steps; "step max comp, mean %" averages the per-step max over steps (the figure the
-  SPlisHSPlasH driver reports).
+
+The side-by-side with SPlisHSPlasH needs a source checkout (its headless driver lives in
+``../shared/anchors/splishsplash``): ``python tools/bench_splishsplash.py``.
 
 Every case runs in its own subprocess, so peak memory (ru_maxrss) is per case; bytes per
 particle are the growth of the resident set over the process before the scene was built,
@@ -27,15 +24,15 @@ import argparse
 import json
 import os
 import resource
-import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from .errors import InputError
+from . import inputs
+from .errors import EXIT_FAIL, EXIT_OK, InputError
 
-CASES = ("dam_break", "wcsph", "scaling", "splishsplash")
+CASES = ("dam_break", "wcsph", "scaling")
 DEFAULT_WCSPH_STIFFNESS = 400_000.0
 """k = c0^2 [m^2/s^2] of WCSPH in the equal-accuracy case. Measured max compression over the
 0.5 s dam break at spacing 0.03 m: k = 2,500: 12.0 %; 5,000: 7.1 %; 10,000: 5.1 %;
@@ -113,7 +110,7 @@ def run_case(spec: dict) -> dict:
     wall = time.perf_counter() - t0
     timed = recs[warm:]
     nb = sim.solver.neighbors
-    pairs = int(nb.cnt_f.numpy().sum()) + int(nb.cnt_b.numpy().sum())
+    pairs = int(nb.lists.fluid_count.numpy().sum()) + int(nb.lists.boundary_count.numpy().sum())
     for r in timed:
         # list build + non-pressure forces + two loops per PCISPH iteration (WCSPH: one pressure loop)
         loops += 2 + (2 * r.iterations if r.iterations else 1)
@@ -159,72 +156,6 @@ def _child(spec: dict, timeout: float) -> dict:
     return json.loads(lines[-1][len("BENCH_ROW "):])
 
 
-# -- SPlisHSPlasH ---------------------------------------------------------------------------------
-def find_anchor(explicit: str | None) -> Path | None:
-    """The SPlisHSPlasH anchor folder (run.sh, run_sph.py), or None."""
-    cands = [Path(explicit)] if explicit else [Path(__file__).resolve().parents[2] / "shared" / "anchors" / "splishsplash",
-                                              Path.cwd().parent / "shared" / "anchors" / "splishsplash"]
-    for c in cands:
-        if (c / "run.sh").is_file() and (c / "run_sph.py").is_file():
-            return c
-    return None
-
-
-def run_splishsplash(anchor: Path, threads: int, stop_at: float, timeout: float, light: bool = True) -> dict:
-    """One SPlisHSPlasH PCISPH run (maxError 1 %) through the anchor's run.sh; returns a table row.
-
-    ``light`` skips its per-step statistics (the solver alone is timed); without it the run
-    also measures the compression, at some extra Python cost per step.
-    """
-    import re
-
-    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"warp_pcisph_bench_sph_{os.getpid()}_{threads}_{int(light)}"
-    shutil.rmtree(out, ignore_errors=True)
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    cmd = ["bash", str(anchor / "run.sh"), str(out), "--method", "1", "--max-error", "1.0", "--stop-at", str(stop_at)]
-    if light:
-        cmd.append("--light")
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
-    summary = out / "summary.json"
-    if proc.returncode != 0 or not summary.is_file():
-        tail = (proc.stderr.strip().splitlines() or proc.stdout.strip().splitlines() or ["no output"])[-1]
-        return {"case": "splishsplash", "threads": threads, "error": f"exit {proc.returncode}: {tail}"}
-    sm = json.loads(summary.read_text())
-    rss = float("nan")
-    tv = out / "time_v.txt"
-    if tv.is_file():
-        m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", tv.read_text())
-        if m:
-            rss = int(m.group(1)) / 1024.0
-    steps = int(sm["steps"])
-    sim_t = float(sm["t_end"])
-    wall = float(sm["wall_runSimulation_s"])
-    fluid = int(sm["n_fluid"])
-    bnd = int(sm.get("n_boundary_particles") or 0)
-    return {
-        "case": "splishsplash" + ("" if light else " (with stats)"),
-        "method": "SPlisHSPlasH 2.19 PCISPH",
-        "threads": threads,
-        "fluid_particles": fluid,
-        "boundary_particles": bnd,
-        "steps": steps,
-        "simulated_s": sim_t,
-        "mean_dt_ms": 1e3 * sim_t / steps,
-        "mean_iterations": float(sm["mean_iterations"]),
-        # its per-step max compression averaged over steps, and its mean compression (only without --light)
-        "max_compression_pct": float("nan"),
-        "step_max_compression_mean_pct": float(sm.get("mean_rho_err_max_pct", float("nan"))),
-        "mean_compression_pct": float(sm.get("mean_rho_err_pos_pct", float("nan"))),
-        "escaped": int(sm.get("n_outside_tank_end", 0)),
-        "wall_s": wall,
-        "wall_per_simulated_s": wall / sim_t,
-        "wall_per_step_ms": 1e3 * wall / steps,
-        "ns_per_particle_step": 1e9 * wall / steps / fluid,
-        "peak_rss_mib": rss,
-        "bytes_per_particle": rss * 2**20 / (fluid + bnd) if rss == rss else float("nan"),
-    }
-
-
 # -- the command -------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("cases", nargs="*", metavar="CASE", help=f"cases to run (default all): {', '.join(CASES)}")
@@ -235,7 +166,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wcsph-stiffness", type=float, default=DEFAULT_WCSPH_STIFFNESS, help="WCSPH k = c0^2 [m^2/s^2]")
     p.add_argument("--wcsph-spacing", type=float, default=DEFAULT_WCSPH_SPACING, help="spacing of the WCSPH comparison [m]")
     p.add_argument("--sizes", default="10000,100000,1000000", help="particle counts of the scaling case")
-    p.add_argument("--anchor", default=None, help="SPlisHSPlasH anchor folder (default ../shared/anchors/splishsplash)")
     p.add_argument("--json", default="bench.json", help="where to write the results (default bench.json)")
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per case")
 
@@ -245,12 +175,12 @@ def _check(args) -> list[str]:
     for c in cases:
         if c not in CASES:
             raise InputError(f"case: unknown benchmark case {c!r} (expected {', '.join(CASES)})")
-    if not (args.spacing > 0):
-        raise InputError(f"--spacing: must be > 0, got {args.spacing!r}")
-    if not (args.duration > 0):
-        raise InputError(f"--duration: must be > 0, got {args.duration!r}")
-    if args.threads is not None and args.threads < 1:
-        raise InputError(f"--threads: must be >= 1, got {args.threads!r}")
+    inputs.positive("--spacing", args.spacing)
+    inputs.positive("--duration", args.duration)
+    inputs.positive("--wcsph-stiffness", args.wcsph_stiffness)
+    inputs.positive("--wcsph-spacing", args.wcsph_spacing)
+    if args.threads is not None:
+        inputs.integer("--threads", args.threads, minimum=1)
     try:
         sizes = [int(s) for s in str(args.sizes).split(",") if s.strip()]
     except ValueError:
@@ -258,9 +188,7 @@ def _check(args) -> list[str]:
     if not sizes or min(sizes) < 8:
         raise InputError(f"--sizes: expected particle counts >= 8, got {args.sizes!r}")
     args.size_list = sizes
-    folder = Path(args.json).parent
-    if not folder.is_dir():
-        raise InputError(f"--json: folder {str(folder)!r} does not exist")
+    inputs.writable_file("--json", args.json)  # before the benchmark runs, not after
     return cases
 
 
@@ -343,21 +271,6 @@ def run_bench(args) -> int:
         if len(scal) >= 2:
             per = [r["ns_per_particle_step"] for r in scal]
             ratios["scaling_max_over_min_time_per_particle_step"] = max(per) / min(per)
-    if "splishsplash" in cases:
-        anchor = find_anchor(args.anchor)
-        if quick:
-            print("splishsplash: skipped in --quick mode", flush=True)
-        elif anchor is None:
-            print("splishsplash: skipped, no anchor folder found (pass --anchor DIR)", flush=True)
-            rows.append({"case": "splishsplash", "error": "anchor folder not found"})
-        else:
-            for t in sorted({1, threads}):
-                row = run_splishsplash(anchor, t, args.duration, args.timeout, light=True)
-                emit(row)
-                ours = next((r for r in rows if r.get("case") == "dam_break" and r.get("threads") == t and "error" not in r), None)
-                if ours is not None and "error" not in row:
-                    ratios[f"splishsplash_over_ours_wall_{t}_threads"] = row["wall_s"] / ours["wall_s"]
-            emit(run_splishsplash(anchor, threads, args.duration, args.timeout, light=False))
     print()
     for k, v in ratios.items():
         print(f"{k}: {v:.2f}")
@@ -372,7 +285,7 @@ def run_bench(args) -> int:
         pass
     Path(args.json).write_text(json.dumps({"machine": machine, "quick": quick, "rows": rows, "ratios": ratios}, indent=2, default=str))
     print(f"wrote {args.json}")
-    return 0 if all("error" not in r for r in rows if r.get("case") != "splishsplash") else 1
+    return EXIT_OK if all("error" not in r for r in rows) else EXIT_FAIL
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,7 @@ coupling for incompressible SPH", ACM Trans. Graph. 31(4), 2012.
 
 A fluid particle stands for a cube of side s (the spacing) around its centre, so a fluid
 block [lo, hi] holds centres at lo + s/2, lo + 3s/2, ... Each boundary particle's volume
-psi_b = 1 / sum_k W_bk is computed on the device (:func:`compute_boundary_volume`) and
+psi_b = 1 / sum_k W_bk is computed on the device (:func:`boundary_volumes`) and
 corrects for the uneven sampling at edges and corners.
 
 Where the layer goes: with a single layer sampled at the spacing, Akinci's volumes
@@ -19,13 +19,13 @@ obstacle), so that fluid filling a box up to its walls starts at rest.
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 
 import numpy as np
+import warp as wp
 
 from .frame import Box
-from .sph_kernels import cubic_grad_w_np, cubic_w_np
+from .sph_kernels import cubic_grad_w_np, cubic_w, cubic_w_np
 
 
 def _axis_samples(a: float, b: float, spacing: float) -> np.ndarray:
@@ -153,3 +153,32 @@ def fill_box(box: Box, spacing: float) -> np.ndarray:
         axes.append(box.lo[d] + (np.arange(n) + 0.5) * spacing)
     gx, gy, gz = np.meshgrid(*axes, indexing="ij")
     return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1).astype(np.float32)
+
+
+@wp.kernel
+def compute_boundary_volume(
+    grid: wp.uint64,
+    xb: wp.array(dtype=wp.vec3),
+    h: float,
+    # outputs
+    psi_b: wp.array(dtype=wp.float32),
+):
+    """psi_b = 1 / sum_k W_bk over boundary neighbours, self included (Akinci et al. 2012) [m^3]."""
+    b = wp.tid()
+    xi = xb[b]
+    s = float(0.0)
+    query = wp.hash_grid_query(grid, xi, h)
+    k = int(0)
+    while wp.hash_grid_query_next(query, k):
+        s += cubic_w(wp.length(xi - xb[k]), h)
+    psi_b[b] = 1.0 / s
+
+
+def boundary_volumes(xb: wp.array, grid_dims: tuple[int, int, int], h: float, device) -> wp.array:
+    """Akinci volumes ψ_b [m^3] of the boundary particles ``xb`` (support radius ``h`` [m])."""
+    psi = wp.zeros(xb.shape[0], dtype=wp.float32, device=device)
+    if xb.shape[0]:
+        grid = wp.HashGrid(*grid_dims, device=device)
+        grid.build(xb, h)
+        wp.launch(compute_boundary_volume, dim=xb.shape[0], inputs=[grid.id, xb, h], outputs=[psi], device=device)
+    return psi

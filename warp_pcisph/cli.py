@@ -1,15 +1,12 @@
-"""Command line: ``warp-pcisph run | scenes | info``.
+"""Command line: ``warp-pcisph run | scenes | info | validate | bench``.
 
-Exit codes: 0 success; 1 a validation metric failed; 2 bad input (one line on stderr,
-no traceback, nothing written); 3 the simulation diverged (frames written so far are
-kept); 130 interrupted by SIGINT, 143 by SIGTERM (frames written so far are kept).
+Exit codes are listed in :mod:`warp_pcisph.errors`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import sys
@@ -17,9 +14,8 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import InputError, SimulationDiverged
-
-EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_DIVERGED, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 3, 130, 143
+from . import inputs
+from .errors import EXIT_DIVERGED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, InputError, SimulationDiverged
 
 
 class _ArgumentParser(argparse.ArgumentParser):
@@ -33,48 +29,28 @@ class _Terminated(Exception):
     pass
 
 
-def _positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
+    from .solvers import METHODS
+
     p = _ArgumentParser(prog="warp-pcisph", description="PCISPH liquids in NVIDIA Warp, written to USD.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
 
     r = sub.add_parser("run", help="run a scene and write it to USD")
     r.add_argument("scene", nargs="?", default="dam_break", help="built-in scene name or path to a scene script (default: dam_break)")
-    r.add_argument("--spacing", type=_positive_float, help="particle spacing [m]")
-    r.add_argument("--duration", type=_positive_float, help="simulated time [s]")
-    r.add_argument("--fps", type=_positive_float, help="output frames per second")
-    r.add_argument("--method", choices=["pcisph", "wcsph"], help="pressure solver")
-    r.add_argument("--eta", type=_positive_float, help="PCISPH density error threshold (fraction, 0.01 = 1 %%)")
+    r.add_argument("--spacing", type=inputs.positive_float_arg, help="particle spacing [m]")
+    r.add_argument("--duration", type=inputs.positive_float_arg, help="simulated time [s]")
+    r.add_argument("--fps", type=inputs.positive_float_arg, help="output frames per second")
+    r.add_argument("--method", choices=list(METHODS), help="pressure solver")
+    r.add_argument("--eta", type=inputs.positive_float_arg, help="PCISPH density error threshold (fraction, 0.01 = 1 %%)")
     r.add_argument("--error", choices=["max", "mean"], help="PCISPH stopping rule: max or mean compression")
-    r.add_argument("--dt", type=_positive_float, help="fixed time step [s] (default: adaptive CFL)")
+    r.add_argument("--dt", type=inputs.positive_float_arg, help="fixed time step [s] (default: adaptive CFL)")
     r.add_argument("--stats", metavar="FILE.jsonl", help="write one JSON object per time step")
     r.add_argument("--out", metavar="FILE.usd", help="USD output (.usd/.usdc binary, .usda text); default SCENE.usd")
     r.add_argument("--no-out", action="store_true", help="write no USD file")
     r.add_argument("--usd-boundary", action="store_true", help="also export the boundary particles")
     r.add_argument("--usd-points", action="store_true", help="export UsdGeom.Points instead of a PointInstancer")
     r.add_argument("--device", default="cpu", help="Warp device (default: cpu)")
-    r.add_argument("--threads", type=_positive_int, help="CPU worker threads (default: all cores)")
+    r.add_argument("--threads", type=inputs.positive_int_arg, help="CPU worker threads (default: all cores)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenes", help="list the built-in scenes")
@@ -117,18 +93,6 @@ def _scene_from_args(args):
     return scene
 
 
-def _check_stats_path(text: str) -> Path:
-    path = Path(text)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"--stats: folder {str(folder)!r} does not exist")
-    if path.exists() and path.is_dir():
-        raise InputError(f"--stats: {text!r} is a folder")
-    if not os.access(folder, os.W_OK):
-        raise InputError(f"--stats: folder {str(folder)!r} is not writable")
-    return path
-
-
 class _Progress:
     """tqdm bar over simulated time; silent when not on a terminal or with --quiet."""
 
@@ -167,7 +131,7 @@ def cmd_run(args) -> int:
         out_path = check_output_path(args.out if args.out else f"{scene.name}.usd")
     elif args.out:
         raise InputError("--out: cannot be combined with --no-out")
-    stats_path = _check_stats_path(args.stats) if args.stats else None
+    stats_path = inputs.writable_file("--stats", args.stats) if args.stats else None
 
     sim = scene.build(device=args.device, threads=args.threads)
     exporter = None
@@ -298,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         return COMMANDS[args.command](args)
     except InputError as exc:
         print(f"warp-pcisph: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
+        return exc.exit_code
     except KeyboardInterrupt:
         print("warp-pcisph: interrupted", file=sys.stderr)
         return EXIT_SIGINT

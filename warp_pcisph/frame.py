@@ -6,7 +6,7 @@ exporter can be written and tested against arrays alone.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -71,7 +71,6 @@ class Frame:
     density: np.ndarray
     pressure: np.ndarray
     ids: np.ndarray
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def particle_count(self) -> int:

@@ -8,10 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .boundary import fill_box, obstacle_layer_box, sample_boundaries, tank_layer_box, wall_pressure_gain
+from .boundary import boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, tank_layer_box, wall_pressure_gain
 from .frame import Box, SceneGeometry
-from .solvers.kernels import compute_boundary_volume
-from .sph_kernels import cubic_grad_w_np
 
 
 def grid_dims(lo, hi, cell: float, cap: int = 128) -> tuple[int, int, int]:
@@ -19,57 +17,47 @@ def grid_dims(lo, hi, cell: float, cap: int = 128) -> tuple[int, int, int]:
     return tuple(int(min(cap, max(1, math.ceil((hi[d] - lo[d]) / cell) + 1))) for d in range(3))  # type: ignore[return-value]
 
 
-def prototype_neighbors(spacing: float, h: float) -> np.ndarray:
-    """Offsets x_i - x_j [m] of the neighbours of a particle inside a full cubic lattice of ``spacing``."""
-    r = int(math.ceil(h / spacing))
-    k = np.arange(-r, r + 1, dtype=np.float64) * spacing
-    d = np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
-    dist = np.linalg.norm(d, axis=1)
-    return d[(dist > 0) & (dist < h)]
-
-
-def pcisph_delta_dt2(spacing: float, h: float, mass: float, rest_density: float) -> float:
-    """PCISPH scaling factor times Δt^2: δ Δt^2 [m^2] (Solenthaler & Pajarola 2009, eq. 8).
-
-    δ = -1 / (β (-Σ∇W_ij · Σ∇W_ij - Σ ∇W_ij · ∇W_ij)), β = Δt^2 m^2 2 / ρ0^2, evaluated once
-    for a prototype particle with a filled neighbourhood (a lattice of the particle spacing)
-    and used for every particle. It is stored without Δt so that an adaptive step only
-    divides by Δt^2: δ = (δ Δt^2) / Δt^2 [m^2/s^2].
-    """
-    grads = cubic_grad_w_np(prototype_neighbors(spacing, h), h)
-    sum_grad = grads.sum(axis=0)
-    denom = -float(sum_grad @ sum_grad) - float(np.einsum("ij,ij->", grads, grads))
-    beta_over_dt2 = 2.0 * (mass / rest_density) ** 2
-    return -1.0 / (beta_over_dt2 * denom)
+def _vec3_array(points, device) -> wp.array:
+    return wp.array(points, dtype=wp.vec3, device=device) if len(points) else wp.zeros(0, dtype=wp.vec3, device=device)
 
 
 class Model:
     """Constants and static arrays of a built scene, on one Warp device.
 
+    Built from a validated :class:`~warp_pcisph.scene.Scene`; it copies what it needs and
+    keeps no reference to the scene.
+
     Attributes:
+        name: the scene's name.
         spacing: particle spacing s [m]; particle radius s/2.
         h: support radius 2 s [m].
         mass: fluid particle mass ρ0 s^3 [kg].
         rest_density: ρ0 [kg/m^3].
+        gravity: [m/s^2], as a tuple; ``gravity_wp`` the same as a ``wp.vec3``.
+        viscosity: kinematic viscosity ν [m^2/s].
+        tank, obstacles: the scene's boxes [m].
         fluid_count / boundary_count: particle counts.
-        boundary_x: boundary particle centres [m], shape (boundary_count,), vec3.
+        initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
+        boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
         boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,).
-        delta_dt2: PCISPH δ Δt^2 [m^2].
         wall_gain: κ, the factor on the boundary pressure term (see
             :func:`~warp_pcisph.boundary.wall_pressure_gain`) [1].
         escape_lo / escape_hi: a fluid particle outside this box (through the tank's
             boundary layer) has left the tank [m].
+        obstacle_core_lo / obstacle_core_hi: per obstacle, the box through its boundary
+            layer; a fluid particle inside one has entered the obstacle [m].
     """
 
     def __init__(self, scene, device):
         self.device = device
-        self.scene = scene
+        self.name = str(scene.name)
         s = float(scene.spacing)
         self.spacing = s
         self.h = 2.0 * s
         self.rest_density = float(scene.rest_density)
         self.mass = self.rest_density * s**3
-        self.gravity = wp.vec3(*scene.gravity)
+        self.gravity = tuple(float(g) for g in scene.gravity)
+        self.gravity_wp = wp.vec3(*self.gravity)
         self.viscosity = float(scene.viscosity)
         self.tank: Box = scene.tank
         self.obstacles: tuple[Box, ...] = tuple(scene.obstacles)
@@ -88,26 +76,22 @@ class Model:
         self.grid_dims = grid_dims(self.domain_lo, self.domain_hi, self.h)
 
         cores = [obstacle_layer_box(ob, s) for ob in self.obstacles]
-        self.obstacle_core_lo = wp.array([c.lo for c in cores], dtype=wp.vec3, device=device) if cores else wp.zeros(0, dtype=wp.vec3, device=device)
-        self.obstacle_core_hi = wp.array([c.hi for c in cores], dtype=wp.vec3, device=device) if cores else wp.zeros(0, dtype=wp.vec3, device=device)
+        self.obstacle_core_lo = _vec3_array([c.lo for c in cores], device)
+        self.obstacle_core_hi = _vec3_array([c.hi for c in cores], device)
 
-        self.boundary_x = wp.array(bx, dtype=wp.vec3, device=device)
-        self.boundary_psi = wp.zeros(self.boundary_count, dtype=wp.float32, device=device)
-        if self.boundary_count:
-            grid = wp.HashGrid(*self.grid_dims, device=device)
-            grid.build(self.boundary_x, self.h)
-            wp.launch(compute_boundary_volume, dim=self.boundary_count, inputs=[grid.id, self.boundary_x, self.h], outputs=[self.boundary_psi], device=device)
-
-        self.delta_dt2 = pcisph_delta_dt2(s, self.h, self.mass, self.rest_density)
+        self.boundary_x = _vec3_array(bx, device)
+        self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device)
         self.wall_gain = wall_pressure_gain()
 
     @property
     def particle_radius(self) -> float:
+        """Half the spacing [m]."""
         return 0.5 * self.spacing
 
     def geometry(self, fps: float) -> SceneGeometry:
+        """The static description exporters need."""
         return SceneGeometry(
-            name=self.scene.name,
+            name=self.name,
             tank=self.tank,
             obstacles=self.obstacles,
             particle_radius=self.particle_radius,

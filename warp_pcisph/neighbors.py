@@ -1,4 +1,16 @@
-"""Per-step neighbour lists from ``wp.HashGrid``, and reordering of particles by cell."""
+"""Per-step neighbour lists from ``wp.HashGrid``, and reordering of particles by cell.
+
+Lists have a fixed number of slots per particle: particle i's fluid neighbours are
+``fluid[i * fluid_slots + k]`` for ``k < fluid_count[i]`` (self excluded) and its boundary
+neighbours ``boundary[i * boundary_slots + k]`` for ``k < boundary_count[i]``. They are
+built once per step from hash-grid queries and reused by every loop of the step,
+including all PCISPH iterations (list loops run about 6x faster than repeated hash-grid
+queries, ``../shared/design/warp_cpu_performance.md``). Kernels receive them as one
+:class:`NeighborLists` struct.
+
+Kernels follow :mod:`warp_pcisph.parallel`'s convention (``offset``, ``chunk`` first);
+parameters after the ``# outputs`` comment are written.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +18,112 @@ import numpy as np
 import warp as wp
 
 from .parallel import Launcher
-from .solvers.kernels import NBR_MAX_BOUNDARY, NBR_MAX_FLUID, build_neighbor_lists, reorder_by_cell
+from .sph_kernels import cubic_grad_factor, cubic_w
+
+# columns of the list build's per-chunk reduction
+NBR_MAX_FLUID = 0
+NBR_MAX_BOUNDARY = 1
+
+
+@wp.struct
+class NeighborLists:
+    """The step's neighbour lists and the boundary particles they point into.
+
+    ``fluid_grad`` / ``boundary_grad`` hold each pair's kernel-gradient factor g with
+    ∇W_ij = (x_i - x_j) g at the step's start positions (:func:`cubic_grad_factor`).
+    """
+
+    fluid: wp.array(dtype=wp.int32)
+    fluid_grad: wp.array(dtype=wp.float32)
+    fluid_count: wp.array(dtype=wp.int32)
+    fluid_slots: int
+    boundary: wp.array(dtype=wp.int32)
+    boundary_grad: wp.array(dtype=wp.float32)
+    boundary_count: wp.array(dtype=wp.int32)
+    boundary_slots: int
+    boundary_x: wp.array(dtype=wp.vec3)
+    """Boundary particle centres [m]."""
+    boundary_psi: wp.array(dtype=wp.float32)
+    """Boundary particle volumes ψ_b [m^3]."""
+
+
+@wp.kernel
+def build_neighbor_lists(
+    offset: int,
+    chunk: int,
+    grid: wp.uint64,
+    points: wp.array(dtype=wp.vec3),
+    fluid_count: int,
+    h: float,
+    mass: float,
+    rho0: float,
+    # outputs
+    nl: NeighborLists,
+    rho: wp.array(dtype=wp.float32),
+    partial: wp.array2d(dtype=wp.float32),
+):
+    """One hash-grid query over fluid and boundary points (``points`` = fluid then boundary).
+
+    Writes both lists with each pair's gradient factor and the density
+    rho_i = m W(0) + sum_j m W_ij + rho0 sum_b psi_b W_ib (Akinci et al. 2012) [kg/m^3];
+    reduces the largest neighbour counts (a count above the slots means the lists must grow).
+    """
+    i = wp.tid() + offset
+    xi = points[i]
+    h2 = h * h
+    n = int(0)
+    nb = int(0)
+    wf = cubic_w(0.0, h)
+    wb = float(0.0)
+    max_f = nl.fluid_slots
+    max_b = nl.boundary_slots
+    query = wp.hash_grid_query(grid, xi, h)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if j != i:
+            d = xi - points[j]
+            r2 = wp.dot(d, d)
+            if r2 < h2:
+                r = wp.sqrt(r2)
+                if j < fluid_count:
+                    if n < max_f:
+                        nl.fluid[i * max_f + n] = j
+                        nl.fluid_grad[i * max_f + n] = cubic_grad_factor(r, h)
+                    n += 1
+                    wf += cubic_w(r, h)
+                else:
+                    b = j - fluid_count
+                    if nb < max_b:
+                        nl.boundary[i * max_b + nb] = b
+                        nl.boundary_grad[i * max_b + nb] = cubic_grad_factor(r, h)
+                    nb += 1
+                    wb += nl.boundary_psi[b] * cubic_w(r, h)
+    nl.fluid_count[i] = wp.min(n, max_f)
+    nl.boundary_count[i] = wp.min(nb, max_b)
+    rho[i] = mass * wf + rho0 * wb
+    wp.atomic_max(partial, chunk, NBR_MAX_FLUID, float(n))
+    wp.atomic_max(partial, chunk, NBR_MAX_BOUNDARY, float(nb))
+
+
+@wp.kernel
+def reorder_by_cell(
+    offset: int,
+    chunk: int,
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    ids: wp.array(dtype=wp.int32),
+    # outputs
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+    ids_out: wp.array(dtype=wp.int32),
+):
+    """Gather particles into the hash grid's cell order, carrying the stable id."""
+    i = wp.tid() + offset
+    src = wp.hash_grid_point_id(grid, i)
+    x_out[i] = x[src]
+    v_out[i] = v[src]
+    ids_out[i] = ids[src]
 
 
 class NeighborSearch:
@@ -23,6 +140,9 @@ class NeighborSearch:
         launcher: chunked launcher.
         max_fluid: initial fluid neighbour slots (a full lattice has 32 within h = 2 s).
         max_boundary: initial boundary neighbour slots.
+
+    Attributes:
+        lists: the :class:`NeighborLists` struct the solver kernels take.
     """
 
     def __init__(self, model, launcher: Launcher, max_fluid: int = 40, max_boundary: int = 32):
@@ -35,30 +155,19 @@ class NeighborSearch:
         self.points = wp.zeros(n + model.boundary_count, dtype=wp.vec3, device=self.device)
         if model.boundary_count:
             wp.copy(self.points, model.boundary_x, dest_offset=n)
-        self.max_f = int(max_fluid)
-        self.max_b = int(max_boundary)
-        self.cnt_f = wp.zeros(n, dtype=wp.int32, device=self.device)
-        self.cnt_b = wp.zeros(n, dtype=wp.int32, device=self.device)
-        self._alloc_lists(n)
+        self.lists = NeighborLists()
+        self.lists.fluid_count = wp.zeros(n, dtype=wp.int32, device=self.device)
+        self.lists.boundary_count = wp.zeros(n, dtype=wp.int32, device=self.device)
+        self.lists.boundary_x = model.boundary_x
+        self.lists.boundary_psi = model.boundary_psi
+        self._alloc_lists(n, int(max_fluid), int(max_boundary))
         self.partial = launcher.reduction_array(2)
         self.grown = 0
-        self.max_fluid_neighbors = 0
-        self.max_boundary_neighbors = 0
         self._version = -1
         # buffers for reordering
         self._x2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
         self._v2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
         self._ids2 = wp.zeros(n, dtype=wp.int32, device=self.device)
-
-    def list_args(self) -> list:
-        """The neighbour-list arguments of the density loops, in kernel order."""
-        m = self.model
-        return [self.nbr_f, self.cnt_f, self.max_f, m.boundary_x, m.boundary_psi, self.nbr_b, self.cnt_b, self.max_b]
-
-    def force_args(self) -> list:
-        """The neighbour-list arguments of the force loops (with gradient factors), in kernel order."""
-        m = self.model
-        return [self.nbr_f, self.gf_f, self.cnt_f, self.max_f, m.boundary_x, m.boundary_psi, self.nbr_b, self.gf_b, self.cnt_b, self.max_b]
 
     def reorder(self, state) -> None:
         """Sort the state's particles by grid cell (x, v and ids move together)."""
@@ -86,27 +195,25 @@ class NeighborSearch:
             self.launcher.launch(
                 build_neighbor_lists,
                 n,
-                [self.grid.id, self.points, n, m.boundary_psi, m.h, m.mass, m.rest_density, self.max_f, self.max_b,
-                 self.nbr_f, self.gf_f, self.cnt_f, self.nbr_b, self.gf_b, self.cnt_b, state.rho, self.partial],
+                [self.grid.id, self.points, n, m.h, m.mass, m.rest_density, self.lists, state.rho, self.partial],
             )
             counts = self.partial.numpy().max(axis=0)
             need_f, need_b = int(counts[NBR_MAX_FLUID]), int(counts[NBR_MAX_BOUNDARY])
-            self.max_fluid_neighbors, self.max_boundary_neighbors = need_f, need_b
-            if need_f <= self.max_f and need_b <= self.max_b:
+            if need_f <= self.lists.fluid_slots and need_b <= self.lists.boundary_slots:
                 break
-            self._grow(max(need_f, self.max_f), max(need_b, self.max_b), n)
+            self.grown += 1
+            grow_f = max(need_f, self.lists.fluid_slots)
+            grow_b = max(need_b, self.lists.boundary_slots)
+            self._alloc_lists(n, int(np.ceil(grow_f * 1.25)), int(np.ceil(grow_b * 1.25)))
         self._version = state.version
         return True
 
-    def _alloc_lists(self, n: int) -> None:
+    def _alloc_lists(self, n: int, max_f: int, max_b: int) -> None:
         d = self.device
-        self.nbr_f = wp.zeros(max(1, n * self.max_f), dtype=wp.int32, device=d)
-        self.gf_f = wp.zeros(max(1, n * self.max_f), dtype=wp.float32, device=d)
-        self.nbr_b = wp.zeros(max(1, n * self.max_b), dtype=wp.int32, device=d)
-        self.gf_b = wp.zeros(max(1, n * self.max_b), dtype=wp.float32, device=d)
-
-    def _grow(self, need_f: int, need_b: int, n: int) -> None:
-        self.grown += 1
-        self.max_f = int(np.ceil(need_f * 1.25))
-        self.max_b = int(np.ceil(need_b * 1.25))
-        self._alloc_lists(n)
+        nl = self.lists
+        nl.fluid_slots = max_f
+        nl.boundary_slots = max_b
+        nl.fluid = wp.zeros(max(1, n * max_f), dtype=wp.int32, device=d)
+        nl.fluid_grad = wp.zeros(max(1, n * max_f), dtype=wp.float32, device=d)
+        nl.boundary = wp.zeros(max(1, n * max_b), dtype=wp.int32, device=d)
+        nl.boundary_grad = wp.zeros(max(1, n * max_b), dtype=wp.float32, device=d)

@@ -16,6 +16,7 @@ changed (e.g. from the command line) without touching the script.
 
 from __future__ import annotations
 
+import copy
 import importlib
 import importlib.util
 import math
@@ -23,74 +24,12 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import inputs
 from .errors import InputError
 from .frame import Box, Vec3
-
-METHODS = ("pcisph", "wcsph")
-ERROR_NORMS = ("max", "mean")
-
-
-@dataclass
-class PCISPHConfig:
-    """Options of the PCISPH pressure solver (Solenthaler & Pajarola 2009)."""
-
-    eta: float = 0.01
-    """Density error threshold η: the iteration stops once the compression (ρ*-ρ0)/ρ0 is <= η [1]."""
-    error: str = "max"
-    """Which compression is held below η: ``"max"`` over fluid particles (the paper's rule) or ``"mean"``."""
-    min_iterations: int = 3
-    """Iterations run even when the error is already below η."""
-    max_iterations: int = 100
-    """Iteration cap; a step that reaches it is counted and reported as unconverged."""
-    min_relaxation: float = 0.25
-    """When the error grows from one iteration to the next, the update p += δ ρ_err is
-    halved for the rest of the step, down to this factor [1]. 1 disables it (the paper's loop)."""
-
-
-@dataclass
-class WCSPHConfig:
-    """Options of the weakly compressible baseline (Becker & Teschner 2007), Tait equation of state."""
-
-    stiffness: float = 1000.0
-    """k in p = (k ρ0 / γ)((ρ/ρ0)^γ - 1) [m^2/s^2]; k is the squared speed of sound c0^2."""
-    gamma: float = 7.0
-    """Exponent γ of the Tait equation [1]."""
-
-
-@dataclass
-class TimeStepConfig:
-    """Time step rule. Steps are shortened so that every frame time k/fps is hit exactly.
-
-    Adaptive steps take the smallest of ``dt_max``, the CFL bound λ s / v_max, the viscous
-    bound C s² / ν and, for PCISPH, the pressure bound of
-    :meth:`~warp_pcisph.solvers.SolverPCISPH.max_dt`, which depends on the depth of the water.
-    """
-
-    dt: float | None = None
-    """Fixed time step [s]; ``None`` picks Δt by the CFL rule each step."""
-    cfl: float = 0.4
-    """λ in Δt <= λ s / v_max (for WCSPH v_max includes the speed of sound) [1]."""
-    dt_max: float = 0.005
-    """Largest adaptive step [s]."""
-    pressure_factor: float = 0.7
-    """Safety factor on the PCISPH pressure bound (see the class docstring) [1]. At 1 the
-    minimum iterations leave exactly η at the bottom of a column at rest; wall-dominated
-    flows (a dam break in a slab 4 particles deep, 60 layers tall) then stalled in 5 of 899
-    steps, at 0.7 in none."""
-    viscous_factor: float = 0.25
-    """C in the bound Δt <= C s² / ν of the explicit viscosity term [1] (s: particle
-    spacing; Morris et al. 1997 give 0.125 h²/ν for their kernel). Above it, single
-    particles start a period-2 oscillation of the viscous acceleration that grows until
-    they are kicked out of the flow. Measured: a tank at rest with ν = 0.2 m²/s is stable at
-    0.35 and blows up at 0.4 (12 m/s); a 0.2 m dam-break column at s = 2.5 mm, ν = 0.01,
-    kicked particles to 5.6 m/s at 0.38 and stayed below 2.1 m/s at 0.25 and 0.3."""
-    retries: int = 3
-    """Adaptive steps only: a step whose PCISPH iteration reaches ``max_iterations`` is halved
-    and solved again, up to this many times (0: keep the unconverged result). A jet slamming
-    into the tank's lid at 9 m/s otherwise left one step at 3.5 % compression that shot a
-    particle out at 26 m/s."""
-    dt_min: float = 1e-6
-    """Smallest adaptive step [s]; needing less means the run diverged."""
+from .solvers import METHODS, SolverPCISPH, SolverWCSPH
+from .simulation import Simulation
+from .timestep import TimeStepConfig
 
 
 @dataclass
@@ -111,16 +50,19 @@ class Scene:
     viscosity: float = 0.01
     """Kinematic viscosity ν of the Morris viscosity term [m^2/s].
 
-    The default 0.01 m^2/s is SPlisHSPlasH's default ("Standard" viscosity 0.01) used in
-    the reference dam break; it damps the particle noise of a tank at rest within about a
-    second. Water's 1e-6 m^2/s is far below what this resolution resolves."""
+    The default 0.01 m^2/s (SPlisHSPlasH's "Standard" viscosity in its reference dam break)
+    is 10^4 x water's; docs/validation.md shows what it does to the surge front."""
     gravity: Vec3 = (0.0, -9.81, 0.0)
     """[m/s^2]."""
     method: str = "pcisph"
-    """Pressure solver: ``"pcisph"`` or ``"wcsph"``."""
-    pcisph: PCISPHConfig = field(default_factory=PCISPHConfig)
-    wcsph: WCSPHConfig = field(default_factory=WCSPHConfig)
+    """Pressure solver, a key of :data:`warp_pcisph.solvers.METHODS` (``"pcisph"``, ``"wcsph"``).
+    The scene field of the same name holds that solver's options."""
+    pcisph: SolverPCISPH.Config = field(default_factory=SolverPCISPH.Config)
+    """Options of :class:`~warp_pcisph.solvers.SolverPCISPH`."""
+    wcsph: SolverWCSPH.Config = field(default_factory=SolverWCSPH.Config)
+    """Options of :class:`~warp_pcisph.solvers.SolverWCSPH`."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)
+    """Time step rule (:class:`~warp_pcisph.timestep.TimeStepConfig`)."""
     duration: float = 1.0
     """Simulated time [s]."""
     fps: float = 30.0
@@ -134,17 +76,17 @@ class Scene:
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
         """The closed box tank's inner walls [m]. Boundary particles line all six walls."""
-        self.tank = Box(_vec3("tank.lo", lo), _vec3("tank.hi", hi))
+        self.tank = Box(inputs.vec3("tank.lo", lo), inputs.vec3("tank.hi", hi))
         return self
 
     def add_fluid_block(self, lo: Vec3, hi: Vec3) -> "Scene":
         """A box of water [m], filled on a cubic lattice of the spacing."""
-        self.fluid_blocks.append(Box(_vec3("fluid_block.lo", lo), _vec3("fluid_block.hi", hi)))
+        self.fluid_blocks.append(Box(inputs.vec3("fluid_block.lo", lo), inputs.vec3("fluid_block.hi", hi)))
         return self
 
     def add_obstacle_box(self, lo: Vec3, hi: Vec3) -> "Scene":
         """A static solid box inside the tank [m]."""
-        self.obstacles.append(Box(_vec3("obstacle.lo", lo), _vec3("obstacle.hi", hi)))
+        self.obstacles.append(Box(inputs.vec3("obstacle.lo", lo), inputs.vec3("obstacle.hi", hi)))
         return self
 
     # -- derived ------------------------------------------------------------------------
@@ -153,52 +95,47 @@ class Scene:
         """Frames written, the initial one included: floor(duration * fps) + 1."""
         return int(math.floor(self.duration * self.fps + 1e-9)) + 1
 
+    def solver_config(self):
+        """The options of the selected method: the scene field named after it."""
+        return getattr(self, self.method)
+
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad field and its value."""
-        _positive("spacing", self.spacing)
-        _positive("rest_density", self.rest_density)
-        _finite("viscosity", self.viscosity)
-        if self.viscosity < 0:
-            raise InputError(f"viscosity: must be >= 0, got {self.viscosity!r}")
-        _vec3("gravity", self.gravity)
-        if self.method not in METHODS:
-            raise InputError(f"method: expected one of {', '.join(METHODS)}, got {self.method!r}")
-        c = self.pcisph
-        _positive("pcisph.eta", c.eta)
-        if c.eta >= 1.0:
-            raise InputError(f"pcisph.eta: must be < 1 (a fraction, 0.01 = 1 %), got {c.eta!r}")
-        if c.error not in ERROR_NORMS:
-            raise InputError(f"pcisph.error: expected one of {', '.join(ERROR_NORMS)}, got {c.error!r}")
-        if not isinstance(c.min_iterations, int) or c.min_iterations < 1:
-            raise InputError(f"pcisph.min_iterations: must be an integer >= 1, got {c.min_iterations!r}")
-        if not isinstance(c.max_iterations, int) or c.max_iterations < c.min_iterations:
-            raise InputError(f"pcisph.max_iterations: must be an integer >= min_iterations, got {c.max_iterations!r}")
-        _positive("wcsph.stiffness", self.wcsph.stiffness)
-        _positive("wcsph.gamma", self.wcsph.gamma)
-        t = self.time
-        if t.dt is not None:
-            _positive("time.dt", t.dt)
-        _positive("time.cfl", t.cfl)
-        _positive("time.dt_max", t.dt_max)
-        _positive("time.dt_min", t.dt_min)
-        _positive("time.pressure_factor", t.pressure_factor)
-        _positive("time.viscous_factor", t.viscous_factor)
-        if not isinstance(t.retries, int) or t.retries < 0:
-            raise InputError(f"time.retries: must be an integer >= 0, got {t.retries!r}")
-        _positive("duration", self.duration)
-        _positive("fps", self.fps)
+        self._validate_material()
+        inputs.choice("method", self.method, tuple(METHODS))
+        for name, cls in METHODS.items():
+            cfg = getattr(self, name, None)
+            if not isinstance(cfg, cls.Config):
+                raise InputError(f"{name}: expected a {cls.__name__}.Config, got {cfg!r}")
+            cfg.validate()
+        if not isinstance(self.time, TimeStepConfig):
+            raise InputError(f"time: expected a TimeStepConfig, got {self.time!r}")
+        self.time.validate()
+        inputs.positive("duration", self.duration)
+        inputs.positive("fps", self.fps)
         if self.duration * self.fps < 1.0 - 1e-9:
             raise InputError(f"duration: shorter than one frame at fps {self.fps!r}, got {self.duration!r}")
-        if not isinstance(self.reorder_interval, int) or self.reorder_interval < 0:
-            raise InputError(f"reorder_interval: must be an integer >= 0, got {self.reorder_interval!r}")
+        inputs.integer("reorder_interval", self.reorder_interval, minimum=0)
+        self._validate_geometry()
 
+    def _validate_material(self) -> None:
+        inputs.positive("spacing", self.spacing)
+        inputs.positive("rest_density", self.rest_density)
+        inputs.finite("viscosity", self.viscosity)
+        if self.viscosity < 0:
+            raise InputError(f"viscosity: must be >= 0, got {self.viscosity!r}")
+        inputs.vec3("gravity", self.gravity)
+
+    def _validate_geometry(self) -> None:
         if self.tank is None:
             raise InputError("tank: not set (call scene.set_tank(lo, hi))")
         _box("tank", self.tank)
         if min(self.tank.size) < 2 * self.spacing:
             raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {self.tank.size}")
-        if not self.fluid_blocks:
+        if not isinstance(self.fluid_blocks, list) or not self.fluid_blocks:
             raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi))")
+        if not isinstance(self.obstacles, list):
+            raise InputError(f"obstacles: expected a list of boxes (use scene.add_obstacle_box), got {self.obstacles!r}")
         eps = 1e-9
         for k, b in enumerate(self.fluid_blocks):
             name = f"fluid_blocks[{k}]"
@@ -222,47 +159,22 @@ class Scene:
     def build(self, device: str | None = "cpu", threads: int | None = None):
         """Validate, sample particles and return a ready :class:`~warp_pcisph.simulation.Simulation`.
 
+        The simulation works on a copy: later edits to this scene do not reach it.
+
         Args:
             device: Warp device name (``"cpu"``, ``"cuda:0"``); ``None`` for Warp's default.
             threads: CPU worker threads (default: every core); 1 is the serial path.
         """
-        from .simulation import Simulation
-
         self.validate()
-        return Simulation(self, device=device, threads=threads)
+        return Simulation(copy.deepcopy(self), device=device, threads=threads)
 
 
 # -- validation helpers -------------------------------------------------------------------
-def _finite(name: str, value) -> float:
-    try:
-        f = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number, got {value!r}") from None
-    if not math.isfinite(f):
-        raise InputError(f"{name}: must be finite, got {value!r}")
-    return f
-
-
-def _positive(name: str, value) -> float:
-    f = _finite(name, value)
-    if f <= 0:
-        raise InputError(f"{name}: must be > 0, got {value!r}")
-    return f
-
-
-def _vec3(name: str, value) -> Vec3:
-    try:
-        items = list(value)
-    except TypeError:
-        raise InputError(f"{name}: expected 3 numbers, got {value!r}") from None
-    if len(items) != 3:
-        raise InputError(f"{name}: expected 3 numbers, got {value!r}")
-    return tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(items))  # type: ignore[return-value]
-
-
 def _box(name: str, b: Box) -> None:
-    _vec3(f"{name}.lo", b.lo)
-    _vec3(f"{name}.hi", b.hi)
+    if not isinstance(b, Box):
+        raise InputError(f"{name}: expected a Box (use the scene's set_/add_ methods), got {b!r}")
+    inputs.vec3(f"{name}.lo", b.lo)
+    inputs.vec3(f"{name}.hi", b.hi)
     for d in range(3):
         if not b.hi[d] > b.lo[d]:
             raise InputError(f"{name}: hi must exceed lo on every axis, got {_fmt(b)}")

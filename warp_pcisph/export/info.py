@@ -13,25 +13,13 @@ import pathlib
 import numpy as np
 
 from ..errors import InputError
+from .schema import BOUNDARY_PATH, FLUID_PATH, pxr
 
-__all__ = ["describe", "format_description", "WORLD_PATH", "FLUID_PATH", "BOUNDARY_PATH"]
-
-WORLD_PATH = "/World"
-FLUID_PATH = "/World/Fluid"
-BOUNDARY_PATH = "/World/Boundary"
-
-
-def _pxr():
-    try:
-        from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # noqa: PLC0415
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError("USD export needs the 'usd-core' package (pip install usd-core)") from e
-    return Gf, Sdf, Usd, UsdGeom, Vt
-
+__all__ = ["describe", "format_description"]
 
 
 def describe(path) -> dict:
-    """Summarise a stage written by :class:`UsdExporter` (or any stage with a point prim).
+    """Summarise a stage written by :class:`~warp_pcisph.export.usd.UsdExporter` (or any stage with a point prim).
 
     Returns a dict with: ``path``, ``up_axis``, ``meters_per_unit``, ``fps``,
     ``time_codes_per_second``, ``start_time_code``, ``end_time_code``, ``time_range_s``,
@@ -41,8 +29,26 @@ def describe(path) -> dict:
     None), ``static_prims``, ``disk`` (``root_file``, ``root_bytes``, ``clip_files``,
     ``clip_bytes``, ``other_files``, ``total_bytes``).
     """
-    _, Sdf, Usd, UsdGeom, _ = _pxr()
     p = pathlib.Path(os.fspath(path))
+    stage = _open_stage(p)
+    root = stage.GetRootLayer()
+    fluid = _find_fluid(stage)
+    d = _stage_summary(stage, p)
+    scan = _FrameScan()
+    if fluid is not None:
+        d["fluid"] = {"path": str(fluid.GetPath()), "type": str(fluid.GetTypeName())}
+        d["attributes"] = _attributes(fluid)
+        _scan_frames(fluid, root, scan)
+    else:
+        d["fluid"] = None
+        d["attributes"] = {}
+    d.update(scan.summary(d["time_codes_per_second"] or 1.0))
+    d["disk"] = _disk_summary(p, root, scan)
+    return d
+
+
+def _open_stage(p: pathlib.Path):
+    _, Sdf, Usd, _, _ = pxr()
     if not p.is_file():
         raise InputError(f"file: '{p}' does not exist or is not a file")
     # A layer already open in this process (e.g. by a stage someone still holds) would be
@@ -56,15 +62,25 @@ def describe(path) -> dict:
         raise InputError(f"file: '{p}' is not a readable USD stage ({str(e).strip().splitlines()[-1]})") from None
     if stage is None:
         raise InputError(f"file: '{p}' is not a USD stage")
-    root = stage.GetRootLayer()
+    return stage
+
+
+def _is_point_prim(prim) -> bool:
+    _, _, _, UsdGeom, _ = pxr()
+    return prim.IsA(UsdGeom.PointInstancer) or prim.IsA(UsdGeom.Points)
+
+
+def _find_fluid(stage):
+    """The prim at FLUID_PATH, or else the first point prim of the stage, or None."""
     fluid = stage.GetPrimAtPath(FLUID_PATH)
-    if not fluid or not (fluid.IsA(UsdGeom.PointInstancer) or fluid.IsA(UsdGeom.Points)):
-        fluid = None
-        for prim in stage.Traverse():
-            if prim.IsA(UsdGeom.PointInstancer) or prim.IsA(UsdGeom.Points):
-                fluid = prim
-                break
-    d: dict = {
+    if fluid and _is_point_prim(fluid):
+        return fluid
+    return next((prim for prim in stage.Traverse() if _is_point_prim(prim)), None)
+
+
+def _stage_summary(stage, p: pathlib.Path) -> dict:
+    _, _, _, UsdGeom, _ = pxr()
+    return {
         "path": str(p.absolute()),
         "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
         "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
@@ -73,102 +89,110 @@ def describe(path) -> dict:
         "start_time_code": float(stage.GetStartTimeCode()),
         "end_time_code": float(stage.GetEndTimeCode()),
         "default_prim": str(stage.GetDefaultPrim().GetPath()) if stage.GetDefaultPrim() else None,
-        "scene": dict(root.customLayerData).get("scene"),
+        "scene": dict(stage.GetRootLayer().customLayerData).get("scene"),
         "static_prims": [
             str(x.GetPath()) for x in stage.Traverse() if x.IsA(UsdGeom.Mesh) or str(x.GetPath()) == BOUNDARY_PATH
         ],
     }
-    frames: list[int] = []
-    counts: list[int] = []
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    attributes: dict = {}
-    clip_files: list[pathlib.Path] = []
-    other_files: list[pathlib.Path] = []
-    if fluid is not None:
-        is_points = fluid.IsA(UsdGeom.Points)
-        pos_name = "points" if is_points else "positions"
-        d["fluid"] = {"path": str(fluid.GetPath()), "type": str(fluid.GetTypeName())}
-        for a in fluid.GetAuthoredAttributes():
-            entry = {"type": str(a.GetTypeName())}
-            pv = UsdGeom.Primvar(a)
-            if pv:
-                entry["interpolation"] = str(pv.GetInterpolation())
-            attributes[a.GetName()] = entry
-        clips = Usd.ClipsAPI(fluid)
-        has_clips = "default" in (clips.GetClips() or {})
-        # explicit clip lists or expanded from a template
-        assets = list(clips.ComputeClipAssetPaths() or []) if has_clips else []
-        if assets:
-            clip_prim = clips.GetClipPrimPath() or str(fluid.GetPath())
-            clip_attr_path = Sdf.Path(clip_prim).AppendProperty(pos_name)
-            manifest = clips.GetClipManifestAssetPath()
-            if manifest and manifest.path:
-                mp = pathlib.Path(root.ComputeAbsolutePath(manifest.path))
-                if mp.is_file():
-                    other_files.append(mp)
-            for asset in assets:
-                fpath = pathlib.Path(asset.resolvedPath or root.ComputeAbsolutePath(asset.path))
-                clip_files.append(fpath)
-                # one layer open at a time: nothing accumulates over frames
-                layer = Sdf.Layer.Find(str(fpath))
-                if layer is not None:
-                    layer.Reload()  # only re-reads if the file changed
-                else:
-                    layer = Sdf.Layer.FindOrOpen(str(fpath))
-                if layer is None:
-                    continue
-                # our clips map clip time k to stage time k (identity clip times)
-                for t in layer.ListTimeSamplesForPath(clip_attr_path):
-                    arr = np.asarray(layer.QueryTimeSample(clip_attr_path, t), dtype=np.float32).reshape(-1, 3)
-                    frames.append(int(round(t)))
-                    counts.append(arr.shape[0])
-                    if arr.shape[0]:
-                        lo = np.minimum(lo, arr.min(axis=0))
-                        hi = np.maximum(hi, arr.max(axis=0))
-                del layer
+
+
+def _attributes(fluid) -> dict:
+    _, _, _, UsdGeom, _ = pxr()
+    attributes = {}
+    for a in fluid.GetAuthoredAttributes():
+        entry = {"type": str(a.GetTypeName())}
+        pv = UsdGeom.Primvar(a)
+        if pv:
+            entry["interpolation"] = str(pv.GetInterpolation())
+        attributes[a.GetName()] = entry
+    return attributes
+
+
+class _FrameScan:
+    """Frame indices, particle counts and bounds collected one frame at a time."""
+
+    def __init__(self):
+        self.frames: list[int] = []
+        self.counts: list[int] = []
+        self.lo = np.full(3, np.inf)
+        self.hi = np.full(3, -np.inf)
+        self.clip_files: list[pathlib.Path] = []
+        self.other_files: list[pathlib.Path] = []
+
+    def add(self, index: int, positions) -> None:
+        arr = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
+        self.frames.append(index)
+        self.counts.append(arr.shape[0])
+        if arr.shape[0]:
+            self.lo = np.minimum(self.lo, arr.min(axis=0))
+            self.hi = np.maximum(self.hi, arr.max(axis=0))
+
+    def summary(self, tcps: float) -> dict:
+        f, c = self.frames, self.counts
+        return {
+            "frames": len(f),
+            "frame_indices": {"first": f[0], "last": f[-1]} if f else None,
+            "time_range_s": {"start": f[0] / tcps, "end": f[-1] / tcps} if f else {"start": 0.0, "end": 0.0},
+            "particles": {"min": min(c), "max": max(c)} if c else {"min": 0, "max": 0},
+            "bbox": {"min": [float(x) for x in self.lo], "max": [float(x) for x in self.hi]} if np.all(np.isfinite(self.lo)) else None,
+        }
+
+
+def _scan_frames(fluid, root, scan: _FrameScan) -> None:
+    """Every frame's positions: from the value clips (one clip layer open at a time) or local samples."""
+    _, Sdf, Usd, UsdGeom, _ = pxr()
+    pos_name = "points" if fluid.IsA(UsdGeom.Points) else "positions"
+    clips = Usd.ClipsAPI(fluid)
+    has_clips = "default" in (clips.GetClips() or {})
+    assets = list(clips.ComputeClipAssetPaths() or []) if has_clips else []  # explicit lists or a template
+    if not assets:
+        attr = fluid.GetAttribute(pos_name)
+        samples = list(attr.GetTimeSamples()) if attr else []
+        if not samples and attr and attr.HasValue():
+            samples = [Usd.TimeCode.Default()]
+        for t in samples:
+            scan.add(0 if isinstance(t, Usd.TimeCode) else int(round(t)), attr.Get(t))
+        return
+    clip_attr_path = Sdf.Path(clips.GetClipPrimPath() or str(fluid.GetPath())).AppendProperty(pos_name)
+    manifest = clips.GetClipManifestAssetPath()
+    if manifest and manifest.path:
+        mp = pathlib.Path(root.ComputeAbsolutePath(manifest.path))
+        if mp.is_file():
+            scan.other_files.append(mp)
+    for asset in assets:
+        fpath = pathlib.Path(asset.resolvedPath or root.ComputeAbsolutePath(asset.path))
+        scan.clip_files.append(fpath)
+        layer = Sdf.Layer.Find(str(fpath))
+        if layer is not None:
+            layer.Reload()  # only re-reads if the file changed
         else:
-            attr = fluid.GetAttribute(pos_name)
-            samples = list(attr.GetTimeSamples()) if attr else []
-            if not samples and attr and attr.HasValue():
-                samples = [Usd.TimeCode.Default()]
-            for t in samples:
-                arr = np.asarray(attr.Get(t), dtype=np.float32).reshape(-1, 3)
-                frames.append(0 if isinstance(t, Usd.TimeCode) else int(round(t)))
-                counts.append(arr.shape[0])
-                if arr.shape[0]:
-                    lo = np.minimum(lo, arr.min(axis=0))
-                    hi = np.maximum(hi, arr.max(axis=0))
-    else:
-        d["fluid"] = None
-    tcps = d["time_codes_per_second"] or 1.0
-    d["frames"] = len(frames)
-    d["frame_indices"] = {"first": frames[0], "last": frames[-1]} if frames else None
-    d["time_range_s"] = (
-        {"start": frames[0] / tcps, "end": frames[-1] / tcps} if frames else {"start": 0.0, "end": 0.0}
-    )
-    d["particles"] = {"min": min(counts), "max": max(counts)} if counts else {"min": 0, "max": 0}
-    d["attributes"] = attributes
-    d["bbox"] = (
-        {"min": [float(x) for x in lo], "max": [float(x) for x in hi]} if np.all(np.isfinite(lo)) else None
-    )
+            layer = Sdf.Layer.FindOrOpen(str(fpath))
+        if layer is None:
+            continue
+        # our clips map clip time k to stage time k (identity clip times)
+        for t in layer.ListTimeSamplesForPath(clip_attr_path):
+            scan.add(int(round(t)), layer.QueryTimeSample(clip_attr_path, t))
+        del layer
+
+
+def _disk_summary(p: pathlib.Path, root, scan: _FrameScan) -> dict:
+    other_files = list(scan.other_files)
     for dep in root.GetCompositionAssetDependencies():
         fp = pathlib.Path(root.ComputeAbsolutePath(dep))
         if fp.is_file():
             other_files.append(fp)
     root_bytes = p.stat().st_size
-    clip_bytes = sum(f.stat().st_size for f in clip_files if f.is_file())
+    clip_bytes = sum(f.stat().st_size for f in scan.clip_files if f.is_file())
     other_bytes = sum(f.stat().st_size for f in other_files)
-    d["disk"] = {
+    return {
         "root_file": str(p.absolute()),
         "root_bytes": root_bytes,
-        "clip_files": len(clip_files),
-        "clip_files_missing": sum(1 for f in clip_files if not f.is_file()),
+        "clip_files": len(scan.clip_files),
+        "clip_files_missing": sum(1 for f in scan.clip_files if not f.is_file()),
         "clip_bytes": clip_bytes,
         "other_files": [str(f) for f in other_files],
         "total_bytes": root_bytes + clip_bytes + other_bytes,
     }
-    return d
 
 
 def _fmt_bytes(n: float) -> str:

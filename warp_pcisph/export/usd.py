@@ -26,68 +26,20 @@ from __future__ import annotations
 import math
 import os
 import pathlib
-import re
 
 import numpy as np
 
+from .. import inputs
 from ..errors import InputError
-from ..frame import Box, Frame, SceneGeometry
-from .info import BOUNDARY_PATH, FLUID_PATH, WORLD_PATH, _pxr, describe, format_description
+from ..frame import Frame, SceneGeometry
+from .colormap import VIRIDIS, speed_colors
+from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FRAME_FILE_RE, FRAME_TEMPLATE, FRAMES_SUFFIX
+from .schema import MANIFEST_NAME, SUFFIXES, WORLD_PATH, frame_file_name, pxr
+from .static import boundary_layer, define_obstacles, define_tank, vec3f_list
 
-__all__ = [
-    "UsdExporter",
-    "check_output_path",
-    "describe",
-    "format_description",
-    "speed_colors",
-    "VIRIDIS",
-    "SUFFIXES",
-    "WORLD_PATH",
-    "FLUID_PATH",
-    "BOUNDARY_PATH",
-]
+__all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS"]
 
-SUFFIXES = (".usd", ".usdc", ".usda")
-FRAME_FILE_RE = re.compile(r"^frame\.\d+\.usdc$")
-FRAME_TEMPLATE = "frame.######.usdc"  # USD clip templates need basename.###.ext
 GRAVITY = 9.81  # [m/s^2], only for the default speed range of the colour map
-
-# Viridis colour map sampled at 0, 0.1, ..., 1 (matplotlib's values, written as display colours).
-VIRIDIS = np.array(
-    [
-        (0.267, 0.005, 0.329),
-        (0.283, 0.141, 0.458),
-        (0.254, 0.265, 0.530),
-        (0.207, 0.372, 0.553),
-        (0.164, 0.471, 0.558),
-        (0.128, 0.567, 0.551),
-        (0.135, 0.659, 0.518),
-        (0.267, 0.749, 0.441),
-        (0.478, 0.821, 0.318),
-        (0.741, 0.873, 0.150),
-        (0.993, 0.906, 0.144),
-    ],
-    dtype=np.float32,
-)
-_VIRIDIS_X = np.linspace(0.0, 1.0, len(VIRIDIS), dtype=np.float32)
-
-
-_LUT_SIZE = 1024
-_VIRIDIS_LUT = np.stack(
-    [np.interp(np.linspace(0.0, 1.0, _LUT_SIZE), _VIRIDIS_X, VIRIDIS[:, c]) for c in range(3)], axis=1
-).astype(np.float32)
-
-
-def speed_colors(speed: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
-    """Map speeds [m/s] to viridis colours, shape (n, 3) float32; clamps outside [vmin, vmax].
-
-    Uses a 1024-entry table (colour error < 1e-3), about 10x faster than interpolating.
-    """
-    span = max(float(vmax) - float(vmin), 1e-12)
-    scale = np.float32((_LUT_SIZE - 1) / span)
-    s = (np.asarray(speed, dtype=np.float32) - np.float32(vmin)) * scale + np.float32(0.5)
-    np.clip(s, 0.0, _LUT_SIZE - 1, out=s)
-    return _VIRIDIS_LUT[s.astype(np.intp)]
 
 
 def check_output_path(path) -> pathlib.Path:
@@ -97,62 +49,7 @@ def check_output_path(path) -> pathlib.Path:
         InputError: the extension is not .usd/.usdc/.usda, the folder is missing, is not a
             folder, or is not writable, or the path itself is a folder.
     """
-    try:
-        p = pathlib.Path(os.fspath(path))
-    except TypeError:
-        raise InputError(f"--out: {path!r} is not a file path") from None
-    if str(p) == "" or p.name == "":
-        raise InputError(f"--out: '{path}' is not a file path")
-    if p.suffix.lower() not in SUFFIXES:
-        raise InputError(
-            f"--out: '{p}' has extension '{p.suffix}', expected one of {', '.join(SUFFIXES)}"
-        )
-    p = p.absolute()
-    folder = p.parent
-    if not folder.exists():
-        # a path below a regular file (e.g. /etc/hostname/x.usd) lands here or below
-        for parent in folder.parents:
-            if parent.exists():
-                if not parent.is_dir():
-                    raise InputError(f"--out: folder '{folder}' does not exist ('{parent}' is a file)")
-                break
-        raise InputError(f"--out: folder '{folder}' does not exist")
-    if not folder.is_dir():
-        raise InputError(f"--out: folder '{folder}' is not a folder (it is a file), cannot write '{p.name}'")
-    if p.is_dir():
-        raise InputError(f"--out: '{p}' is a folder, expected a file name")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"--out: folder '{folder}' is not writable")
-    if p.exists() and not os.access(p, os.W_OK):
-        raise InputError(f"--out: file '{p}' exists and is not writable")
-    return p
-
-
-def _box_mesh_arrays(box: Box, faces: tuple[str, ...], inward: bool):
-    """Quad faces of an axis-aligned box: points, faceVertexCounts, faceVertexIndices.
-
-    ``faces`` picks from ``-x +x -y +y -z +z``; winding is counter-clockwise seen from the
-    side the normal points to (outwards, or into the box when ``inward``).
-    """
-    (x0, y0, z0), (x1, y1, z1) = box.lo, box.hi
-    corners = [
-        (x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0),
-        (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1),
-    ]  # fmt: skip
-    # outward-facing, counter-clockwise (right-handed) quads
-    quads = {
-        "-x": (0, 4, 7, 3),
-        "+x": (1, 2, 6, 5),
-        "-y": (0, 1, 5, 4),
-        "+y": (3, 7, 6, 2),
-        "-z": (0, 3, 2, 1),
-        "+z": (4, 5, 6, 7),
-    }
-    indices: list[int] = []
-    for f in faces:
-        q = quads[f]
-        indices.extend(reversed(q) if inward else q)
-    return corners, [4] * len(faces), indices
+    return inputs.writable_file("--out", path, SUFFIXES)
 
 
 class UsdExporter:
@@ -182,7 +79,7 @@ class UsdExporter:
         speed_range: tuple[float, float] | None = None,
     ):
         self.path = check_output_path(path)
-        Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+        Gf, Sdf, Usd, UsdGeom, Vt = pxr()
         fps = float(geometry.fps)
         if not math.isfinite(fps) or fps <= 0:
             raise InputError(f"fps: {geometry.fps!r} must be a positive number")
@@ -202,7 +99,7 @@ class UsdExporter:
         self.speed_range = (vmin, vmax)
         self._binary_root = self.path.suffix.lower() != ".usda"
 
-        self.frames_dir = self.path.with_name(self.path.stem + ".frames")
+        self.frames_dir = self.path.with_name(self.path.stem + FRAMES_SUFFIX)
         if self.frames_dir.exists() and not self.frames_dir.is_dir():
             raise InputError(f"--out: '{self.frames_dir}' (frame folder) exists and is not a folder")
         self.frames_dir.mkdir(exist_ok=True)
@@ -215,7 +112,7 @@ class UsdExporter:
         self._fluid_attr_paths = {}
         self._write_manifest()
         if self.boundary_particles:
-            self._write_boundary_layer()
+            self._atomic_export(boundary_layer(self.geometry, self.points), self.frames_dir / BOUNDARY_LAYER_NAME, "usdc")
         self._root = self._build_root_layer()
         self._fluid_spec = self._root.GetPrimAtPath(Sdf.Path(FLUID_PATH))
         self._write_root(self._frames, True)
@@ -266,7 +163,7 @@ class UsdExporter:
     # ------------------------------------------------------------------ internals
     @staticmethod
     def _frame_name(index: int) -> str:
-        return f"frame.{index:06d}.usdc"
+        return frame_file_name(index)
 
     def _clean_stale_files(self) -> None:
         """Remove frame layers and temp files of an earlier run with the same name."""
@@ -286,7 +183,7 @@ class UsdExporter:
 
     def _animated_attrs(self):
         """(name, Sdf type, interpolation or None, units) of the per-frame attributes."""
-        _, Sdf, _, _, _ = _pxr()
+        _, Sdf, _, _, _ = pxr()
         T = Sdf.ValueTypeNames
         pos = "points" if self.points else "positions"
         attrs = [
@@ -325,58 +222,37 @@ class UsdExporter:
         layer.framesPerSecond = self.fps
 
     def _write_manifest(self) -> None:
-        _, Sdf, _, _, _ = _pxr()
+        _, Sdf, _, _, _ = pxr()
         layer = Sdf.Layer.CreateAnonymous(".usda")
         layer.comment = "value-clip manifest of /World/Fluid: the attributes the frame layers animate"
         world = Sdf.PrimSpec(layer, "World", Sdf.SpecifierOver)
         fluid = Sdf.PrimSpec(world, "Fluid", Sdf.SpecifierOver)
         for name, tname, _ in self._animated_attrs():
             Sdf.AttributeSpec(fluid, name, tname)
-        self._atomic_export(layer, self.frames_dir / "manifest.usda", "usda")
-
-    def _write_boundary_layer(self) -> None:
-        """Static boundary particles in their own crate layer, referenced by the root."""
-        Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
-        bp = np.ascontiguousarray(np.asarray(self.geometry.boundary_positions, dtype=np.float32).reshape(-1, 3))
-        r = float(self.geometry.particle_radius)
-        layer = Sdf.Layer.CreateAnonymous(".usdc")
-        stage = Usd.Stage.Open(layer)
-        stage.SetMetadata("metersPerUnit", 1.0)
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-        grey = Vt.Vec3fArray([Gf.Vec3f(0.55, 0.55, 0.6)])
-        if self.points:
-            prim = UsdGeom.Points.Define(stage, "/Boundary")
-            prim.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(bp))
-            prim.CreateWidthsAttr().Set(Vt.FloatArray([2.0 * r]))
-            prim.SetWidthsInterpolation(UsdGeom.Tokens.constant)
-        else:
-            prim = UsdGeom.PointInstancer.Define(stage, "/Boundary")
-            sphere = UsdGeom.Sphere.Define(stage, "/Boundary/Prototypes/Sphere")
-            sphere.CreateRadiusAttr().Set(r)
-            sphere.CreateExtentAttr().Set(Vt.Vec3fArray([Gf.Vec3f(-r, -r, -r), Gf.Vec3f(r, r, r)]))
-            prim.CreatePrototypesRel().SetTargets([sphere.GetPath()])
-            prim.CreatePositionsAttr().Set(Vt.Vec3fArray.FromNumpy(bp))
-            prim.CreateProtoIndicesAttr().Set(Vt.IntArray.FromNumpy(np.zeros(len(bp), dtype=np.int32)))
-            prim.CreateIdsAttr().Set(Vt.Int64Array.FromNumpy(np.arange(len(bp), dtype=np.int64)))
-        UsdGeom.PrimvarsAPI(prim).CreatePrimvar(
-            "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.constant
-        ).Set(grey)
-        if len(bp):
-            lo, hi = bp.min(axis=0) - r, bp.max(axis=0) + r
-        else:
-            lo = hi = np.zeros(3, dtype=np.float32)
-        prim.CreateExtentAttr().Set(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
-        stage.SetDefaultPrim(prim.GetPrim())
-        del stage
-        self._atomic_export(layer, self.frames_dir / "boundary.usdc", "usdc")
+        self._atomic_export(layer, self.frames_dir / MANIFEST_NAME, "usda")
 
     def _build_root_layer(self):
-        Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
-        g = self.geometry
-        r = float(g.particle_radius)
+        """The root layer: stage metadata, tank, obstacles, the fluid prim's declarations."""
+        _, Sdf, Usd, _, _ = pxr()
         # own the layer (a stage's GetRootLayer() is only a weak handle)
         layer = Sdf.Layer.CreateAnonymous(".usdc" if self._binary_root else ".usda")
         stage = Usd.Stage.Open(layer)
+        self._define_stage(stage, layer)
+        define_tank(stage, self.geometry.tank)
+        define_obstacles(stage, self.geometry.obstacles)
+        self._define_fluid(stage)
+        # Detach: a live stage would try to open clip layers whenever the clip
+        # metadata changes; later edits go through Sdf on the layer only.
+        del stage
+        if self.boundary_particles:
+            # authored through Sdf: an anonymous stage cannot resolve the relative path
+            name = BOUNDARY_PATH.rsplit("/", 1)[1]
+            spec = Sdf.PrimSpec(layer.GetPrimAtPath(Sdf.Path(WORLD_PATH)), name, Sdf.SpecifierDef)
+            spec.referenceList.Prepend(Sdf.Reference(f"{self._rel_dir}/{BOUNDARY_LAYER_NAME}"))
+        return layer
+
+    def _define_stage(self, stage, layer) -> None:
+        _, _, Usd, UsdGeom, _ = pxr()
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
         UsdGeom.SetStageMetersPerUnit(stage, 1.0)
         stage.SetTimeCodesPerSecond(self.fps)
@@ -385,59 +261,18 @@ class UsdExporter:
         stage.SetEndTimeCode(0.0)
         layer.customLayerData = {
             "generator": "warp-pcisph",
-            "scene": str(g.name),
-            "particleRadius": r,
+            "scene": str(self.geometry.name),
+            "particleRadius": float(self.geometry.particle_radius),
             "layout": "value clips: one crate layer per frame in " + self._rel_dir,
         }
-
         world = UsdGeom.Xform.Define(stage, WORLD_PATH)
         stage.SetDefaultPrim(world.GetPrim())
         Usd.ModelAPI(world.GetPrim()).SetKind("assembly")
 
-        def vec3f_list(pts):
-            return Vt.Vec3fArray([Gf.Vec3f(*map(float, p)) for p in pts])
-
-        def extent(box: Box):
-            return vec3f_list([box.lo, box.hi])
-
-        # Tank: the floor and the two back walls (-x, -z) as a visible, inward-facing
-        # mesh that leaves the front and the top open for a camera; the whole tank
-        # (5 faces, open top) as a guide-purpose mesh for viewers that show guides.
-        tank_xf = UsdGeom.Xform.Define(stage, WORLD_PATH + "/Tank")
-        walls = UsdGeom.Mesh.Define(stage, WORLD_PATH + "/Tank/Walls")
-        pts, counts, idx = _box_mesh_arrays(g.tank, ("-y", "-x", "-z"), inward=True)
-        walls.CreatePointsAttr().Set(vec3f_list(pts))
-        walls.CreateFaceVertexCountsAttr().Set(Vt.IntArray(counts))
-        walls.CreateFaceVertexIndicesAttr().Set(Vt.IntArray(idx))
-        walls.CreateExtentAttr().Set(extent(g.tank))
-        walls.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
-        walls.CreateDisplayColorAttr().Set(vec3f_list([(0.8, 0.8, 0.82)]))
-        walls.CreateDisplayOpacityAttr().Set(Vt.FloatArray([0.35]))
-        outline = UsdGeom.Mesh.Define(stage, WORLD_PATH + "/Tank/Outline")
-        pts, counts, idx = _box_mesh_arrays(g.tank, ("-y", "+x", "-x", "+z", "-z"), inward=True)
-        outline.CreatePointsAttr().Set(vec3f_list(pts))
-        outline.CreateFaceVertexCountsAttr().Set(Vt.IntArray(counts))
-        outline.CreateFaceVertexIndicesAttr().Set(Vt.IntArray(idx))
-        outline.CreateExtentAttr().Set(extent(g.tank))
-        outline.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
-        outline.CreatePurposeAttr().Set(UsdGeom.Tokens.guide)
-        outline.CreateDisplayColorAttr().Set(vec3f_list([(0.6, 0.6, 0.65)]))
-        tank_xf.GetPrim().SetCustomDataByKey("box", {"lo": Gf.Vec3d(*g.tank.lo), "hi": Gf.Vec3d(*g.tank.hi)})
-
-        # Obstacles: closed, outward-facing boxes.
-        UsdGeom.Xform.Define(stage, WORLD_PATH + "/Obstacles")
-        for i, box in enumerate(g.obstacles):
-            m = UsdGeom.Mesh.Define(stage, f"{WORLD_PATH}/Obstacles/Obstacle_{i:02d}")
-            pts, counts, idx = _box_mesh_arrays(box, ("-x", "+x", "-y", "+y", "-z", "+z"), inward=False)
-            m.CreatePointsAttr().Set(vec3f_list(pts))
-            m.CreateFaceVertexCountsAttr().Set(Vt.IntArray(counts))
-            m.CreateFaceVertexIndicesAttr().Set(Vt.IntArray(idx))
-            m.CreateExtentAttr().Set(extent(box))
-            m.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
-            m.CreateDisplayColorAttr().Set(vec3f_list([(0.75, 0.45, 0.25)]))
-
-        # Fluid: attribute declarations (types, interpolation, units) only; values come
-        # from the value clips.
+    def _define_fluid(self, stage) -> None:
+        """Attribute declarations (types, interpolation, units) only; values come from the value clips."""
+        Gf, Sdf, _, UsdGeom, Vt = pxr()
+        r = float(self.geometry.particle_radius)
         T = Sdf.ValueTypeNames
         if self.points:
             fluid = UsdGeom.Points.Define(stage, FLUID_PATH)
@@ -470,25 +305,16 @@ class UsdExporter:
         )
         fluid.GetPrim().SetCustomDataByKey("particleRadius", r)
 
-        # Detach: a live stage would try to open clip layers whenever the clip
-        # metadata changes; later edits go through Sdf on the layer only.
-        del stage
-        if self.boundary_particles:
-            # authored through Sdf: an anonymous stage cannot resolve the relative path
-            spec = Sdf.PrimSpec(layer.GetPrimAtPath(Sdf.Path(WORLD_PATH)), "Boundary", Sdf.SpecifierDef)
-            spec.referenceList.Prepend(Sdf.Reference(f"{self._rel_dir}/boundary.usdc"))
-        return layer
-
     def _write_root(self, frames: list[int], uniform: bool) -> None:
         """Rewrite the root (temp file + os.replace) with clips covering ``frames``."""
-        _, Sdf, _, _, Vt = _pxr()
+        _, Sdf, _, _, Vt = pxr()
         layer, spec = self._root, self._fluid_spec
         if layer is None:
             return
         layer.endTimeCode = float(frames[-1]) if frames else 0.0
         clips = {
             "primPath": FLUID_PATH,
-            "manifestAssetPath": Sdf.AssetPath(f"{self._rel_dir}/manifest.usda"),
+            "manifestAssetPath": Sdf.AssetPath(f"{self._rel_dir}/{MANIFEST_NAME}"),
         }
         if not frames:
             clips = None
@@ -519,7 +345,7 @@ class UsdExporter:
         self._atomic_export(layer, self.path, "usdc" if self._binary_root else "usda")
 
     def _write_frame_layer(self, frame: Frame, index: int, final: pathlib.Path) -> None:
-        Gf, Sdf, _, _, Vt = _pxr()
+        Gf, Sdf, _, _, Vt = pxr()
         pos = np.ascontiguousarray(frame.positions, dtype=np.float32)
         n = pos.shape[0] if pos.ndim == 2 else -1
         if pos.ndim != 2 or pos.shape[1] != 3:

@@ -1,7 +1,16 @@
-"""Pressure solvers: :class:`SolverPCISPH` and the :class:`SolverWCSPH` baseline."""
+"""Pressure solvers and the registry of methods.
 
-from .base import SolverBase, StepStats
+:data:`METHODS` maps a method name (``Scene.method``, ``--method``) to its solver class;
+``Scene.validate``, :class:`~warp_pcisph.simulation.Simulation` and the command line all
+read it. A new solver subclasses :class:`SolverBase`, owns a ``Config`` dataclass with
+``validate()`` and is added here (see ``docs/architecture.md``).
+"""
+
+from .base import SolverBase
 from .pcisph import SolverPCISPH
 from .wcsph import SolverWCSPH
 
-__all__ = ["SolverBase", "SolverPCISPH", "SolverWCSPH", "StepStats"]
+METHODS: dict[str, type[SolverBase]] = {"pcisph": SolverPCISPH, "wcsph": SolverWCSPH}
+"""Method name -> solver class."""
+
+__all__ = ["METHODS", "SolverBase", "SolverPCISPH", "SolverWCSPH"]

@@ -1,53 +1,29 @@
-"""What the SPH solvers share: scratch arrays, the neighbour search, integration, statistics."""
+"""What the SPH solvers share: scratch arrays, the neighbour search, integration, tallies.
+
+A solver is built as ``SolverX(model, launcher, SolverX.Config(...))``; each solver class
+owns its ``Config`` dataclass (with ``validate()``) and registers in
+:data:`warp_pcisph.solvers.METHODS`.
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from ..neighbors import NeighborSearch
 from ..parallel import Launcher
+from ..stats import StepStats
 from . import kernels as K
-
-
-@dataclass
-class StepStats:
-    """What one time step did.
-
-    Attributes:
-        dt: step length [s].
-        iterations: pressure iterations (PCISPH; 0 for WCSPH).
-        converged: the stopping rule was met before ``max_iterations`` (always True for WCSPH).
-        density_error_max: largest compression max(ρ/ρ0 - 1, 0) over fluid particles [1]
-            (PCISPH: of the last predicted density; WCSPH: of the density at the step's start).
-        density_error_mean: mean compression over fluid particles [1].
-        max_speed: largest particle speed after the step [m/s].
-        fluid_height: extent of the fluid along -gravity after the step [m].
-        escaped: fluid particles outside the tank (or inside an obstacle) after the step.
-        nonfinite: particles with a NaN/inf position or velocity after the step.
-        halvings: times the step was halved because its pressure solve did not converge.
-    """
-
-    dt: float
-    iterations: int
-    converged: bool
-    density_error_max: float
-    density_error_mean: float
-    max_speed: float
-    fluid_height: float
-    escaped: int
-    nonfinite: int
-    halvings: int = 0
 
 
 class SolverBase:
     """Shared machinery. Subclasses implement :meth:`_pressure_solve`.
 
-    ``step(state, dt)`` advances ``state`` in place by ``dt`` seconds: neighbour lists
-    (once), density, non-pressure forces, the method's pressure solve, integration.
+    ``step(state, dt)`` advances ``state`` in place by ``dt`` seconds, in the order of
+    SPlisHSPlasH's time step: neighbour lists (once), density, non-pressure forces, the
+    method's pressure solve, integration.
     """
 
     name = "base"
@@ -63,11 +39,11 @@ class SolverBase:
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
         self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
         self.err_partial = launcher.reduction_array(2)
-        self.int_partial = launcher.reduction_array(5)
-        init = np.zeros(self.int_partial.shape, dtype=np.float32)
-        init[:, K.INT_TOP] = init[:, K.INT_NEG_BOTTOM] = -np.finfo(np.float32).max
-        self._int_init = wp.array(init, dtype=wp.float32, device=d)
-        g = np.asarray(model.scene.gravity, dtype=np.float64)
+        self.tally_partial = launcher.reduction_array(K.TALLY_COLUMNS)
+        init = np.zeros(self.tally_partial.shape, dtype=np.float32)
+        init[:, K.TALLY_TOP] = init[:, K.TALLY_NEG_BOTTOM] = -np.finfo(np.float32).max
+        self._tally_init = wp.array(init, dtype=wp.float32, device=d)
+        g = np.asarray(model.gravity, dtype=np.float64)
         self.gravity_norm = float(np.linalg.norm(g))
         self._up = wp.vec3(*(-g / self.gravity_norm)) if self.gravity_norm > 0 else wp.vec3(0.0, 1.0, 0.0)
         self._lo = wp.vec3(*model.escape_lo)
@@ -86,11 +62,10 @@ class SolverBase:
 
     def _nonpressure(self, state, dt: float) -> None:
         m = self.model
-        nb = self.neighbors
         self.launcher.launch(
             K.compute_nonpressure_accel,
             state.particle_count,
-            [state.x, state.v, state.rho, nb.nbr_f, nb.gf_f, nb.cnt_f, nb.max_f, m.gravity, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
+            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
@@ -98,7 +73,7 @@ class SolverBase:
         self.launcher.launch(
             K.compute_pressure_accel,
             state.particle_count,
-            [state.x, state.v, rho, p, self.a_nonp, *self.neighbors.force_args(), m.mass, m.rest_density, m.wall_gain, dt, self.a_p, self.x_pred],
+            [state.x, state.v, rho, p, self.a_nonp, self.neighbors.lists, m.mass, m.rest_density, m.wall_gain, dt, self.a_p, self.x_pred],
         )
 
     def _read_errors(self) -> tuple[float, float]:
@@ -108,11 +83,11 @@ class SolverBase:
 
     def _integrate(self, state, dt: float) -> tuple[float, float, int, int]:
         m = self.model
-        wp.copy(self.int_partial, self._int_init)
+        wp.copy(self.tally_partial, self._tally_init)
         self.launcher.launch(
             K.integrate,
             state.particle_count,
-            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, state.x, state.v, self.int_partial],
+            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, state.x, state.v, self.tally_partial],
         )
         state.version += 1
         return self._read_tally()
@@ -120,18 +95,18 @@ class SolverBase:
     def tally(self, state) -> tuple[float, float, int, int]:
         """(max speed [m/s], fluid height [m], escaped, non-finite) of ``state`` without stepping."""
         m = self.model
-        wp.copy(self.int_partial, self._int_init)
+        wp.copy(self.tally_partial, self._tally_init)
         self.launcher.launch(
             K.tally_state,
             state.particle_count,
-            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, self.int_partial],
+            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, self.tally_partial],
         )
         return self._read_tally()
 
     def _read_tally(self) -> tuple[float, float, int, int]:
-        t = self.int_partial.numpy()
-        height = max(0.0, float(t[:, K.INT_TOP].max()) + float(t[:, K.INT_NEG_BOTTOM].max()))
-        return float(t[:, K.INT_VMAX].max()), height, int(round(t[:, K.INT_ESCAPED].sum())), int(round(t[:, K.INT_NONFINITE].sum()))
+        t = self.tally_partial.numpy()
+        height = max(0.0, float(t[:, K.TALLY_TOP].max()) + float(t[:, K.TALLY_NEG_BOTTOM].max()))
+        return float(t[:, K.TALLY_VMAX].max()), height, int(round(t[:, K.TALLY_ESCAPED].sum())), int(round(t[:, K.TALLY_NONFINITE].sum()))
 
     # -- the step ------------------------------------------------------------------------
     def step(self, state, dt: float, reorder: bool = False, retries: int = 0) -> StepStats:

@@ -8,37 +8,129 @@ fewer than ``min_iterations`` ran, up to ``max_iterations``. Then v and x are in
 
 Implementation notes: the prediction x* = x + Δt (v + Δt a) is fused into the kernel
 that computes the acceleration it follows from, so an iteration is two kernels
-(:func:`update_pressure_pcisph`, :func:`compute_pressure_accel`) over the step's neighbour
-list and one small host read of the per-chunk error reductions.
+(:func:`update_pressure_pcisph`, :func:`~warp_pcisph.solvers.kernels.compute_pressure_accel`)
+over the step's neighbour list and one small host read of the per-chunk error reductions.
+As in SPlisHSPlasH (``SimulationDataPCISPH::init``), the method owns its precomputation:
+the scaling factor δ of a prototype particle (:func:`pcisph_delta_dt2`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import numpy as np
 import warp as wp
 
+from .. import inputs
+from ..errors import InputError
+from ..neighbors import NeighborLists
 from ..parallel import Launcher
-from ..scene import PCISPHConfig
+from ..sph_kernels import cubic_grad_w_np
 from . import kernels as K
 from .base import SolverBase
+
+ERROR_NORMS = ("max", "mean")
+
+
+def prototype_neighbors(spacing: float, h: float) -> np.ndarray:
+    """Offsets x_i - x_j [m] of the neighbours of a particle inside a full cubic lattice of ``spacing``."""
+    r = int(math.ceil(h / spacing))
+    k = np.arange(-r, r + 1, dtype=np.float64) * spacing
+    d = np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
+    dist = np.linalg.norm(d, axis=1)
+    return d[(dist > 0) & (dist < h)]
+
+
+def pcisph_delta_dt2(spacing: float, h: float, mass: float, rest_density: float) -> float:
+    """PCISPH scaling factor times Δt^2: δ Δt^2 [m^2] (Solenthaler & Pajarola 2009, eq. 8).
+
+    δ = -1 / (β (-Σ∇W_ij · Σ∇W_ij - Σ ∇W_ij · ∇W_ij)), β = Δt^2 m^2 2 / ρ0^2, evaluated once
+    for a prototype particle with a filled neighbourhood (a lattice of the particle spacing)
+    and used for every particle. It is stored without Δt so that an adaptive step only
+    divides by Δt^2: δ = (δ Δt^2) / Δt^2 [m^2/s^2].
+    """
+    grads = cubic_grad_w_np(prototype_neighbors(spacing, h), h)
+    sum_grad = grads.sum(axis=0)
+    denom = -float(sum_grad @ sum_grad) - float(np.einsum("ij,ij->", grads, grads))
+    beta_over_dt2 = 2.0 * (mass / rest_density) ** 2
+    return -1.0 / (beta_over_dt2 * denom)
+
+
+@wp.kernel
+def update_pressure_pcisph(
+    offset: int,
+    chunk: int,
+    x_pred: wp.array(dtype=wp.vec3),
+    nl: NeighborLists,
+    mass: float,
+    rho0: float,
+    h: float,
+    delta: float,
+    p_in: wp.array(dtype=wp.float32),
+    # outputs
+    rho_pred: wp.array(dtype=wp.float32),
+    p: wp.array(dtype=wp.float32),
+    partial: wp.array2d(dtype=wp.float32),
+):
+    """PCISPH correction: rho* at x*, p = p_in + delta (rho* - rho0) clamped >= 0; reduces the compression."""
+    i = wp.tid() + offset
+    r = K.density_at(i, x_pred, nl, mass, rho0, h)
+    rho_pred[i] = r
+    err = r - rho0
+    p[i] = wp.max(p_in[i] + delta * err, 0.0)
+    c = wp.max(err / rho0, 0.0)
+    wp.atomic_max(partial, chunk, K.ERR_MAX, c)
+    wp.atomic_add(partial, chunk, K.ERR_SUM, c)
 
 
 class SolverPCISPH(SolverBase):
     """PCISPH pressure solver.
 
     Args:
-        model: the built :class:`~warp_pcisph.model.Model` (provides δ Δt^2).
+        model: the built :class:`~warp_pcisph.model.Model`.
         launcher: chunked launcher.
-        config: η, stopping norm and iteration bounds.
+        config: η, stopping norm and iteration bounds (:class:`SolverPCISPH.Config`).
+
+    Attributes:
+        delta_dt2: δ Δt^2 of the prototype particle [m^2] (:func:`pcisph_delta_dt2`).
     """
 
     name = "pcisph"
 
-    def __init__(self, model, launcher: Launcher, config: PCISPHConfig | None = None):
+    @dataclass
+    class Config:
+        """Options of the PCISPH pressure solver (``Scene.pcisph``)."""
+
+        eta: float = 0.01
+        """Density error threshold η: the iteration stops once the compression (ρ*-ρ0)/ρ0 is <= η [1]."""
+        error: str = "max"
+        """Which compression is held below η: ``"max"`` over fluid particles (the paper's rule) or ``"mean"``."""
+        min_iterations: int = 3
+        """Iterations run even when the error is already below η."""
+        max_iterations: int = 100
+        """Iteration cap; a step that reaches it is counted and reported as unconverged."""
+        min_relaxation: float = 0.25
+        """When the error grows from one iteration to the next, the update p += δ ρ_err is
+        halved for the rest of the step, down to this factor [1]. 1 disables it (the paper's loop)."""
+
+        def validate(self) -> None:
+            """Raise :class:`InputError` naming the first bad field (prefixed ``pcisph.``)."""
+            inputs.positive("pcisph.eta", self.eta)
+            if self.eta >= 1.0:
+                raise InputError(f"pcisph.eta: must be < 1 (a fraction, 0.01 = 1 %), got {self.eta!r}")
+            inputs.choice("pcisph.error", self.error, ERROR_NORMS)
+            inputs.integer("pcisph.min_iterations", self.min_iterations, minimum=1)
+            if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int) or self.max_iterations < self.min_iterations:
+                raise InputError(f"pcisph.max_iterations: must be an integer >= min_iterations, got {self.max_iterations!r}")
+            r = inputs.positive("pcisph.min_relaxation", self.min_relaxation)
+            if r > 1.0:
+                raise InputError(f"pcisph.min_relaxation: must be in (0, 1], got {self.min_relaxation!r}")
+
+    def __init__(self, model, launcher: Launcher, config: "SolverPCISPH.Config | None" = None):
         super().__init__(model, launcher)
-        self.config = config or PCISPHConfig()
-        self.unconverged_steps = 0
+        self.config = config or SolverPCISPH.Config()
+        self.delta_dt2 = pcisph_delta_dt2(model.spacing, model.h, model.mass, model.rest_density)
         self._p_alt = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
         self._p_best = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
 
@@ -51,37 +143,38 @@ class SolverPCISPH(SolverBase):
         c = |g| H Δt² / (k δΔt²). Requiring c <= η gives Δt <= sqrt(k η δΔt² / (|g| H)).
         Beyond it the iteration count grows with Δt² (and with the depth in particle
         layers), so larger steps only cost more; deep columns then stall at max_iterations
-        and blow up. Measured: a 0.2 m column at spacing 2.5 mm diverged at Δt = 0.36 ms
-        and runs at 3 iterations per step below this bound.
+        and blow up (docs/validation.md, "Time step").
         """
         g = self.gravity_norm
         if g <= 0.0 or fluid_height <= 0.0:
             return math.inf
         c = self.config
-        return math.sqrt(c.min_iterations * c.eta * self.model.delta_dt2 / (g * max(fluid_height, self.model.spacing)))
+        return math.sqrt(c.min_iterations * c.eta * self.delta_dt2 / (g * max(fluid_height, self.model.spacing)))
+
+    def _correct(self, state, delta: float, p_in, p_out) -> tuple[float, float]:
+        """One correction: ρ* at x*, p_out = p_in + δ (ρ* - ρ0); returns (max, mean) compression of p_in."""
+        m = self.model
+        self.err_partial.zero_()
+        self.launcher.launch(
+            update_pressure_pcisph,
+            state.particle_count,
+            [self.x_pred, self.neighbors.lists, m.mass, m.rest_density, m.h, delta, p_in, self.rho_pred, p_out, self.err_partial],
+        )
+        return self._read_errors()
 
     def _pressure_solve(self, state, dt: float):
-        m = self.model
         c = self.config
-        n = state.particle_count
-        delta = m.delta_dt2 / (dt * dt)
+        delta = self.delta_dt2 / (dt * dt)
         # the paper: p = 0, F_p = 0; x_pred already holds x + dt (v + dt a_nonp)
         state.p.zero_()
-        list_args = self.neighbors.list_args()
         iterations = 0
-        err_max = err_mean = 0.0
         relax = 1.0
         prev = best = float("inf")
+        best_errors = (0.0, 0.0)
         p_in, p_out = state.p, self._p_alt
         while True:
             # err measures p_in (through x*); the kernel writes the corrected p_out
-            self.err_partial.zero_()
-            self.launcher.launch(
-                K.update_pressure_pcisph,
-                n,
-                [self.x_pred, *list_args, m.mass, m.rest_density, m.h, relax * delta, p_in, self.rho_pred, p_out, self.err_partial],
-            )
-            err_max, err_mean = self._read_errors()
+            err_max, err_mean = self._correct(state, relax * delta, p_in, p_out)
             err = err_max if c.error == "max" else err_mean
             if err < best:
                 best, best_errors = err, (err_max, err_mean)
@@ -94,12 +187,8 @@ class SolverPCISPH(SolverBase):
                 # surface or a wall), which shows as a period-2 oscillation; damp the update
                 relax = max(0.5 * relax, c.min_relaxation)
             prev = err
-            if iterations >= c.min_iterations and err <= c.eta:
-                converged = True
-                break
-            if iterations >= c.max_iterations:
-                converged = False
-                self.unconverged_steps += 1
+            converged = iterations >= c.min_iterations and err <= c.eta
+            if converged or iterations >= c.max_iterations:
                 break
         if converged:
             final = p_in  # the last corrected pressure, which F_p was computed from

@@ -9,11 +9,35 @@ limited by the speed of sound c0 = sqrt(k) through the CFL rule.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import warp as wp
+
+from .. import inputs
 from ..parallel import Launcher
-from ..scene import WCSPHConfig
 from . import kernels as K
 from .base import SolverBase
+
+
+@wp.kernel
+def tait_pressure(
+    offset: int,
+    chunk: int,
+    rho: wp.array(dtype=wp.float32),
+    rho0: float,
+    tait_b: float,
+    gamma: float,
+    # outputs
+    p: wp.array(dtype=wp.float32),
+    partial: wp.array2d(dtype=wp.float32),
+):
+    """The Tait equation p = B ((rho/rho0)^gamma - 1), B = k rho0 / gamma, clamped >= 0; reduces the compression."""
+    i = wp.tid() + offset
+    r = rho[i]
+    p[i] = wp.max(tait_b * (wp.pow(r / rho0, gamma) - 1.0), 0.0)
+    c = wp.max(r / rho0 - 1.0, 0.0)
+    wp.atomic_max(partial, chunk, K.ERR_MAX, c)
+    wp.atomic_add(partial, chunk, K.ERR_SUM, c)
 
 
 class SolverWCSPH(SolverBase):
@@ -22,14 +46,28 @@ class SolverWCSPH(SolverBase):
     Args:
         model: the built :class:`~warp_pcisph.model.Model`.
         launcher: chunked launcher.
-        config: stiffness k [m^2/s^2] and exponent γ.
+        config: stiffness k [m^2/s^2] and exponent γ (:class:`SolverWCSPH.Config`).
     """
 
     name = "wcsph"
 
-    def __init__(self, model, launcher: Launcher, config: WCSPHConfig | None = None):
+    @dataclass
+    class Config:
+        """Options of the weakly compressible baseline (``Scene.wcsph``)."""
+
+        stiffness: float = 1000.0
+        """k in p = (k ρ0 / γ)((ρ/ρ0)^γ - 1) [m^2/s^2]; k is the squared speed of sound c0^2."""
+        gamma: float = 7.0
+        """Exponent γ of the Tait equation [1]."""
+
+        def validate(self) -> None:
+            """Raise :class:`InputError` naming the first bad field (prefixed ``wcsph.``)."""
+            inputs.positive("wcsph.stiffness", self.stiffness)
+            inputs.positive("wcsph.gamma", self.gamma)
+
+    def __init__(self, model, launcher: Launcher, config: "SolverWCSPH.Config | None" = None):
         super().__init__(model, launcher)
-        self.config = config or WCSPHConfig()
+        self.config = config or SolverWCSPH.Config()
         self.sound_speed = math.sqrt(self.config.stiffness)
 
     def _after_density(self, state) -> None:
@@ -38,7 +76,7 @@ class SolverWCSPH(SolverBase):
         c = self.config
         self.err_partial.zero_()
         self.launcher.launch(
-            K.tait_pressure,
+            tait_pressure,
             state.particle_count,
             [state.rho, m.rest_density, c.stiffness * m.rest_density / c.gamma, c.gamma, state.p, self.err_partial],
         )

@@ -1,0 +1,111 @@
+"""The static prims of a stage: tank walls, obstacles, boundary particles."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..frame import Box, SceneGeometry
+from .schema import OBSTACLES_PATH, TANK_PATH, pxr
+
+
+def vec3f_list(pts):
+    Gf, _, _, _, Vt = pxr()
+    return Vt.Vec3fArray([Gf.Vec3f(*map(float, p)) for p in pts])
+
+
+def box_mesh_arrays(box: Box, faces: tuple[str, ...], inward: bool):
+    """Quad faces of an axis-aligned box: points, faceVertexCounts, faceVertexIndices.
+
+    ``faces`` picks from ``-x +x -y +y -z +z``; winding is counter-clockwise seen from the
+    side the normal points to (outwards, or into the box when ``inward``).
+    """
+    (x0, y0, z0), (x1, y1, z1) = box.lo, box.hi
+    corners = [
+        (x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0),
+        (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1),
+    ]  # fmt: skip
+    # outward-facing, counter-clockwise (right-handed) quads
+    quads = {
+        "-x": (0, 4, 7, 3),
+        "+x": (1, 2, 6, 5),
+        "-y": (0, 1, 5, 4),
+        "+y": (3, 7, 6, 2),
+        "-z": (0, 3, 2, 1),
+        "+z": (4, 5, 6, 7),
+    }
+    indices: list[int] = []
+    for f in faces:
+        q = quads[f]
+        indices.extend(reversed(q) if inward else q)
+    return corners, [4] * len(faces), indices
+
+
+def define_box_mesh(stage, path: str, box: Box, faces: tuple[str, ...], inward: bool, color):
+    _, _, _, UsdGeom, Vt = pxr()
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    pts, counts, idx = box_mesh_arrays(box, faces, inward=inward)
+    mesh.CreatePointsAttr().Set(vec3f_list(pts))
+    mesh.CreateFaceVertexCountsAttr().Set(Vt.IntArray(counts))
+    mesh.CreateFaceVertexIndicesAttr().Set(Vt.IntArray(idx))
+    mesh.CreateExtentAttr().Set(vec3f_list([box.lo, box.hi]))
+    mesh.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
+    mesh.CreateDisplayColorAttr().Set(vec3f_list([color]))
+    return mesh
+
+def define_tank(stage, tank: Box) -> None:
+    """The floor and the two back walls (-x, -z) as a visible, inward-facing mesh that
+    leaves the front and the top open for a camera; the whole tank (5 faces, open top)
+    as a guide-purpose mesh for viewers that show guides."""
+    Gf, _, _, UsdGeom, Vt = pxr()
+    tank_xf = UsdGeom.Xform.Define(stage, TANK_PATH)
+    walls = define_box_mesh(stage, TANK_PATH + "/Walls", tank, ("-y", "-x", "-z"), True, (0.8, 0.8, 0.82))
+    walls.CreateDisplayOpacityAttr().Set(Vt.FloatArray([0.35]))
+    outline = define_box_mesh(stage, TANK_PATH + "/Outline", tank, ("-y", "+x", "-x", "+z", "-z"), True, (0.6, 0.6, 0.65))
+    outline.CreatePurposeAttr().Set(UsdGeom.Tokens.guide)
+    tank_xf.GetPrim().SetCustomDataByKey("box", {"lo": Gf.Vec3d(*tank.lo), "hi": Gf.Vec3d(*tank.hi)})
+
+def define_obstacles(stage, obstacles) -> None:
+    """Closed, outward-facing boxes."""
+    _, _, _, UsdGeom, _ = pxr()
+    UsdGeom.Xform.Define(stage, OBSTACLES_PATH)
+    for i, box in enumerate(obstacles):
+        define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, (0.75, 0.45, 0.25))
+
+
+
+def boundary_layer(geometry: SceneGeometry, points: bool):
+    """Static boundary particles in their own crate layer (the root references it); returns the layer."""
+    Gf, Sdf, Usd, UsdGeom, Vt = pxr()
+    bp = np.ascontiguousarray(np.asarray(geometry.boundary_positions, dtype=np.float32).reshape(-1, 3))
+    r = float(geometry.particle_radius)
+    layer = Sdf.Layer.CreateAnonymous(".usdc")
+    stage = Usd.Stage.Open(layer)
+    stage.SetMetadata("metersPerUnit", 1.0)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    grey = Vt.Vec3fArray([Gf.Vec3f(0.55, 0.55, 0.6)])
+    if points:
+        prim = UsdGeom.Points.Define(stage, "/Boundary")
+        prim.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(bp))
+        prim.CreateWidthsAttr().Set(Vt.FloatArray([2.0 * r]))
+        prim.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+    else:
+        prim = UsdGeom.PointInstancer.Define(stage, "/Boundary")
+        sphere = UsdGeom.Sphere.Define(stage, "/Boundary/Prototypes/Sphere")
+        sphere.CreateRadiusAttr().Set(r)
+        sphere.CreateExtentAttr().Set(Vt.Vec3fArray([Gf.Vec3f(-r, -r, -r), Gf.Vec3f(r, r, r)]))
+        prim.CreatePrototypesRel().SetTargets([sphere.GetPath()])
+        prim.CreatePositionsAttr().Set(Vt.Vec3fArray.FromNumpy(bp))
+        prim.CreateProtoIndicesAttr().Set(Vt.IntArray.FromNumpy(np.zeros(len(bp), dtype=np.int32)))
+        prim.CreateIdsAttr().Set(Vt.Int64Array.FromNumpy(np.arange(len(bp), dtype=np.int64)))
+    UsdGeom.PrimvarsAPI(prim).CreatePrimvar(
+        "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.constant
+    ).Set(grey)
+    if len(bp):
+        lo, hi = bp.min(axis=0) - r, bp.max(axis=0) + r
+    else:
+        lo = hi = np.zeros(3, dtype=np.float32)
+    prim.CreateExtentAttr().Set(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
+    stage.SetDefaultPrim(prim.GetPrim())
+    del stage
+    return layer
+

@@ -1,0 +1,176 @@
+"""``warp-pcisph validate``: run the simulations the requested cases need, evaluate every
+case, write the report.
+
+A case is a :class:`Case`: the runs it reads (keys of :data:`RUNS`) and a function that
+turns them into metrics. Runs are shared: ``incompressibility`` and ``conservation`` read
+the dam break and tank runs of the other cases. Adding a case means adding one
+:class:`Case` to :data:`CASE_LIST` (and its runs to :data:`RUNS` if they are new).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from .. import inputs
+from ..errors import InputError, SimulationDiverged
+from .cases import DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD_DEPTH, QUICK_SPACING, VISCOSITY, RunData, run_dam_break, run_hydrostatic
+from .metrics import TOL, Metric, compression_metrics, conservation_metrics, hydrostatic_metrics, surge_metrics
+from .reference import load_martin_moyce
+from .report import metrics_table, write_plots, write_report
+
+RunFn = Callable[[float, str, "int | None"], RunData]
+"""(spacing M [m], device, threads) -> the run."""
+
+RUNS: dict[str, RunFn] = {
+    **{f"dam_{label}": (lambda k: lambda s, dev, thr: run_dam_break(s * k, dev, thr))(k) for label, k in DAM_LEVELS},
+    "hydrostatic": lambda s, dev, thr: run_hydrostatic(s, dev, thr),
+}
+"""Every simulation a case can read, by key; ``dam_coarse``/``dam_medium``/``dam_fine`` run at 2M, M, M/2."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """A validation case: the runs it needs and how it turns them into metrics.
+
+    ``evaluate(runs, context)`` gets the runs by key and ``context`` (``{"reference":
+    Martin & Moyce data}``) and returns ``(metrics, data for the report)``.
+    """
+
+    name: str
+    runs: tuple[str, ...]
+    evaluate: Callable[[dict, dict], tuple[list[Metric], dict]]
+
+
+def _label(run: RunData) -> str:
+    return f"{'dam break' if run.name == 'dam_break' else run.name} s={run.spacing:g}"
+
+
+def _surge(runs, ctx):
+    return surge_metrics({label: runs.get(f"dam_{label}") for label, _ in DAM_LEVELS}, ctx["reference"])
+
+
+def _incompressibility(runs, ctx):
+    metrics, data = [], {}
+    for run in (runs["dam_fine"], runs["hydrostatic"]):
+        m, d = compression_metrics(run, _label(run))
+        metrics += m
+        data[_label(run)] = d
+    return metrics, data
+
+
+def _conservation(runs, ctx):
+    dam, hyd = runs["dam_fine"], runs["hydrostatic"]
+    return conservation_metrics([(_label(dam), dam), (_label(hyd), hyd)], hyd)
+
+
+CASE_LIST: tuple[Case, ...] = (
+    Case("surge_front", tuple(f"dam_{label}" for label, _ in DAM_LEVELS), _surge),
+    Case("hydrostatic", ("hydrostatic",), lambda runs, ctx: hydrostatic_metrics(runs["hydrostatic"])),
+    Case("incompressibility", ("dam_fine", "hydrostatic"), _incompressibility),
+    Case("conservation", ("dam_fine", "hydrostatic"), _conservation),
+)
+CASES = tuple(c.name for c in CASE_LIST)
+
+
+# -- arguments --------------------------------------------------------------------------------
+def _case_name(text: str) -> str:
+    if text not in CASES:
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(CASES)})")
+    return text
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``validate`` arguments to ``parser``."""
+    # the choices are checked by the type: argparse rejects an empty list against
+    # ``choices`` for nargs="*" on some Python versions
+    parser.add_argument("cases", nargs="*", type=_case_name, metavar="CASE",
+                        help=f"cases to run (default: all), from: {', '.join(CASES)}")
+    parser.add_argument("--spacing", type=float, metavar="M",
+                        help=f"particle spacing M [m] of the tank at rest; the dam break runs at 2M, M and M/2 "
+                             f"(default {FULL_SPACING:g}, with --quick {QUICK_SPACING:g})")
+    parser.add_argument("--out-dir", default="validation_out", metavar="DIR",
+                        help="where report.json, report.md and the plots go (default: validation_out)")
+    parser.add_argument("--quick", action="store_true", help="coarse, fast version (about a minute on 2 cores)")
+
+
+def _check_args(args) -> tuple[list[str], float, Path]:
+    cases = list(getattr(args, "cases", None) or CASES)
+    for c in cases:
+        if c not in CASES:
+            raise InputError(f"cases: unknown case {c!r} (expected {', '.join(CASES)})")
+    cases = [c for c in CASES if c in cases]
+    quick = bool(getattr(args, "quick", False))
+    spacing = getattr(args, "spacing", None)
+    if spacing is None:
+        spacing = QUICK_SPACING if quick else FULL_SPACING
+    try:
+        spacing = float(spacing)
+    except (TypeError, ValueError):
+        raise InputError(f"--spacing: expected a number, got {spacing!r}") from None
+    if not spacing > 0 or spacing == float("inf"):
+        raise InputError(f"--spacing: must be a finite number > 0, got {spacing!r}")
+    # at least 4 particles across the dam column in its coarsest run, and across the pool
+    coarsest = max(k for label, k in DAM_LEVELS if label == "fine" or "surge_front" in cases)
+    largest = min(DAM_A / 4 / coarsest, HYD_DEPTH / 4)
+    if spacing > largest:
+        raise InputError(f"--spacing: must be <= {largest:g} m (at least 4 particles across the dam column "
+                         f"at {coarsest:g} M and across the pool), got {spacing!r}")
+    out = inputs.writable_dir("--out-dir", getattr(args, "out_dir", None) or "validation_out")
+    return cases, spacing, out
+
+
+# -- the driver -------------------------------------------------------------------------------
+def _run_all(keys, spacing: float, device: str, threads, metrics: list[Metric]) -> dict[str, RunData]:
+    """Run each needed simulation once; a diverged run becomes a failing metric and is left out."""
+    runs: dict[str, RunData] = {}
+    for key in RUNS:
+        if key not in keys:
+            continue
+        try:
+            runs[key] = RUNS[key](spacing, device, threads)
+        except SimulationDiverged as exc:
+            print(f"  {key}: {exc}")
+            metrics.append(Metric("run", f"{key} completed (diverged: {exc})", 0.0, 1.0, ">="))
+    return runs
+
+
+def run_validation(args) -> int:
+    """Run the requested cases; print the metrics; write the report and plots to ``args.out_dir``.
+
+    Returns 0 when every metric passes, 1 otherwise. Raises :class:`InputError` for bad input.
+    """
+    cases, spacing, out = _check_args(args)
+    device = getattr(args, "device", None) or "cpu"
+    threads = getattr(args, "threads", None)
+    quick = bool(getattr(args, "quick", False))
+    out.mkdir(exist_ok=True)
+    t_start = time.perf_counter()
+    ctx = {"reference": load_martin_moyce()}
+    selected = [c for c in CASE_LIST if c.name in cases]
+    print(f"validation ({'quick' if quick else 'full'}), spacing {spacing:g} m, cases: {', '.join(cases)}")
+    metrics: list[Metric] = []
+    runs = _run_all({k for c in selected for k in c.runs}, spacing, device, threads, metrics)
+    report: dict = {"quick": quick, "spacing": spacing, "eta": ETA, "viscosity": VISCOSITY, "cases": {}, "tolerances": TOL}
+    for case in selected:
+        if all(k in runs for k in case.runs):  # a case whose run diverged has its failing metric already
+            m, d = case.evaluate(runs, ctx)
+            metrics += m
+            report["cases"][case.name] = d
+    wall = time.perf_counter() - t_start
+    report["runs_wall_s"] = {_label(r): r.wall_s for r in runs.values()}
+    report["wall_s"] = wall
+    report["metrics"] = [m.to_dict() for m in metrics]
+    report["passed"] = all(m.passed for m in metrics)
+    plots = write_plots(out, report, ctx["reference"])
+    report["plots"] = [Path(p).name for p in plots]
+    print(metrics_table(metrics))
+    if not plots:
+        print("(matplotlib is not installed: no plots were written)")
+    write_report(out, report, metrics)
+    passed = report["passed"]
+    print(f"{'all metrics pass' if passed else 'some metrics FAIL'} ({wall:.1f} s); report in {out}/report.md")
+    return 0 if passed else 1

@@ -1,0 +1,159 @@
+"""The validation report: Markdown table, report files and plots (matplotlib optional)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .cases import DAM_T_END, DAM_TANK_LENGTH, ETA, G, REFERENCE_SERIES, RHO0
+from .metrics import Metric
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except Exception:  # pragma: no cover - depends on the installation
+        return None
+    return plt
+
+
+def write_plots(out_dir: Path, report: dict, ref: dict[str, np.ndarray], dpi: int = 90) -> list[str]:
+    """PNG plots of the cases present in ``report``; [] with no matplotlib."""
+    plt = _pyplot()
+    if plt is None:
+        return []
+    written = []
+    cases = report["cases"]
+    if "surge_front" in cases:
+        d = cases["surge_front"]
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for series, pts in ref.items():
+            ax.plot(pts[:, 0], pts[:, 1], "o" if series == REFERENCE_SERIES else "s", mfc="none", label=f"Martin & Moyce {series}")
+        for label, run in d["runs"].items():
+            ax.plot(run["T"], run["Z_over_a"], "-", label=f"PCISPH a/s = {run['a_over_s']:g}")
+        ax.set_xlabel("T = t sqrt(2g/a)")
+        ax.set_ylabel("Z / a")
+        ax.set_xlim(0, DAM_T_END)
+        ax.set_ylim(0.8, DAM_TANK_LENGTH)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title("Dam break surge front (n^2 = 2)")
+        fig.tight_layout()
+        written.append(_save(fig, out_dir / "validation_surge_front.png", dpi, plt))
+    if "hydrostatic" in cases:
+        d = cases["hydrostatic"]
+        b = d["bins"]
+        y = np.array([r["y"] for r in b])
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(7, 4), sharey=True)
+        yy = np.linspace(0, d["depth"], 20)
+        a1.plot(RHO0 * G * (d["depth"] - yy), yy, "k-", label="rho0 g (H - y)")
+        a1.plot([r["p"] for r in b], y, "o", label=f"PCISPH, s = {d['spacing']:g} m")
+        a1.set_xlabel("pressure [Pa]")
+        a1.set_ylabel("y [m]")
+        a1.legend(fontsize=8)
+        a1.grid(alpha=0.3)
+        a2.axvline(RHO0, color="k")
+        a2.plot([r["rho"] for r in b], y, "o")
+        a2.set_xlabel("density [kg/m^3]")
+        a2.grid(alpha=0.3)
+        fig.suptitle("Hydrostatic tank, time-averaged layer means")
+        fig.tight_layout()
+        written.append(_save(fig, out_dir / "validation_hydrostatic.png", dpi, plt))
+    if "incompressibility" in cases:
+        d = cases["incompressibility"]
+        fig, axes = plt.subplots(3, 1, figsize=(6, 6), sharex=True)
+        for label, run in d.items():
+            t = np.array(run["t"])
+            axes[0].plot(t, np.array(run["max"]) * 100, lw=0.8, label=f"{label} max")
+            axes[0].plot(t, np.array(run["mean"]) * 100, lw=0.8, label=f"{label} mean")
+            axes[1].plot(t, run["iterations"], lw=0.8, label=label)
+            axes[2].plot(t, np.array(run["dt"]) * 1e3, lw=0.8, label=label)
+        eta = report.get("eta", ETA)
+        axes[0].axhline(eta * 100, color="k", ls="--", label="eta")
+        axes[0].set_ylabel("compression [%]")
+        axes[0].legend(fontsize=7, ncol=3)
+        axes[1].set_ylabel("iterations")
+        axes[2].set_ylabel("dt [ms]")
+        axes[2].set_xlabel("t [s]")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        fig.suptitle("PCISPH compression, iterations and time step")
+        fig.tight_layout()
+        written.append(_save(fig, out_dir / "validation_compression.png", dpi, plt))
+    if "conservation" in cases and "kinetic_energy" in cases["conservation"]:
+        d = cases["conservation"]["kinetic_energy"]
+        fig, ax = plt.subplots(figsize=(5.5, 3.2))
+        ax.semilogy(d["t"][1:], d["ke"][1:], "-")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("kinetic energy [J]")
+        ax.set_title("Hydrostatic tank: kinetic energy")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        written.append(_save(fig, out_dir / "validation_kinetic_energy.png", dpi, plt))
+    return written
+
+
+def _save(fig, path: Path, dpi: int, plt) -> str:
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return str(path)
+
+
+def _fmt(v: float) -> str:
+    if v is None or not math.isfinite(v):
+        return str(v)
+    if v == 0 or 1e-3 <= abs(v) < 1e4:
+        return f"{v:.4g}"
+    return f"{v:.3e}"
+
+
+def metrics_table(metrics: list[Metric]) -> str:
+    """Markdown table of the metrics."""
+    lines = ["| case | metric | value | tolerance | result |", "|---|---|---|---|---|"]
+    for m in metrics:
+        tol = "reported" if m.tol == float("inf") else f"{m.op} {_fmt(m.tol)}"
+        note = f" ({m.note})" if m.note else ""
+        lines.append(f"| {m.case} | {m.name}{note} | {_fmt(m.value)} | {tol} | {'pass' if m.passed else '**FAIL**'} |")
+    return "\n".join(lines)
+
+
+
+
+def write_report(out: Path, report: dict, metrics: list[Metric]) -> None:
+    """``report.json`` and ``report.md`` in ``out``."""
+    import json
+
+    from .cases import DAM_LEVELS, VISCOSITY
+
+    spacing = report["spacing"]
+    table = metrics_table(metrics)
+    note = "" if report["plots"] else "\n(matplotlib is not installed: no plots were written)\n"
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
+    md = [f"# warp-pcisph validation ({'quick' if report['quick'] else 'full'})", "",
+          f"Spacing M = {spacing:g} m (dam break at {', '.join(f'{spacing * k:g}' for _, k in DAM_LEVELS)} m), "
+          f"eta {ETA:g}, viscosity {VISCOSITY:g} m^2/s, wall time {report['wall_s']:.1f} s.", "",
+          table, "", note]
+    if "surge_front" in report["cases"]:
+        md += _surge_section(report["cases"]["surge_front"])
+    md += [f"![{p}]({p})" for p in report["plots"]]
+    (out / "report.md").write_text("\n".join(md) + "\n")
+
+
+def _surge_section(d: dict) -> list[str]:
+    md = ["## Surge front errors (Z/a, simulated - reference)", ""]
+    for label, run in d["runs"].items():
+        for series, e in run["errors"].items():
+            pts = ", ".join(f"T={t:.2f}: {err:+.3f}" for t, err in zip(e["T"], e["error"]))
+            md.append(f"- {label} (a/s = {run['a_over_s']:g}) vs {series}: MAE {e['mae']:.3f}, mean {e['mean_signed']:+.3f}; {pts}")
+    md.append("")
+    conv = d.get("convergence")
+    if conv:
+        md += [f"Self-convergence of the simulated front: mean |dZ/a| coarse -> medium {conv['change_coarse_medium']:.4f}, "
+               f"medium -> fine {conv['change_medium_fine']:.4f} (ratio {conv['ratio']:.2f}, observed order "
+               f"{conv['observed_order']:.2f}); estimated remaining discretisation error of the fine front "
+               f"{conv['fine_error_estimate']:.4f} in Z/a.", ""]
+    return md
