@@ -122,3 +122,14 @@ def test_file_and_function_sizes():
                 if n > MAX_FUNCTION_LINES:
                     too_long.append(f"{path.relative_to(PKG)}:{node.lineno} {node.name}(): {n} lines")
     assert not too_long, "over the size limits: " + "; ".join(too_long)
+
+
+def test_every_package_is_installed():
+    """pyproject's explicit package list must name every package folder (else an installed copy lacks it)."""
+    import re
+
+    text = (PKG.parent / "pyproject.toml").read_text()
+    listed = set(re.findall(r'"(warp_pcisph[\w.]*)"', text.split("packages = [", 1)[1].split("]", 1)[0]))
+    folders = {"warp_pcisph" + ("." + ".".join(p.parent.relative_to(PKG).parts) if p.parent != PKG else "")
+               for p in PKG.rglob("__init__.py")}
+    assert folders <= listed, f"missing from pyproject's packages: {sorted(folders - listed)}"
