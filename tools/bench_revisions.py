@@ -3,7 +3,7 @@
 
 Checks each revision out into a temporary worktree and runs ``warp-pcisph bench``'s
 ``dam_break`` case from each, alternating A, B, A, B, ... so that both see the same machine
-load; prints every run, the median wall time per simulated second of each revision and
+load (the order flips every round: A B, B A, ...); prints every run, the median wall time per simulated second of each revision and
 their ratio, and writes JSON.
 
     python tools/bench_revisions.py BEFORE AFTER [--repeats 3] [--threads 2] [--spacing 0.02] [--duration 0.5]
@@ -63,7 +63,8 @@ def main(argv=None) -> int:
                 run_case(tree, {**spec, "duration": 1 / 30}, args.timeout)
             rows = {"before": [], "after": []}
             for k in range(args.repeats):
-                for label, tree in trees.items():
+                order = list(trees.items()) if k % 2 == 0 else list(trees.items())[::-1]
+                for label, tree in order:
                     r = run_case(tree, spec, args.timeout)
                     rows[label].append(r)
                     print(f"{label:6s} #{k}: " + (r["error"] if "error" in r else
