@@ -74,11 +74,16 @@ def main(argv=None) -> int:
             for label, tree in trees.items():
                 if tree != ROOT:
                     subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
-    med = {k: statistics.median(r["wall_per_simulated_s"] for r in v if "error" not in r) for k, v in rows.items()}
+    ok = {k: [r["wall_per_simulated_s"] for r in v if "error" not in r] for k, v in rows.items()}
+    med = {k: statistics.median(v) for k, v in ok.items()}
+    best = {k: min(v) for k, v in ok.items()}
     ratio = med["after"] / med["before"]
     print(f"median wall per simulated second: before {med['before']:.2f} s, after {med['after']:.2f} s; after/before {ratio:.3f}")
+    # on a shared machine other load only ever adds time, so the fastest run is the least disturbed one
+    print(f"fastest run: before {best['before']:.2f} s, after {best['after']:.2f} s; after/before {best['after'] / best['before']:.3f}")
     Path(args.json).write_text(json.dumps({"before": args.before, "after": args.after, "spec": spec, "rows": rows,
-                                           "median_wall_per_simulated_s": med, "after_over_before": ratio}, indent=2))
+                                           "median_wall_per_simulated_s": med, "fastest_wall_per_simulated_s": best,
+                                           "after_over_before": ratio, "fastest_after_over_before": best["after"] / best["before"]}, indent=2))
     return 0
 
 
