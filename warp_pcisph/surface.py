@@ -1,36 +1,45 @@
 """Free-surface reconstruction: particle positions -> a closed, smooth triangle mesh.
 
-Pipeline (all Warp kernels on the reconstructor's device; the host only reads three
-counts per frame to size the outputs):
+Pipeline (Warp kernels on the reconstructor's device; the host reads a few counts per
+frame to size the outputs):
 
-1. **Sparse blocks.** The grid has cells of width ``c = cell * spacing`` anchored at the
-   world origin (so a still fluid samples the same nodes every frame). It is stored as
-   blocks of 8 x 8 x 8 nodes; a coarse table over the fluid's bounding box maps block
-   coordinates to a storage slot, and only blocks within the kernel support of some
-   particle get one. Nothing is allocated or evaluated for the rest of the tank.
-2. **Colour field.** Every particle adds its SPH kernel to the nodes within its support:
-   ``phi(x) = sum_j V W(|x - x_j|, h)`` with the cubic spline of
-   :mod:`warp_pcisph.sph_kernels`, support ``h = support * spacing`` (default 2 s, the
-   solver's) and ``V = spacing**3``; inside a resting fluid phi = 1, outside phi = 0.
-   The same pass accumulates ``sum_j V W |v_j|`` for the speed primvar.
-3. **Marching cubes** on the cells of the active blocks (the standard case tables,
-   Lorensen & Cline 1987, as shipped in :class:`warp.geometry.IsoSurfaceMarchingCubes`),
-   with one vertex per crossed grid edge shared by the four cells around it, so the mesh
-   is closed and manifold wherever the field vanishes at the border of the active region
-   (it always does: the region is padded). Vertex speed is interpolated along the edge.
-4. **Taubin smoothing** (Taubin 1995: alternating Laplacian steps with ``lambda`` and
-   ``mu = -(lambda + 0.03)``), which removes the staircase of the grid without the volume
-   loss of plain Laplacian smoothing, then area-weighted vertex normals.
+1. **Sparse blocks.** The grid has cells of width ``c = cell * spacing`` on a lattice
+   anchored at the world origin (a still fluid samples the same nodes every frame),
+   stored as blocks of 8 x 8 x 8 nodes. A coarse table over the particles' bounding box
+   maps block coordinates to storage; only blocks within the kernel support of some
+   particle get storage. Nothing is allocated or evaluated elsewhere in the tank.
+2. **Particle volumes.** ``V_i = s^3 / phi_i`` with ``phi_i = sum_j s^3 W_ij`` the
+   fluid fraction at the particle (a hash-grid neighbour query): 1 in the bulk, 1/W(0) s^-3
+   for a lone particle. This is splashsurf's normalisation (V = m / rho_i); it keeps a
+   surface around drops and thin sheets, which ``normalize=False`` (V = s^3) loses.
+3. **Colour field.** Every particle adds ``V_i W(|x - x_i|, h)`` (cubic spline of
+   :mod:`warp_pcisph.sph_kernels`, support ``h = support * spacing``, default 2 s as in
+   the solver) to the nodes within its support; the same pass accumulates the
+   speed-weighted field and the unnormalised fluid fraction.
+4. **Marching cubes** on the cells the iso level crosses (case tables of Lorensen &
+   Cline 1987 as shipped in :class:`warp.geometry.IsoSurfaceMarchingCubes`), one vertex
+   per crossed grid edge shared by the four cells around it, so the mesh is closed and
+   manifold (the field is zero on the padded border of the stored region). Vertex speed
+   is the speed-weighted field over the field, interpolated along the edge.
+5. **Smoothing**: ``smoothing`` iterations of the umbrella Laplacian (two steps of
+   ``lambda`` each), weighted per vertex by the fluid fraction so that lone particles and
+   small drops keep their shape (the idea of splashsurf's smoothing weights, Löschner et
+   al. 2023), then every vertex moves along its normal by the same distance so that the
+   mesh encloses the raw marching-cubes volume again. ``taubin=True`` uses Taubin's
+   lambda/mu filter (Taubin 1995) instead: no shrinkage, but the grid's staircase
+   partly survives. Finally area-weighted vertex normals.
 
-This is the approach of splashsurf (Löschner et al.; https://splashsurf.physics-simulation.org),
-sparse colour field + marching cubes + mesh smoothing, written for Warp.
-The anisotropic kernels of Yu & Turk (2013) would flatten the surface further; they are
-not implemented.
+The pipeline is splashsurf's (https://splashsurf.physics-simulation.org: per-particle
+volumes, cubic spline, iso 0.6, marching cubes, Laplacian smoothing); with the same
+settings it gives the same triangle count on the canonical dam break (see
+``tools/surface_compare.py``). The anisotropic kernels of Yu & Turk (2013), which would
+flatten surfaces and keep thin sheets at coarser grids, are not implemented.
 
-Cost: the splat dominates (~(4/3 pi (h/c)^3) node updates per particle); it runs as one
-launch on one thread, the other stages are linear in the number of surface cells.
-Buffers are kept between calls and only grow, and all kernels are compiled once per
-process.
+Cost: the splat dominates, about ``4/3 pi (h/c)^3`` node updates per particle. With
+``threads > 1`` it runs on groups of x-slabs, alternating even and odd groups, so that
+concurrent launches never write the same node; the other stages are linear in the number
+of surface cells and run chunked. Buffers are kept between calls and only grow; all
+kernels are module-level, compiled once per process.
 """
 
 from __future__ import annotations
@@ -51,6 +60,9 @@ __all__ = ["SurfaceMesh", "SurfaceReconstructor", "mesh_volume", "boundary_edge_
 BLOCK = 8  # nodes per block along each axis
 BLOCK_SHIFT = 3
 BLOCK_NODES = BLOCK * BLOCK * BLOCK
+SMOOTHING_FRACTION = (0.2, 0.3)
+"""Smoothing weight ramps from 0 to 1 over this range of the fluid fraction sum_j s^3 W at a
+vertex: ~0.19 on the surface of a lone particle, >= 0.3 where the surface bounds bulk fluid."""
 
 _MC = warp.geometry.IsoSurfaceMarchingCubes
 _CORNERS = _MC.CUBE_CORNER_OFFSETS
@@ -171,10 +183,10 @@ def _neighbor(
 
 
 @wp.func
-def _value(m: int, phi: wp.array(dtype=float)) -> float:
+def _value(m: int, field: wp.array(dtype=wp.vec3)) -> float:
     v = float(0.0)
     if m >= 0:
-        v = phi[m]
+        v = field[m][0]
     return v
 
 
@@ -209,21 +221,26 @@ def _splat(
     speed: wp.array(dtype=float),
     use_speed: int,
     weight: wp.array(dtype=float),
+    volume_unit: float,
     origin: wp.vec3,
     cell: float,
     h: float,
     table: wp.array(dtype=wp.int32),
     bdims: wp.vec3i,
-    phi: wp.array(dtype=float),
-    sphi: wp.array(dtype=float),
+    field: wp.array(dtype=wp.vec3),
 ):
     """Scatter one particle's kernel onto the nodes inside its support.
+
+    Per node: (sum V_j W, sum V_j W |v_j|, sum s^3 W), i.e. the colour field, the
+    speed-weighted colour field and the unnormalised colour (the fluid fraction, used
+    to keep small drops from being smoothed away).
 
     Plain (non-atomic) adds: concurrent launches must cover particles whose supports
     share no node (see SurfaceReconstructor._splat_ranges).
     """
     tid = wp.tid() + offset
     q = (x[tid] - origin) / cell
+    unit = volume_unit
     hc = h / cell
     h2 = h * h
     s = float(0.0)
@@ -261,11 +278,9 @@ def _splat(
                                 kb = k >> 3
                                 slot = table[tbase + kb]
                             if slot >= 0:
-                                w = volume * cubic_w(wp.sqrt(r2), h)
+                                w = cubic_w(wp.sqrt(r2), h)
                                 n = slot * 512 + rowbase + (k & 7)
-                                phi[n] = phi[n] + w
-                                if use_speed != 0:
-                                    sphi[n] = sphi[n] + w * s
+                                field[n] = field[n] + wp.vec3(volume * w, volume * w * s, unit * w)
 
 
 @wp.kernel
@@ -300,7 +315,7 @@ def _cell_codes(
     blocks: wp.array(dtype=wp.vec3i),
     table: wp.array(dtype=wp.int32),
     bdims: wp.vec3i,
-    phi: wp.array(dtype=float),
+    phi: wp.array(dtype=wp.vec3),
     iso: float,
     codes: wp.array(dtype=wp.int32),
 ):
@@ -308,7 +323,7 @@ def _cell_codes(
     n = wp.tid() + offset
     ijk = _node_coords(n, blocks)
     code = int(0)
-    if phi[n] >= iso:
+    if phi[n][0] >= iso:
         code = 1
     if _value(_neighbor(n, ijk, 1, 0, 0, table, bdims), phi) >= iso:
         code = code | 2
@@ -336,22 +351,21 @@ def _write_vertices(
     blocks: wp.array(dtype=wp.vec3i),
     table: wp.array(dtype=wp.int32),
     bdims: wp.vec3i,
-    phi: wp.array(dtype=float),
-    sphi: wp.array(dtype=float),
+    field: wp.array(dtype=wp.vec3),
     iso: float,
     origin: wp.vec3,
     cell: float,
     edge_vertex: wp.array(dtype=wp.int32),
     points: wp.array(dtype=wp.vec3),
     vspeed: wp.array(dtype=float),
+    vfraction: wp.array(dtype=float),
 ):
     """The vertices on this node's +x, +y, +z edges that cross the iso level."""
     a = wp.tid() + offset
     n = active[a]
     code = codes[n]
     ijk = _node_coords(n, blocks)
-    va = phi[n]
-    sa = sphi[n]
+    fa = field[n]
     pa = origin + wp.vec3(float(ijk[0]), float(ijk[1]), float(ijk[2])) * cell
     out = vert_offsets[a]
     inside = code & 1
@@ -372,18 +386,17 @@ def _write_vertices(
         vid = int(-1)
         if (int(code & bit != 0)) != inside:
             m = _neighbor(n, ijk, di, dj, dk, table, bdims)
-            vb = float(0.0)
-            sb = float(0.0)
+            fb = wp.vec3(0.0)
             if m >= 0:
-                vb = phi[m]
-                sb = sphi[m]
-            t = wp.clamp((iso - va) / (vb - va), 0.0, 1.0)
+                fb = field[m]
+            t = wp.clamp((iso - fa[0]) / (fb[0] - fa[0]), 0.0, 1.0)
             points[out] = pa + wp.vec3(float(di), float(dj), float(dk)) * (t * cell)
-            sw = va + t * (vb - va)
+            f = fa + t * (fb - fa)
             spd = float(0.0)
-            if sw > 0.0:
-                spd = (sa + t * (sb - sa)) / sw
+            if f[0] > 0.0:
+                spd = f[1] / f[0]
             vspeed[out] = spd
+            vfraction[out] = f[2]
             vid = out
             out += 1
         edge_vertex[n * 3 + axis] = vid
@@ -459,9 +472,10 @@ def _laplacian_step(
     next_v: wp.array(dtype=wp.int32),
     src: wp.array(dtype=wp.vec3),
     factor: float,
+    weight: wp.array(dtype=float),
     dst: wp.array(dtype=wp.vec3),
 ):
-    """dst = src + factor (mean of the neighbours - src): the uniform ("umbrella") Laplacian."""
+    """dst = src + factor w_v (mean of the neighbours - src): the uniform ("umbrella") Laplacian."""
     v = wp.tid() + offset
     p = src[v]
     d = degree[v]
@@ -470,9 +484,39 @@ def _laplacian_step(
     for q in range(d):
         acc += src[next_v[s0 + q]]
     if d > 0:
-        dst[v] = p + factor * (acc / float(d) - p)
+        dst[v] = p + (factor * weight[v]) * (acc / float(d) - p)
     else:
         dst[v] = p
+
+
+@wp.kernel
+def _smoothing_weights(
+    offset: int, fraction: wp.array(dtype=float), lo: float, hi: float, weight: wp.array(dtype=float)
+):
+    """1 where the surface bounds bulk fluid, falling to 0 around lone particles and small drops."""
+    v = wp.tid() + offset
+    weight[v] = wp.smoothstep(lo, hi, fraction[v])
+
+
+@wp.kernel
+def _volume_area(
+    faces: wp.array(dtype=wp.int32), points: wp.array(dtype=wp.vec3), ref: wp.vec3, out: wp.array(dtype=wp.float64)
+):
+    """out[0] += signed volume, out[1] += area, in float64 (single-threaded launch: plain adds)."""
+    f = wp.tid()
+    a = points[faces[3 * f]] - ref
+    b = points[faces[3 * f + 1]] - ref
+    c = points[faces[3 * f + 2]] - ref
+    out[0] = out[0] + wp.float64(wp.dot(a, wp.cross(b, c)) / 6.0)
+    out[1] = out[1] + wp.float64(0.5 * wp.length(wp.cross(b - a, c - a)))
+
+
+@wp.kernel
+def _offset_along_normals(
+    offset: int, normals: wp.array(dtype=wp.vec3), distance: float, points: wp.array(dtype=wp.vec3)
+):
+    v = wp.tid() + offset
+    points[v] = points[v] + distance * normals[v]
 
 
 @wp.kernel
@@ -539,22 +583,23 @@ class SurfaceReconstructor:
 
     Args:
         spacing: particle spacing s [m] (the simulation's; particle radius s/2).
-        cell: marching-cubes cell width as a fraction of the spacing (default 0.5: one
-            particle radius, splashsurf's ``cube_size=1``, since splashsurf counts in
-            radii). Halving it gives ~4x the triangles at ~5x the cost.
-        iso: iso level of the colour field ``phi = sum_j s^3 W(|x - x_j|, h)`` (1 inside a
-            resting fluid, 0 outside). Default 0.5: a flat free surface then lies half a
-            spacing beyond the outermost particle layer, so N particles at rest enclose
-            ~N s^3.
-        smoothing: Taubin smoothing iterations (each a lambda and a mu step); 0 keeps the
-            raw marching-cubes mesh. Default 10.
-        smoothing_lambda: Taubin's lambda (0 < lambda < 1, default 0.5); mu = -(lambda + 0.03).
+        cell: marching-cubes cell width as a fraction of the spacing. Default 0.5 (one
+            particle radius; splashsurf counts in radii, so its ``cube_size=1``). 0.25 is
+            splashsurf's default resolution: ~4x the triangles at ~5x the cost.
+        iso: iso level of the colour field (1 inside a resting fluid, 0 outside). Default
+            0.6, splashsurf's: with the normalised volumes a block or drop of N particles at
+            rest then encloses N s^3 within ~1 %.
+        smoothing: smoothing iterations (default 10; 0 keeps the raw marching-cubes mesh).
+        smoothing_lambda: step factor of each Laplacian (or Taubin lambda) step, in (0, 1);
+            default 0.5.
+        taubin: Taubin lambda/mu smoothing (mu = -(lambda + 0.03)) instead of the weighted
+            Laplacian with volume restoration.
         support: kernel support radius h in spacings (default 2: the solver's h = 2 s).
-        threads: CPU threads (default 1). The splat runs on x-slabs, alternating even
-            and odd ones, so that concurrent launches never touch the same node.
+        normalize: per-particle volumes s^3 / phi_i (default) instead of s^3.
+        threads: CPU threads (default 1).
         device: Warp device (default "cpu").
 
-    Call :meth:`reconstruct` once per frame; buffers are kept and only grow.
+    Call :meth:`reconstruct` once per frame; buffers are reused between calls.
     """
 
     def __init__(
@@ -566,6 +611,7 @@ class SurfaceReconstructor:
         smoothing_lambda: float = 0.5,
         support: float = 2.0,
         normalize: bool = True,
+        taubin: bool = False,
         threads: int = 1,
         device: str | None = "cpu",
     ):
@@ -590,6 +636,7 @@ class SurfaceReconstructor:
         self.h = self.support * self.spacing
         self.volume = self.spacing**3
         self.normalize = bool(normalize)
+        self.taubin = bool(taubin)
         self._grid = None
         self.device = wp.get_device(device)
         self.threads = 1 if self.device.is_cuda else int(threads)
@@ -736,10 +783,7 @@ class SurfaceReconstructor:
         tick("blocks")
 
         # 2. colour field and speed-weighted colour field
-        phi = buf.get("phi", nn, float, zero=True)
-        sphi = buf.get("sphi", nn, float, zero=speed_np is not None)
-        if speed_np is None:
-            sphi.zero_()
+        field = buf.get("field", nn, wp.vec3, zero=True)
         weight = buf.get("weight", n, float)
         if self.normalize:
             if self._grid is None:
@@ -750,14 +794,14 @@ class SurfaceReconstructor:
             grid_id = wp.uint64(0)
         self._par(_particle_weights_chunked, n, [grid_id, x, h, self.volume, int(self.normalize), weight])
         tick("weights")
-        args = [x, spd, int(speed_np is not None), weight, origin, c, h, table, bdims, phi, sphi]
+        args = [x, spd, int(speed_np is not None), weight, self.volume, origin, c, h, table, bdims, field]
         for phase in phases:
             self._run_ranges(_splat, phase, args)
         tick("splat")
 
         # 3. marching cubes on the cells the surface crosses
         codes = buf.get("codes", nn, wp.int32)
-        self._par(_cell_codes, nn, [blocks, table, bdims, phi, self.iso, codes])
+        self._par(_cell_codes, nn, [blocks, table, bdims, field, self.iso, codes])
         codes_np = codes.numpy()
         act_np = np.flatnonzero((codes_np != 0) & (codes_np != 255)).astype(np.int32)
         m = int(act_np.size)
@@ -780,10 +824,11 @@ class SurfaceReconstructor:
         edge_vertex = buf.get("edge_vertex", 3 * nn, wp.int32)
         pts = buf.get("points", nv, wp.vec3)
         vspeed = buf.get("vspeed", nv, float)
+        vfrac = buf.get("vfraction", nv, float)
         self._par(
             _write_vertices,
             m,
-            [active, codes, voffs, blocks, table, bdims, phi, sphi, self.iso, origin, c, edge_vertex, pts, vspeed],
+            [active, codes, voffs, blocks, table, bdims, field, self.iso, origin, c, edge_vertex, pts, vspeed, vfrac],
         )
         faces = buf.get("faces", 3 * nt, wp.int32)
         self._par(
@@ -804,21 +849,40 @@ class SurfaceReconstructor:
         prev_v = buf.get("prev_v", 3 * nt, wp.int32)
         wp.launch(_fill_incidence, dim=nt, inputs=[faces, start, cursor, next_v, prev_v], device=d)
         tmp = buf.get("points_tmp", nv, wp.vec3)
-        lam = self.smoothing_lambda
-        mu = -(lam + 0.03)
-        for _ in range(self.smoothing):
-            self._par(_laplacian_step, nv, [start, degree, next_v, pts, lam, tmp])
-            self._par(_laplacian_step, nv, [start, degree, next_v, tmp, mu, pts])
-        tick("smoothing")
         nrm = buf.get("normals", nv, wp.vec3)
+        lam = self.smoothing_lambda
+        second = -(lam + 0.03) if self.taubin else lam
+        if self.smoothing and not self.taubin:
+            # the volume of the raw mesh
+            vol_area = buf.get("vol_area", 2, wp.float64, zero=True)
+            ref = wp.vec3(*x_np.mean(axis=0))
+            wp.launch(_volume_area, dim=nt, inputs=[faces, pts, ref, vol_area], device=d)
+            v_raw = float(vol_area.numpy()[0])
+        sweight = buf.get("smoothing_weight", nv, float)
+        self._par(_smoothing_weights, nv, [vfrac, SMOOTHING_FRACTION[0], SMOOTHING_FRACTION[1], sweight])
+        for _ in range(self.smoothing):
+            self._par(_laplacian_step, nv, [start, degree, next_v, pts, lam, sweight, tmp])
+            self._par(_laplacian_step, nv, [start, degree, next_v, tmp, second, sweight, pts])
         self._par(_vertex_normals, nv, [start, degree, next_v, prev_v, pts, nrm])
+        if self.smoothing and not self.taubin:
+            # Laplacian smoothing shrinks: move every vertex along its normal so that the
+            # mesh encloses the raw mesh's volume again
+            vol_area.zero_()
+            wp.launch(_volume_area, dim=nt, inputs=[faces, pts, ref, vol_area], device=d)
+            v_smooth, area = (float(a) for a in vol_area.numpy())
+            if area > 0.0:
+                # a first-order correction: bounded, so that a collapsed tiny mesh cannot explode
+                shift = min(max((v_raw - v_smooth) / area, -0.5 * c), 0.5 * c)
+                self._par(_offset_along_normals, nv, [nrm, shift, pts])
+                self.last_stats["volume_shift"] = shift
+        tick("smoothing")
         mesh = SurfaceMesh(
             points=pts.numpy().copy(),
             face_vertex_indices=faces.numpy().reshape(-1, 3).copy(),
             normals=nrm.numpy().copy(),
             speed=vspeed.numpy().copy() if speed_np is not None else np.zeros(nv, dtype=np.float32),
         )
-        tick("normals")
+        tick("copy")
         self.last_timings = tick.times
         return mesh
 
