@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 pxr = pytest.importorskip("pxr")
-from pxr import Sdf, Usd, UsdGeom, UsdValidation  # noqa: E402
+from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
 
 from warp_pcisph.errors import InputError  # noqa: E402
 from warp_pcisph.export.info import describe, format_description  # noqa: E402
@@ -173,9 +173,20 @@ def test_schema_types_and_primvars(tmp_path):
     c = speed_colors(np.array([-1.0, 0.0, 0.5, 1.0, 9.0], np.float32), 0.0, 1.0)
     assert np.all(np.diff(c[:, 1]) >= 0) and np.allclose(c[0], c[1]) and np.allclose(c[3], c[4])
 
-    # static geometry: tank walls (visible), guide outline, one mesh per obstacle
+    # displayColor is linear: the colour table is matplotlib's sRGB viridis decoded
+    from warp_pcisph.export.colormap import VIRIDIS_SRGB, srgb_to_linear
+
+    np.testing.assert_allclose(speed_colors(np.array([0.0, 1.0], np.float32), 0.0, 1.0),
+                               srgb_to_linear(VIRIDIS_SRGB[[0, -1]]), atol=1e-6)
+    assert srgb_to_linear([0.5])[0] == pytest.approx(0.214, abs=1e-3)
+
+    # static geometry: tank walls (visible: floor, back and both ends), guide outline, one mesh per obstacle
     walls = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Tank/Walls"))
-    assert len(walls.GetFaceVertexCountsAttr().Get()) == 3
+    assert len(walls.GetFaceVertexCountsAttr().Get()) == 4
+    wall_pts = np.asarray(walls.GetPointsAttr().Get())
+    assert wall_pts[:, 0].max() == pytest.approx(1.0)  # the far wall x = hi is in the mesh
+    bound = UsdShade.MaterialBindingAPI(walls.GetPrim()).ComputeBoundMaterial()[0]
+    assert bound and bound.GetPath() == Sdf.Path("/World/Looks/Wall")
     outline = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Tank/Outline"))
     assert outline.GetPurposeAttr().Get() == UsdGeom.Tokens.guide
     for i, box in enumerate(make_geometry().obstacles):
@@ -184,6 +195,8 @@ def test_schema_types_and_primvars(tmp_path):
         np.testing.assert_allclose(pts.min(0), box.lo)
         np.testing.assert_allclose(pts.max(0), box.hi)
         assert len(m.GetFaceVertexCountsAttr().Get()) == 6
+        assert UsdShade.MaterialBindingAPI(m.GetPrim()).ComputeBoundMaterial()[0]
+        assert list(m.GetDisplayOpacityAttr().Get()) == [1.0]
         assert not m.GetPointsAttr().GetTimeSamples()  # authored once
 
 

@@ -1,11 +1,22 @@
-"""The speed colour map of ``displayColor``: viridis (matplotlib's values)."""
+"""The speed colour map of ``displayColor``: viridis (matplotlib's values), in linear RGB.
+
+USD treats ``displayColor`` as linear (Rec. 709 primaries); matplotlib's table is sRGB
+encoded, so it is decoded with the sRGB transfer function before use (written as is,
+Storm, Blender and Omniverse would show washed-out pastels).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-# Viridis colour map sampled at 0, 0.1, ..., 1 (matplotlib's values, written as display colours).
-VIRIDIS = np.array(
+def srgb_to_linear(c) -> np.ndarray:
+    """Decode sRGB-encoded values in [0, 1] to linear (IEC 61966-2-1)."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+# Viridis colour map sampled at 0, 0.1, ..., 1 (matplotlib's values, sRGB encoded).
+VIRIDIS_SRGB = np.array(
     [
         (0.267, 0.005, 0.329),
         (0.283, 0.141, 0.458),
@@ -21,6 +32,8 @@ VIRIDIS = np.array(
     ],
     dtype=np.float32,
 )
+VIRIDIS = srgb_to_linear(VIRIDIS_SRGB)
+"""The same samples in linear RGB: what ``displayColor`` holds."""
 _VIRIDIS_X = np.linspace(0.0, 1.0, len(VIRIDIS), dtype=np.float32)
 
 
@@ -31,7 +44,7 @@ _VIRIDIS_LUT = np.stack(
 
 
 def speed_colors(speed: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
-    """Map speeds [m/s] to viridis colours, shape (n, 3) float32; clamps outside [vmin, vmax].
+    """Map speeds [m/s] to linear viridis colours, shape (n, 3) float32; clamps outside [vmin, vmax].
 
     Uses a 1024-entry table (colour error < 1e-3), about 10x faster than interpolating.
     """

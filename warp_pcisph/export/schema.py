@@ -10,6 +10,11 @@ import re
 
 WORLD_PATH = "/World"
 FLUID_PATH = "/World/Fluid"
+FLUID_POINTS_PATH = "/World/FluidPoints"
+"""UsdGeom.Points twin of the PointInstancer (purpose render; the instancer is its proxy)."""
+SURFACE_PATH = "/World/FluidSurface"
+"""UsdGeom.Mesh of the free surface, one per frame (``--surface``)."""
+LOOKS_PATH = "/World/Looks"
 BOUNDARY_PATH = "/World/Boundary"
 TANK_PATH = "/World/Tank"
 OBSTACLES_PATH = "/World/Obstacles"

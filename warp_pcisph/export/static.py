@@ -5,7 +5,19 @@ from __future__ import annotations
 import numpy as np
 
 from ..frame import Box, SceneGeometry
-from .schema import OBSTACLES_PATH, TANK_PATH, pxr
+from .colormap import srgb_to_linear
+from .schema import LOOKS_PATH, OBSTACLES_PATH, TANK_PATH, pxr
+
+# displayColor values are linear; the designs were picked as sRGB
+WALL_COLOR = tuple(map(float, srgb_to_linear((0.8, 0.8, 0.82))))
+WALL_OPACITY = 0.35
+OUTLINE_COLOR = tuple(map(float, srgb_to_linear((0.6, 0.6, 0.65))))
+OBSTACLE_COLOR = tuple(map(float, srgb_to_linear((0.75, 0.45, 0.25))))
+BOUNDARY_COLOR = tuple(map(float, srgb_to_linear((0.55, 0.55, 0.6))))
+WATER_COLOR = tuple(map(float, srgb_to_linear((0.45, 0.7, 0.95))))
+WATER_OPACITY = 0.6
+# the walls a renderer sees: floor, back (-z) and both ends (-x, +x); front (+z) and top stay open
+WALL_FACES = ("-y", "-x", "+x", "-z")
 
 
 def vec3f_list(pts):
@@ -52,24 +64,50 @@ def define_box_mesh(stage, path: str, box: Box, faces: tuple[str, ...], inward: 
     mesh.CreateDisplayColorAttr().Set(vec3f_list([color]))
     return mesh
 
+def define_material(stage, name: str, color, opacity: float = 1.0, roughness: float = 0.5, ior: float = 1.5):
+    """A UsdPreviewSurface material at /World/Looks/NAME (Blender turns it into a Principled BSDF)."""
+    from pxr import Sdf, UsdShade  # noqa: PLC0415
+
+    Gf = pxr()[0]
+    material = UsdShade.Material.Define(stage, f"{LOOKS_PATH}/{name}")
+    shader = UsdShade.Shader.Define(stage, f"{LOOKS_PATH}/{name}/PreviewSurface")
+    shader.CreateIdAttr("UsdPreviewSurface")
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*color))
+    shader.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(opacity))
+    shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(float(roughness))
+    shader.CreateInput("ior", Sdf.ValueTypeNames.Float).Set(float(ior))
+    material.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+    return material
+
+
+def bind_material(prim, material) -> None:
+    from pxr import UsdShade  # noqa: PLC0415
+
+    UsdShade.MaterialBindingAPI.Apply(prim.GetPrim()).Bind(material)
+
+
 def define_tank(stage, tank: Box) -> None:
-    """The floor and the two back walls (-x, -z) as a visible, inward-facing mesh that
-    leaves the front and the top open for a camera; the whole tank (5 faces, open top)
-    as a guide-purpose mesh for viewers that show guides."""
+    """The floor, the back wall (-z) and both end walls (-x, +x) as a visible, inward-facing
+    mesh with a translucent material that leaves the front and the top open for a camera;
+    the whole tank (5 faces, open top) as a guide-purpose mesh for viewers that show guides."""
     Gf, _, _, UsdGeom, Vt = pxr()
     tank_xf = UsdGeom.Xform.Define(stage, TANK_PATH)
-    walls = define_box_mesh(stage, TANK_PATH + "/Walls", tank, ("-y", "-x", "-z"), True, (0.8, 0.8, 0.82))
-    walls.CreateDisplayOpacityAttr().Set(Vt.FloatArray([0.35]))
-    outline = define_box_mesh(stage, TANK_PATH + "/Outline", tank, ("-y", "+x", "-x", "+z", "-z"), True, (0.6, 0.6, 0.65))
+    walls = define_box_mesh(stage, TANK_PATH + "/Walls", tank, WALL_FACES, True, WALL_COLOR)
+    walls.CreateDisplayOpacityAttr().Set(Vt.FloatArray([WALL_OPACITY]))
+    bind_material(walls, define_material(stage, "Wall", WALL_COLOR, opacity=WALL_OPACITY))
+    outline = define_box_mesh(stage, TANK_PATH + "/Outline", tank, ("-y", "+x", "-x", "+z", "-z"), True, OUTLINE_COLOR)
     outline.CreatePurposeAttr().Set(UsdGeom.Tokens.guide)
     tank_xf.GetPrim().SetCustomDataByKey("box", {"lo": Gf.Vec3d(*tank.lo), "hi": Gf.Vec3d(*tank.hi)})
 
 def define_obstacles(stage, obstacles) -> None:
-    """Closed, outward-facing boxes."""
-    _, _, _, UsdGeom, _ = pxr()
+    """Closed, outward-facing, opaque boxes with a material."""
+    _, _, _, UsdGeom, Vt = pxr()
     UsdGeom.Xform.Define(stage, OBSTACLES_PATH)
+    material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6) if obstacles else None
     for i, box in enumerate(obstacles):
-        define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, (0.75, 0.45, 0.25))
+        m = define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, OBSTACLE_COLOR)
+        m.CreateDisplayOpacityAttr().Set(Vt.FloatArray([1.0]))
+        bind_material(m, material)
 
 
 
@@ -82,7 +120,7 @@ def boundary_layer(geometry: SceneGeometry, points: bool):
     stage = Usd.Stage.Open(layer)
     stage.SetMetadata("metersPerUnit", 1.0)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-    grey = Vt.Vec3fArray([Gf.Vec3f(0.55, 0.55, 0.6)])
+    grey = Vt.Vec3fArray([Gf.Vec3f(*BOUNDARY_COLOR)])
     if points:
         prim = UsdGeom.Points.Define(stage, "/Boundary")
         prim.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(bp))

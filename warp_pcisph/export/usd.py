@@ -26,16 +26,19 @@ from __future__ import annotations
 import math
 import os
 import pathlib
+import time
 
 import numpy as np
 
 from .. import inputs
 from ..errors import InputError
 from ..frame import Frame, SceneGeometry
+from . import layers
 from .colormap import VIRIDIS, speed_colors
-from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FRAME_FILE_RE, FRAME_TEMPLATE, FRAMES_SUFFIX
-from .schema import MANIFEST_NAME, SUFFIXES, WORLD_PATH, frame_file_name, pxr
-from .static import boundary_layer, define_obstacles, define_tank, vec3f_list
+from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FLUID_POINTS_PATH, FRAME_FILE_RE, FRAME_TEMPLATE
+from .schema import FRAMES_SUFFIX, MANIFEST_NAME, SUFFIXES, SURFACE_PATH, WORLD_PATH, frame_file_name, pxr
+from .static import WATER_COLOR, WATER_OPACITY, bind_material, boundary_layer, define_material, define_obstacles
+from .static import define_tank, vec3f_list
 
 __all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS"]
 
@@ -63,6 +66,12 @@ class UsdExporter:
         points: write ``UsdGeom.Points`` (with widths) instead of ``UsdGeom.PointInstancer``.
         speed_range: ``(vmin, vmax)`` [m/s] of the displayColor colour map; default
             ``(0, sqrt(2 g H))`` with H the tank height (free-fall speed over the tank).
+        points_twin: beside the PointInstancer, a ``UsdGeom.Points`` prim
+            ``/World/FluidPoints`` with the same per-frame arrays (purpose ``render``; the
+            instancer becomes its ``proxy``). Blender reads per-point attributes only from
+            Points. Ignored with ``points=True``.
+        surface: a :class:`~warp_pcisph.surface.SurfaceReconstructor`; every frame then also
+            gets the free-surface mesh ``/World/FluidSurface``.
 
     The constructor validates the path, then writes an empty but valid stage (static
     geometry, no frames). After every :meth:`write_frame` the root file is a valid stage
@@ -77,6 +86,8 @@ class UsdExporter:
         boundary_particles: bool = False,
         points: bool = False,
         speed_range: tuple[float, float] | None = None,
+        points_twin: bool = True,
+        surface=None,
     ):
         self.path = check_output_path(path)
         Gf, Sdf, Usd, UsdGeom, Vt = pxr()
@@ -90,6 +101,10 @@ class UsdExporter:
         self.fps = fps
         self.points = bool(points)
         self.boundary_particles = bool(boundary_particles)
+        self.points_twin = bool(points_twin) and not self.points
+        self.surface = surface
+        self.surface_seconds = 0.0  # wall time spent reconstructing surfaces
+        self._prims = layers.animated_prims(self.points, self.points_twin, surface is not None)
         if speed_range is None:
             height = max(float(geometry.tank.hi[1] - geometry.tank.lo[1]), r)
             speed_range = (0.0, math.sqrt(2.0 * GRAVITY * height))
@@ -109,12 +124,11 @@ class UsdExporter:
         self._frames: list[int] = []  # index (= time code) of each finished frame
         self._uniform = True  # finished frame indices are evenly spaced (clip template)
         self._closed = False
-        self._fluid_attr_paths = {}
-        self._write_manifest()
+        self._atomic_export(layers.manifest_layer(self._prims), self.frames_dir / MANIFEST_NAME, "usda")
         if self.boundary_particles:
             self._atomic_export(boundary_layer(self.geometry, self.points), self.frames_dir / BOUNDARY_LAYER_NAME, "usdc")
         self._root = self._build_root_layer()
-        self._fluid_spec = self._root.GetPrimAtPath(Sdf.Path(FLUID_PATH))
+        self._clip_specs = [(path, self._root.GetPrimAtPath(Sdf.Path(path))) for path, _ in self._prims]
         self._write_root(self._frames, True)
 
     # ------------------------------------------------------------------ public API
@@ -152,7 +166,9 @@ class UsdExporter:
         f = self._frames
         self._write_root(f, all(b - a == f[1] - f[0] for a, b in zip(f, f[1:])))
         self._root = None
-        self._fluid_spec = None
+        self._clip_specs = []
+        if self.surface is not None and hasattr(self.surface, "close"):
+            self.surface.close()
 
     def __enter__(self) -> UsdExporter:
         return self
@@ -181,27 +197,6 @@ class UsdExporter:
                 except OSError:
                     pass
 
-    def _animated_attrs(self):
-        """(name, Sdf type, interpolation or None, units) of the per-frame attributes."""
-        _, Sdf, _, _, _ = pxr()
-        T = Sdf.ValueTypeNames
-        pos = "points" if self.points else "positions"
-        attrs = [
-            (pos, T.Point3fArray, None),
-            ("velocities", T.Vector3fArray, None),
-            ("ids", T.Int64Array, None),
-            ("extent", T.Float3Array, None),
-        ]
-        if not self.points:
-            attrs.append(("protoIndices", T.IntArray, None))
-        attrs += [
-            ("primvars:density", T.FloatArray, "vertex"),
-            ("primvars:pressure", T.FloatArray, "vertex"),
-            ("primvars:speed", T.FloatArray, "vertex"),
-            ("primvars:displayColor", T.Color3fArray, "vertex"),
-        ]
-        return attrs
-
     def _atomic_export(self, layer, final: pathlib.Path, fmt: str) -> None:
         tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}{final.suffix}")
         try:
@@ -221,16 +216,6 @@ class UsdExporter:
         layer.timeCodesPerSecond = self.fps
         layer.framesPerSecond = self.fps
 
-    def _write_manifest(self) -> None:
-        _, Sdf, _, _, _ = pxr()
-        layer = Sdf.Layer.CreateAnonymous(".usda")
-        layer.comment = "value-clip manifest of /World/Fluid: the attributes the frame layers animate"
-        world = Sdf.PrimSpec(layer, "World", Sdf.SpecifierOver)
-        fluid = Sdf.PrimSpec(world, "Fluid", Sdf.SpecifierOver)
-        for name, tname, _ in self._animated_attrs():
-            Sdf.AttributeSpec(fluid, name, tname)
-        self._atomic_export(layer, self.frames_dir / MANIFEST_NAME, "usda")
-
     def _build_root_layer(self):
         """The root layer: stage metadata, tank, obstacles, the fluid prim's declarations."""
         _, Sdf, Usd, _, _ = pxr()
@@ -241,6 +226,10 @@ class UsdExporter:
         define_tank(stage, self.geometry.tank)
         define_obstacles(stage, self.geometry.obstacles)
         self._define_fluid(stage)
+        if self.points_twin:
+            self._define_twin(stage)
+        if self.surface is not None:
+            self._define_surface(stage)
         # Detach: a live stage would try to open clip layers whenever the clip
         # metadata changes; later edits go through Sdf on the layer only.
         del stage
@@ -305,88 +294,79 @@ class UsdExporter:
         )
         fluid.GetPrim().SetCustomDataByKey("particleRadius", r)
 
+    def _define_twin(self, stage) -> None:
+        """The Points twin of the instancer: render purpose, the instancer as its proxy."""
+        _, Sdf, _, UsdGeom, Vt = pxr()
+        r = float(self.geometry.particle_radius)
+        twin = UsdGeom.Points.Define(stage, FLUID_POINTS_PATH)
+        twin.CreatePointsAttr()
+        twin.CreateWidthsAttr().Set(Vt.FloatArray([2.0 * r]))
+        twin.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+        twin.CreateVelocitiesAttr().SetCustomDataByKey("units", "m/s")
+        twin.CreateIdsAttr()
+        twin.CreateExtentAttr()
+        pv = UsdGeom.PrimvarsAPI(twin)
+        for name, units in (("density", "kg/m^3"), ("pressure", "Pa"), ("speed", "m/s")):
+            pv.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr().SetCustomDataByKey("units", units)
+        pv.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
+        twin.CreatePurposeAttr().Set(UsdGeom.Tokens.render)
+        twin.CreateProxyPrimRel().SetTargets([Sdf.Path(FLUID_PATH)])
+        UsdGeom.Imageable(stage.GetPrimAtPath(FLUID_PATH)).CreatePurposeAttr().Set(UsdGeom.Tokens.proxy)
+        twin.GetPrim().SetCustomDataByKey("twinOf", FLUID_PATH)
+
+    def _define_surface(self, stage) -> None:
+        """The surface mesh: declarations, a constant water colour and a material; values per frame."""
+        _, Sdf, _, UsdGeom, Vt = pxr()
+        mesh = UsdGeom.Mesh.Define(stage, SURFACE_PATH)
+        mesh.CreatePointsAttr()
+        mesh.CreateFaceVertexCountsAttr()
+        mesh.CreateFaceVertexIndicesAttr()
+        mesh.CreateExtentAttr()
+        mesh.CreateNormalsAttr()
+        mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+        mesh.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
+        mesh.CreateOrientationAttr().Set(UsdGeom.Tokens.rightHanded)
+        mesh.CreateDisplayColorAttr().Set(vec3f_list([WATER_COLOR]))
+        mesh.CreateDisplayOpacityAttr().Set(Vt.FloatArray([WATER_OPACITY]))
+        speed = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("speed", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
+        speed.GetAttr().SetCustomDataByKey("units", "m/s")
+        rec = self.surface
+        mesh.GetPrim().SetCustomData({
+            "reconstruction": "colour field + marching cubes (warp_pcisph.surface)",
+            "cellSize": float(getattr(rec, "cell", 0.0)),
+            "isoLevel": float(getattr(rec, "iso", 0.0)),
+            "smoothingIterations": int(getattr(rec, "smoothing", 0)),
+        })
+        bind_material(mesh, define_material(stage, "Water", WATER_COLOR, opacity=WATER_OPACITY, roughness=0.05, ior=1.33))
+
     def _write_root(self, frames: list[int], uniform: bool) -> None:
         """Rewrite the root (temp file + os.replace) with clips covering ``frames``."""
-        _, Sdf, _, _, Vt = pxr()
-        layer, spec = self._root, self._fluid_spec
+        layer = self._root
         if layer is None:
             return
         layer.endTimeCode = float(frames[-1]) if frames else 0.0
-        clips = {
-            "primPath": FLUID_PATH,
-            "manifestAssetPath": Sdf.AssetPath(f"{self._rel_dir}/{MANIFEST_NAME}"),
-        }
-        if not frames:
-            clips = None
-        elif uniform:
-            # O(1) in the number of frames; USD skips template files that do not exist,
-            # and end = the last finished frame, so nothing unfinished is ever referenced.
-            stride = float(frames[1] - frames[0]) if len(frames) > 1 else 1.0
-            clips.update(
-                templateAssetPath=f"{self._rel_dir}/{FRAME_TEMPLATE}",
-                templateStartTime=float(frames[0]),
-                templateEndTime=float(frames[-1]),
-                templateStride=stride,
-            )
-        else:
-            k = np.asarray(frames, dtype=np.float64)
-            clips.update(
-                assetPaths=Sdf.AssetPathArray([f"{self._rel_dir}/{self._frame_name(i)}" for i in frames]),
-                active=Vt.Vec2dArray.FromNumpy(np.stack([k, np.arange(len(k), dtype=np.float64)], axis=1)),
-                times=Vt.Vec2dArray.FromNumpy(np.stack([k, k], axis=1)),
-            )
-        if clips is not None:
-            spec.SetInfo("clips", {"default": clips})
-        elif spec.HasInfo("clips"):
-            spec.ClearInfo("clips")
+        for path, spec in self._clip_specs:
+            clips = layers.clip_info(self._rel_dir, path, MANIFEST_NAME, FRAME_TEMPLATE, frames, uniform, self._frame_name)
+            if clips is not None:
+                spec.SetInfo("clips", {"default": clips})
+            elif spec.HasInfo("clips"):
+                spec.ClearInfo("clips")
         data = dict(layer.customLayerData)
         data["framesWritten"] = len(frames)
         layer.customLayerData = data
         self._atomic_export(layer, self.path, "usdc" if self._binary_root else "usda")
 
     def _write_frame_layer(self, frame: Frame, index: int, final: pathlib.Path) -> None:
-        Gf, Sdf, _, _, Vt = pxr()
-        pos = np.ascontiguousarray(frame.positions, dtype=np.float32)
-        n = pos.shape[0] if pos.ndim == 2 else -1
-        if pos.ndim != 2 or pos.shape[1] != 3:
-            raise ValueError(f"frame.positions: shape {frame.positions.shape} must be (n, 3)")
-        vel = np.ascontiguousarray(frame.velocities, dtype=np.float32)
-        if vel.shape != (n, 3):
-            raise ValueError(f"frame.velocities: shape {vel.shape} must be ({n}, 3)")
-        ids = np.ascontiguousarray(frame.ids, dtype=np.int64).reshape(-1)
-        dens = np.ascontiguousarray(frame.density, dtype=np.float32).reshape(-1)
-        pres = np.ascontiguousarray(frame.pressure, dtype=np.float32).reshape(-1)
-        for fname, arr in (("ids", ids), ("density", dens), ("pressure", pres)):
-            if arr.shape[0] != n:
-                raise ValueError(f"frame.{fname}: length {arr.shape[0]} must be {n}")
-        speed = np.sqrt(np.einsum("ij,ij->i", vel, vel)).astype(np.float32)
-        colors = speed_colors(speed, *self.speed_range)
-        r = float(self.geometry.particle_radius)
-        if n:  # per column: much faster than a strided reduction over axis 0
-            lo = [float(pos[:, c].min()) - r for c in range(3)]
-            hi = [float(pos[:, c].max()) + r for c in range(3)]
-        else:
-            lo, hi = self.geometry.tank.lo, self.geometry.tank.hi
-        extent = Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
-
-        values = {
-            ("points" if self.points else "positions"): Vt.Vec3fArray.FromNumpy(pos),
-            "velocities": Vt.Vec3fArray.FromNumpy(vel),
-            "ids": Vt.Int64Array.FromNumpy(ids),
-            "extent": extent,
-            "protoIndices": None if self.points else Vt.IntArray.FromNumpy(np.zeros(n, dtype=np.int32)),
-            "primvars:density": Vt.FloatArray.FromNumpy(dens),
-            "primvars:pressure": Vt.FloatArray.FromNumpy(pres),
-            "primvars:speed": Vt.FloatArray.FromNumpy(speed),
-            "primvars:displayColor": Vt.Vec3fArray.FromNumpy(colors),
-        }
-        layer = Sdf.Layer.CreateAnonymous(".usdc")
+        tank = (self.geometry.tank.lo, self.geometry.tank.hi)
+        n, fluid = layers.particle_values(frame, self.speed_range, float(self.geometry.particle_radius), tank)
+        values = {FLUID_PATH: fluid, FLUID_POINTS_PATH: fluid}
+        data = {"particleCount": n}
+        if self.surface is not None:
+            t = time.perf_counter()
+            mesh = self.surface.reconstruct(frame.positions, frame.velocities)
+            self.surface_seconds += time.perf_counter() - t
+            values[SURFACE_PATH] = layers.surface_values(mesh, tank)
+            data["surfaceTriangles"] = mesh.triangle_count
+        layer = layers.frame_layer(index, frame.time, self._prims, values, data)
         self._set_layer_times(layer, float(index), float(index))
-        layer.customLayerData = {"frame": index, "time": float(frame.time), "particleCount": n}
-        world = Sdf.PrimSpec(layer, "World", Sdf.SpecifierOver)
-        fluid = Sdf.PrimSpec(world, "Fluid", Sdf.SpecifierOver)
-        t = float(index)
-        for name, tname, _ in self._animated_attrs():
-            attr = Sdf.AttributeSpec(fluid, name, tname)
-            layer.SetTimeSample(attr.path, t, values[name])
         self._atomic_export(layer, final, "usdc")
