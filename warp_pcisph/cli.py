@@ -1,4 +1,4 @@
-"""Command line: ``warp-pcisph run | scenes | info | validate | bench``.
+"""Command line: ``warp-pcisph run | scenes | info | surface | pack | validate | bench``.
 
 Exit codes are listed in :mod:`warp_pcisph.errors`.
 """
@@ -49,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-out", action="store_true", help="write no USD file")
     r.add_argument("--usd-boundary", action="store_true", help="also export the boundary particles")
     r.add_argument("--usd-points", action="store_true", help="export UsdGeom.Points instead of a PointInstancer")
+    r.add_argument("--no-points-twin", action="store_true",
+                   help="no UsdGeom.Points twin of the PointInstancer (the twin carries the attributes into Blender)")
+    _add_surface_arguments(r, "--surface-")
+    r.add_argument("--surface", action="store_true", help="also write the free-surface mesh of every frame")
     r.add_argument("--device", default="cpu", help="Warp device (default: cpu)")
     r.add_argument("--threads", type=inputs.positive_int_arg, help="CPU worker threads (default: all cores)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -57,6 +61,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="summarise a USD file written by warp-pcisph")
     i.add_argument("file", help="the .usd/.usda/.usdc file")
+
+    m = sub.add_parser("surface", help="mesh the free surface of every frame of a particle cache into a new USD")
+    m.add_argument("file", help="a .usd/.usda/.usdc file written by warp-pcisph run")
+    m.add_argument("--out", metavar="NEW.usd", help="output (default FILE_surface.usd beside FILE)")
+    _add_surface_arguments(m, "--")
+    m.add_argument("--threads", type=inputs.positive_int_arg, help="CPU worker threads (default: all cores)")
+    m.add_argument("--quiet", action="store_true", help="no per-frame lines")
+
+    k = sub.add_parser("pack", help="one self-contained file with every frame (usdz, or a flattened .usdc)")
+    k.add_argument("file", help="a .usd/.usda/.usdc file written by warp-pcisph")
+    k.add_argument("out", nargs="?", metavar="OUT.usdz", help="output .usdz (default FILE.usdz) or .usdc/.usd")
 
     from .validation import add_arguments as add_validation_arguments
 
@@ -68,6 +83,41 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks: tables and JSON (dam break, WCSPH, scaling, SPlisHSPlasH)")
     add_bench_arguments(b)
     return p
+
+
+def _non_negative_int_arg(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return value
+
+
+def _add_surface_arguments(p, prefix: str) -> None:
+    p.add_argument(f"{prefix}cell", type=inputs.positive_float_arg, default=0.5, metavar="F",
+                   help="surface: marching-cubes cell [particle spacings] (default 0.5)")
+    p.add_argument(f"{prefix}iso", type=inputs.positive_float_arg, default=0.6, metavar="F",
+                   help="surface: iso level of the colour field, 1 = inside (default 0.6)")
+    p.add_argument(f"{prefix}smoothing", type=_non_negative_int_arg, default=10, metavar="N",
+                   help="surface: smoothing iterations (default 10)")
+
+
+def _reconstructor(spacing: float, cell: float, iso: float, smoothing: int, threads, device: str = "cpu"):
+    from .parallel import default_thread_count
+    from .surface import SurfaceReconstructor
+
+    try:
+        return SurfaceReconstructor(spacing, cell=cell, iso=iso, smoothing=smoothing,
+                                    threads=threads or default_thread_count(), device=device)
+    except ValueError as exc:
+        raise InputError(f"surface: {exc}") from None
+
+
+def _fps_note(fps: float) -> str:
+    return (f"{fps:g} fps: set Blender's frame rate to {fps:g} (Output Properties > Format > Frame Rate), "
+            "it keeps its own 24 otherwise")
 
 
 # -- run ------------------------------------------------------------------------------------
@@ -147,7 +197,12 @@ def cmd_run(args) -> int:
         if out_path is not None:
             from .export.usd import UsdExporter
 
-            exporter = UsdExporter(out_path, sim.geometry, boundary_particles=args.usd_boundary, points=args.usd_points)
+            surface = None
+            if args.surface:
+                surface = _reconstructor(scene.spacing, args.surface_cell, args.surface_iso, args.surface_smoothing,
+                                         args.threads, args.device)
+            exporter = UsdExporter(out_path, sim.geometry, boundary_particles=args.usd_boundary, points=args.usd_points,
+                                   points_twin=not args.no_points_twin, surface=surface)
             sim.add_frame_callback(exporter.write_frame)
         if stats_path is not None:
             stats_file = open(stats_path, "w", encoding="utf-8")
@@ -159,7 +214,9 @@ def cmd_run(args) -> int:
 
             sim.add_step_callback(write_stats)
         sim.add_step_callback(progress.update)
+        t_run = time.perf_counter()
         summary = sim.run()
+        t_run = time.perf_counter() - t_run
         progress.close()
         print(summary.line())
     except SimulationDiverged as exc:
@@ -180,7 +237,11 @@ def cmd_run(args) -> int:
             stats_file.close()
         sim.close()
     if status == EXIT_OK and out_path is not None:
-        print(f"wrote {out_path} ({exporter.frames_written} frames)")
+        if exporter.surface is not None and exporter.frames_written:
+            per = exporter.surface_seconds / exporter.frames_written
+            share = exporter.surface_seconds / max(t_run, 1e-9)
+            print(f"surface: {per * 1e3:.0f} ms per frame, {exporter.surface_seconds:.1f} s of the run's {t_run:.1f} s ({share:.0%})")
+        print(f"wrote {out_path} ({exporter.frames_written} frames at {_fps_note(scene.fps)})")
     return status
 
 
@@ -204,6 +265,35 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
+def cmd_surface(args) -> int:
+    from .export.cache import mesh_cache, open_cache, read_geometry
+
+    src = Path(args.file)
+    stage, _ = open_cache(src)
+    spacing = 2.0 * read_geometry(stage).particle_radius
+    del stage
+    out = Path(args.out) if args.out else src.with_name(src.stem + "_surface" + (src.suffix or ".usd"))
+    rec = _reconstructor(spacing, args.cell, args.iso, args.smoothing, args.threads)
+
+    def report(frame, ex):
+        if not args.quiet:
+            print(f"frame {frame.index}: {frame.particle_count} particles, {rec.last_stats['triangles']} triangles")
+
+    t = time.perf_counter()
+    frames = mesh_cache(src, out, rec, progress=report)
+    wall = time.perf_counter() - t
+    print(f"wrote {out} ({frames} frames with surface meshes, {wall / max(frames, 1) * 1e3:.0f} ms per frame)")
+    return EXIT_OK
+
+
+def cmd_pack(args) -> int:
+    from .export.cache import pack
+
+    out = pack(args.file, args.out)
+    print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MiB, self-contained)")
+    return EXIT_OK
+
+
 def cmd_validate(args) -> int:
     from .validation import run_validation
 
@@ -216,7 +306,8 @@ def cmd_bench(args) -> int:
     return run_bench(args)
 
 
-COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "validate": cmd_validate, "bench": cmd_bench}
+COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "surface": cmd_surface, "pack": cmd_pack,
+            "validate": cmd_validate, "bench": cmd_bench}
 
 
 def _init_warp_quietly() -> None:
@@ -257,7 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.showwarning = _one_line_warning  # one line on stderr, no source location
     try:
         args = build_parser().parse_args(argv)
-        if args.command in ("run", "validate", "bench"):
+        if args.command in ("run", "surface", "validate", "bench"):
             _init_warp_quietly()
         return COMMANDS[args.command](args)
     except InputError as exc:

@@ -13,7 +13,7 @@ import pathlib
 import numpy as np
 
 from ..errors import InputError
-from .schema import BOUNDARY_PATH, FLUID_PATH, pxr
+from .schema import BOUNDARY_PATH, FLUID_PATH, FLUID_POINTS_PATH, SURFACE_PATH, pxr
 
 __all__ = ["describe", "format_description"]
 
@@ -44,7 +44,34 @@ def describe(path) -> dict:
         d["attributes"] = {}
     d.update(scan.summary(d["time_codes_per_second"] or 1.0))
     d["disk"] = _disk_summary(p, root, scan)
+    d["surface"] = _surface_summary(stage)
+    d["points_twin"] = FLUID_POINTS_PATH if stage.GetPrimAtPath(FLUID_POINTS_PATH) else None
     return d
+
+
+def _surface_summary(stage) -> dict | None:
+    """The free-surface mesh: frames that have one and their triangle counts (from each frame layer's metadata)."""
+    _, Sdf, Usd, _, _ = pxr()
+    prim = stage.GetPrimAtPath(SURFACE_PATH)
+    if not prim:
+        return None
+    clips = Usd.ClipsAPI(prim)
+    assets = list(clips.ComputeClipAssetPaths() or []) if "default" in (clips.GetClips() or {}) else []
+    counts = []
+    for asset in assets:
+        fpath = asset.resolvedPath or stage.GetRootLayer().ComputeAbsolutePath(asset.path)
+        layer = Sdf.Layer.FindOrOpen(fpath) if os.path.isfile(fpath) else None
+        if layer is not None and "surfaceTriangles" in layer.customLayerData:
+            counts.append(int(layer.customLayerData["surfaceTriangles"]))
+        del layer
+    data = dict(prim.GetCustomData())
+    return {
+        "path": SURFACE_PATH,
+        "frames": len(counts),
+        "triangles": {"min": min(counts), "max": max(counts)} if counts else {"min": 0, "max": 0},
+        "cell_m": data.get("cellSize"),
+        "iso": data.get("isoLevel"),
+    }
 
 
 def _open_stage(p: pathlib.Path):
@@ -91,7 +118,9 @@ def _stage_summary(stage, p: pathlib.Path) -> dict:
         "default_prim": str(stage.GetDefaultPrim().GetPath()) if stage.GetDefaultPrim() else None,
         "scene": dict(stage.GetRootLayer().customLayerData).get("scene"),
         "static_prims": [
-            str(x.GetPath()) for x in stage.Traverse() if x.IsA(UsdGeom.Mesh) or str(x.GetPath()) == BOUNDARY_PATH
+            str(x.GetPath())
+            for x in stage.Traverse()
+            if (x.IsA(UsdGeom.Mesh) and str(x.GetPath()) != SURFACE_PATH) or str(x.GetPath()) == BOUNDARY_PATH
         ],
     }
 
@@ -245,6 +274,17 @@ def format_description(d: dict) -> str:
         lines.append(
             "  bbox         min ({:.4g}, {:.4g}, {:.4g}) max ({:.4g}, {:.4g}, {:.4g}) m over all frames".format(*lo, *hi)
         )
+    sf = d.get("surface")
+    if sf:
+        tri = sf["triangles"]
+        lines.append(
+            f"  surface      {sf['path']} (Mesh), {sf['frames']} frames, "
+            + (f"{tri['min']}" if tri["min"] == tri["max"] else f"{tri['min']}..{tri['max']}")
+            + " triangles per frame"
+            + (f", cell {sf['cell_m']:g} m, iso {sf['iso']:g}" if sf.get("cell_m") else "")
+        )
+    if d.get("points_twin"):
+        lines.append(f"  twin         {d['points_twin']} (Points, purpose render: what Blender imports, with the attributes)")
     if d["static_prims"]:
         lines.append("  static       " + ", ".join(d["static_prims"]))
     dk = d["disk"]
