@@ -113,54 +113,64 @@ def _splat(
 
     Per node: (sum V_j W, sum V_j W |v_j|, sum s^3 W), i.e. the colour field, the
     speed-weighted colour field and the unnormalised colour (the fluid fraction, used
-    to keep small drops from being smoothed away).
+    to keep small drops from being smoothed away). Rows of nodes are clipped to the
+    sphere, the block slot is looked up once per 8 nodes, W is the cubic spline in q.
 
     Plain (non-atomic) adds: concurrent launches must cover particles whose supports
-    share no node (see SurfaceReconstructor._splat_ranges).
+    share no node (see :func:`splat_phases`).
     """
     tid = wp.tid() + offset
-    q = (x[tid] - origin) / cell
-    unit = volume_unit
+    q = (x[tid] - origin) / cell  # in cells
     hc = h / cell
-    h2 = h * h
+    hc2 = hc * hc
+    inv_hc2 = 1.0 / hc2
     s = float(0.0)
     if use_speed != 0:
         s = speed[tid]
-    volume = weight[tid]
-    nx = bdims[0] * 8
-    ny = bdims[1] * 8
-    nz = bdims[2] * 8
+    norm = 8.0 / (3.14159265358979 * h * h * h)  # the 3D cubic spline's factor
+    vw = weight[tid] * norm
+    vs = vw * s
+    vu = volume_unit * norm
     i0 = wp.max(int(wp.ceil(q[0] - hc)), 0)
-    i1 = wp.min(int(wp.floor(q[0] + hc)), nx - 1)
+    i1 = wp.min(int(wp.floor(q[0] + hc)), bdims[0] * 8 - 1)
     for i in range(i0, i1 + 1):
-        dx = (float(i) - q[0]) * cell
-        rx = h2 - dx * dx
+        dx = float(i) - q[0]
+        rx = hc2 - dx * dx
         if rx > 0.0:
-            jr = wp.sqrt(rx) / cell
+            jr = wp.sqrt(rx)
             j0 = wp.max(int(wp.ceil(q[1] - jr)), 0)
-            j1 = wp.min(int(wp.floor(q[1] + jr)), ny - 1)
+            j1 = wp.min(int(wp.floor(q[1] + jr)), bdims[1] * 8 - 1)
             for j in range(j0, j1 + 1):
-                dy = (float(j) - q[1]) * cell
+                dy = float(j) - q[1]
                 ry = rx - dy * dy
                 if ry > 0.0:
-                    kr = wp.sqrt(ry) / cell
+                    kr = wp.sqrt(ry)
                     k0 = wp.max(int(wp.ceil(q[2] - kr)), 0)
-                    k1 = wp.min(int(wp.floor(q[2] + kr)), nz - 1)
+                    k1 = wp.min(int(wp.floor(q[2] + kr)), bdims[2] * 8 - 1)
                     rowbase = ((i & 7) * 8 + (j & 7)) * 8
                     tbase = ((i >> 3) * bdims[1] + (j >> 3)) * bdims[2]
-                    kb = int(-1)
-                    slot = int(-1)
-                    for k in range(k0, k1 + 1):
-                        dz = (float(k) - q[2]) * cell
-                        r2 = dx * dx + dy * dy + dz * dz
-                        if r2 < h2:
-                            if (k >> 3) != kb:
-                                kb = k >> 3
-                                slot = table[tbase + kb]
-                            if slot >= 0:
-                                w = cubic_w(wp.sqrt(r2), h)
-                                n = slot * 512 + rowbase + (k & 7)
-                                field[n] = field[n] + wp.vec3(volume * w, volume * w * s, unit * w)
+                    d2 = (dx * dx + dy * dy) * inv_hc2
+                    k = k0
+                    while k <= k1:
+                        kb = k >> 3
+                        kend = wp.min(k1, kb * 8 + 7)
+                        slot = table[tbase + kb]
+                        if slot >= 0:
+                            base = slot * 512 + rowbase - kb * 8
+                            for kk in range(k, kend + 1):
+                                dz = float(kk) - q[2]
+                                q2 = d2 + dz * dz * inv_hc2
+                                if q2 < 1.0:
+                                    qq = wp.sqrt(q2)
+                                    w = float(0.0)
+                                    if qq <= 0.5:
+                                        w = 6.0 * q2 * (qq - 1.0) + 1.0
+                                    else:
+                                        a = 1.0 - qq
+                                        w = 2.0 * a * a * a
+                                    n = base + kk
+                                    field[n] = field[n] + wp.vec3(vw * w, vs * w, vu * w)
+                        k = kend + 1
 
 
 @wp.kernel

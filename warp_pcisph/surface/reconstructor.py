@@ -260,7 +260,7 @@ class SurfaceReconstructor:
         if self.normalize:
             if self._grid is None:
                 self._grid = wp.HashGrid(128, 128, 128, device=d)
-            self._grid.build(g.x, 0.5 * h)  # query visits 5^3 half-width cells: fewer candidates than 3^3
+            self._grid.build(g.x, h)
             grid_id = self._grid.id
         self._par(_particle_weights_chunked, g.n, [grid_id, g.x, h, self.volume, int(self.normalize), weight])
         args = [g.x, g.spd, int(g.speed), weight, self.volume, g.origin, self.cell, h, g.table, g.bdims, g.values]
