@@ -1,0 +1,86 @@
+"""Blender reads the default output whole: the particle attributes, every frame, the surface
+mesh, materials; and a packed file the same. Needs ``bpy`` (``pip install '.[blender]'``,
+tested with bpy 5.0.1); skipped without it. bpy runs in a subprocess (tests/blender_import.py)
+because it bundles its own OpenUSD and must not share a process with usd-core."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+if importlib.util.find_spec("bpy") is None:
+    pytest.skip("bpy (Blender as a Python module) is not installed", allow_module_level=True)
+pytest.importorskip("pxr")
+from pxr import Usd  # noqa: E402
+
+from warp_pcisph.export.schema import FLUID_POINTS_PATH, SURFACE_PATH  # noqa: E402
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+
+
+def blender_import(path, frames) -> dict:
+    proc = subprocess.run([sys.executable, str(REPO / "tests" / "blender_import.py"), str(path), *map(str, frames)],
+                          capture_output=True, text=True, timeout=600)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("JSON ")]
+    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return json.loads(lines[-1][5:])
+
+
+@pytest.fixture(scope="module")
+def run_usd(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("blender")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "dam_break", "--spacing", "0.06", "--duration",
+                           "0.15", "--fps", "20", "--threads", "1", "--quiet", "--surface", "--out", "db.usd"],
+                          cwd=tmp, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return tmp / "db.usd"
+
+
+def expected(path, k):
+    stage = Usd.Stage.Open(str(path))
+    pts = stage.GetPrimAtPath(FLUID_POINTS_PATH)
+    x = np.asarray(pts.GetAttribute("points").Get(k), dtype=np.float64)
+    faces = len(stage.GetPrimAtPath(SURFACE_PATH).GetAttribute("faceVertexCounts").Get(k))
+    dens = float(np.asarray(pts.GetAttribute("primvars:density").Get(k), dtype=np.float64).sum())
+    return x, faces, dens
+
+
+def check(got, path, frames):
+    assert got["frame_start"] == 0 and got["frame_end"] == frames[-1]
+    points = got["objects"]["FluidPoints"]
+    assert points["type"] == "POINTCLOUD"
+    assert {"density", "pressure", "speed", "velocity", "displayColor"} <= set(points["attributes"])
+    assert "Fluid" not in got["objects"]  # the instancer is the proxy: Blender imports the render twin only
+    assert got["objects"]["FluidSurface"]["type"] == "MESH" and "speed" in got["objects"]["FluidSurface"]["attributes"]
+    assert got["objects"]["FluidSurface"]["materials"] == ["Water"]
+    assert got["objects"]["Walls"]["materials"] == ["Wall"]
+    for k in frames:
+        x, faces, dens = expected(path, k)
+        row = got["frames"][str(k)]
+        assert row["FluidPoints"]["count"] == len(x)
+        np.testing.assert_allclose(row["FluidPoints"]["position_sum"], x.sum(axis=0), rtol=1e-5)
+        assert row["FluidPoints"]["density_sum"] == pytest.approx(dens, rel=1e-5)
+        assert row["FluidSurface"]["faces"] == faces  # the mesh of that frame, topology included
+
+
+def test_blender_imports_the_default_output(run_usd):
+    frames = [0, 1, 2, 3]
+    check(blender_import(run_usd, frames), run_usd, frames)
+
+
+def test_blender_imports_a_packed_file_with_every_frame(run_usd):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "pack", str(run_usd)], env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    packed = run_usd.with_suffix(".usdz")
+    frames = [0, 1, 2, 3]
+    check(blender_import(packed, frames), run_usd, frames)
