@@ -257,7 +257,7 @@ def test_cli_run_surface_then_surface_and_pack(tmp_path):
     assert d["frames"] == 3 and d["surface"]["frames"] == 3
     # mesh a particle-only cache after the fact, with another cell size
     assert cli("run", "dam_break", "--spacing", "0.06", "--duration", "0.1", "--fps", "20", "--threads", "1",
-               "--quiet", "--out", "p.usd", cwd=tmp_path).returncode == 0
+               "--quiet", "--no-surface", "--out", "p.usd", cwd=tmp_path).returncode == 0
     assert describe(tmp_path / "p.usd")["surface"] is None
     proc = cli("surface", "p.usd", "--cell", "0.4", "--iso", "0.55", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr

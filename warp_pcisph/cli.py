@@ -52,7 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-points-twin", action="store_true",
                    help="no UsdGeom.Points twin of the PointInstancer (the twin carries the attributes into Blender)")
     _add_surface_arguments(r, "--surface-")
-    r.add_argument("--surface", action="store_true", help="also write the free-surface mesh of every frame")
+    r.add_argument("--surface", action=argparse.BooleanOptionalAction, default=True,
+                   help="write the free-surface mesh of every frame (default: on; ~15 %% of the simulation time "
+                        "on the default scene, ~2.5x the file size)")
     r.add_argument("--device", default="cpu", help="Warp device (default: cpu)")
     r.add_argument("--threads", type=inputs.positive_int_arg, help="CPU worker threads (default: all cores)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
