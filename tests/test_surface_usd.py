@@ -272,3 +272,20 @@ def test_cli_run_surface_then_surface_and_pack(tmp_path):
                            (["pack", "p.usd", "x.txt"], "extension"), (["surface", "p.usd", "--cell", "0"], "--cell")):
         proc = cli(*args, cwd=tmp_path)
         assert proc.returncode == 2 and fragment in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)
+
+
+def test_escaped_and_non_finite_particles_do_not_break_the_surface(tmp_path):
+    x0 = block()
+    rec = SurfaceReconstructor(S)
+    with UsdExporter(tmp_path / "e.usd", geometry(), surface=rec) as ex:
+        f = frame(0, x0)
+        pos = f.positions.copy()
+        pos[0] = (500.0, 500.0, 500.0)  # escaped far away: ignored by the surface, kept as a particle
+        pos[1] = (np.nan, 0.0, 0.0)
+        ex.write_frame(Frame(0, 0.0, pos, f.velocities, f.density, f.pressure, f.ids))
+    stage = Usd.Stage.Open(str(tmp_path / "e.usd"))
+    _, pts, _, idx = mesh_at(stage, 0)
+    assert boundary_edge_count(idx) == 0 and pts.max() < 1.0
+    assert len(UsdGeom.PointInstancer(stage.GetPrimAtPath(FLUID_PATH)).GetPositionsAttr().Get(0)) == len(x0)
+    with pytest.raises(ValueError, match="blocks"):
+        rec.reconstruct(np.array([[0.0, 0.0, 0.0], [500.0, 500.0, 500.0]], dtype=np.float32))

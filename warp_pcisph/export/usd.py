@@ -339,6 +339,17 @@ class UsdExporter:
         })
         bind_material(mesh, define_material(stage, "Water", WATER_COLOR, opacity=WATER_OPACITY, roughness=0.05, ior=1.33))
 
+    def _surface_particles(self, frame: Frame):
+        """Positions and velocities the surface is made of: finite, and inside the tank padded
+        by two spacings (an escaped particle far away would stretch the block table)."""
+        x = np.asarray(frame.positions, dtype=np.float32).reshape(-1, 3)
+        v = np.asarray(frame.velocities, dtype=np.float32).reshape(-1, 3)
+        pad = 4.0 * float(self.geometry.particle_radius)
+        lo = np.asarray(self.geometry.tank.lo, dtype=np.float32) - pad
+        hi = np.asarray(self.geometry.tank.hi, dtype=np.float32) + pad
+        keep = np.isfinite(x).all(axis=1) & (x >= lo).all(axis=1) & (x <= hi).all(axis=1)
+        return (x, v) if keep.all() else (x[keep], v[keep])
+
     def _write_root(self, frames: list[int], uniform: bool) -> None:
         """Rewrite the root (temp file + os.replace) with clips covering ``frames``."""
         layer = self._root
@@ -363,7 +374,7 @@ class UsdExporter:
         data = {"particleCount": n}
         if self.surface is not None:
             t = time.perf_counter()
-            mesh = self.surface.reconstruct(frame.positions, frame.velocities)
+            mesh = self.surface.reconstruct(*self._surface_particles(frame))
             self.surface_seconds += time.perf_counter() - t
             values[SURFACE_PATH] = layers.surface_values(mesh, tank)
             data["surfaceTriangles"] = mesh.triangle_count

@@ -116,8 +116,8 @@ def _splat(
     to keep small drops from being smoothed away). Rows of nodes are clipped to the
     sphere, the block slot is looked up once per 8 nodes, W is the cubic spline in q.
 
-    Plain (non-atomic) adds: concurrent launches must cover particles whose supports
-    share no node (see :func:`splat_phases`).
+    ``atomic_add`` is atomic on CUDA only; on the CPU it is a plain add, so concurrent CPU
+    launches must cover particles whose supports share no node (see :func:`splat_phases`).
     """
     tid = wp.tid() + offset
     q = (x[tid] - origin) / cell  # in cells
@@ -168,8 +168,7 @@ def _splat(
                                     else:
                                         a = 1.0 - qq
                                         w = 2.0 * a * a * a
-                                    n = base + kk
-                                    field[n] = field[n] + wp.vec3(vw * w, vs * w, vu * w)
+                                    wp.atomic_add(field, base + kk, wp.vec3(vw * w, vs * w, vu * w))
                         k = kend + 1
 
 

@@ -25,6 +25,11 @@ from .smoothing import (
 )
 
 
+MAX_TABLE_BLOCKS = 1 << 25
+"""Most blocks the table over the particles' bounding box may have (8 bytes each, 256 MiB at
+the limit): a cube of 322 blocks a side, 26 m at cell 0.01 m (the dam break's tank: 1,440)."""
+
+
 class _Ticker:
     """Wall time of consecutive stages [s] (CPU launches are synchronous)."""
 
@@ -216,10 +221,10 @@ class SurfaceReconstructor:
         hi = np.floor((x_np.max(axis=0) + pad) / bw).astype(np.int64)
         bdims_np = (hi - lo + 1).astype(np.int64)
         total = int(np.prod(bdims_np))
-        if total >= 2**31 // BLOCK_NODES:
+        if total > MAX_TABLE_BLOCKS:
             raise ValueError(
                 f"cell: {self.cell_fraction} of the spacing gives {total} blocks over the particles' "
-                "bounding box, too many; use a larger cell"
+                "bounding box, more than the table allows (particles far apart?); drop outliers or use a larger cell"
             )
         g = _Grid(n=n, speed=speed_np is not None, origin=wp.vec3(*(lo * bw).astype(np.float32)),
                   bdims=wp.vec3i(*map(int, bdims_np)), ref=wp.vec3(*x_np.mean(axis=0)))

@@ -11,11 +11,11 @@ vertex: ~0.19 on the surface of a lone particle, >= 0.3 where the surface bounds
 
 @wp.kernel
 def _count_incidence(faces: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32)):
-    """Faces per vertex (single-threaded launch: plain increments)."""
+    """Faces per vertex (one launch: atomic on CUDA, in order on the CPU)."""
     f = wp.tid()
     for c in range(3):
         v = faces[3 * f + c]
-        degree[v] = degree[v] + 1
+        wp.atomic_add(degree, v, 1)
 
 
 @wp.kernel
@@ -34,10 +34,9 @@ def _fill_incidence(
     f = wp.tid()
     for c in range(3):
         v = faces[3 * f + c]
-        slot = start[v] + cursor[v]
+        slot = start[v] + wp.atomic_add(cursor, v, 1)
         next_v[slot] = faces[3 * f + (c + 1) % 3]
         prev_v[slot] = faces[3 * f + (c + 2) % 3]
-        cursor[v] = cursor[v] + 1
 
 
 @wp.kernel
@@ -78,13 +77,13 @@ def _smoothing_weights(
 def _volume_area(
     faces: wp.array(dtype=wp.int32), points: wp.array(dtype=wp.vec3), ref: wp.vec3, out: wp.array(dtype=wp.float64)
 ):
-    """out[0] += signed volume, out[1] += area, in float64 (single-threaded launch: plain adds)."""
+    """out[0] += signed volume, out[1] += area, in float64 (one launch; atomic on CUDA)."""
     f = wp.tid()
     a = points[faces[3 * f]] - ref
     b = points[faces[3 * f + 1]] - ref
     c = points[faces[3 * f + 2]] - ref
-    out[0] = out[0] + wp.float64(wp.dot(a, wp.cross(b, c)) / 6.0)
-    out[1] = out[1] + wp.float64(0.5 * wp.length(wp.cross(b - a, c - a)))
+    wp.atomic_add(out, 0, wp.float64(wp.dot(a, wp.cross(b, c)) / 6.0))
+    wp.atomic_add(out, 1, wp.float64(0.5 * wp.length(wp.cross(b - a, c - a))))
 
 
 @wp.kernel
