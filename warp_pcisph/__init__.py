@@ -11,25 +11,45 @@ Quick use::
     print(sim.run(duration=0.5).line())
 """
 
-from .errors import InputError, SimulationDiverged, WarpPcisphError
-from .frame import Box, Frame, SceneGeometry
-from .scene import Scene, builtin_scenes, load_scene
-from .simulation import Simulation
-from .solvers import METHODS, SolverPCISPH, SolverWCSPH
-from .stats import RunSummary, StepRecord, StepStats
-from .timestep import TimeStepConfig
+from .errors import InputError, OutputError, SimulationDiverged, WarpPcisphError
+from .version import __version__
 
-PCISPHConfig = SolverPCISPH.Config
-"""Alias of :class:`SolverPCISPH.Config` (``Scene.pcisph``)."""
-WCSPHConfig = SolverWCSPH.Config
-"""Alias of :class:`SolverWCSPH.Config` (``Scene.wcsph``)."""
+# Everything else is imported on first use (PEP 562), so that ``warp_pcisph.cli`` can install
+# its signal handlers before Warp and its native libraries load.
+_LAZY = {
+    "Box": "frame", "Frame": "frame", "SceneGeometry": "frame",
+    "Scene": "scene", "builtin_scenes": "scene", "load_scene": "scene",
+    "Simulation": "simulation",
+    "METHODS": "solvers", "SolverPCISPH": "solvers", "SolverWCSPH": "solvers",
+    "RunSummary": "stats", "StepRecord": "stats", "StepStats": "stats",
+    "TimeStepConfig": "timestep",
+}
 
-__version__ = "0.1.0"
+
+def __getattr__(name: str):
+    import importlib
+
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    elif name == "PCISPHConfig":  # alias of SolverPCISPH.Config (Scene.pcisph)
+        value = importlib.import_module(".solvers", __name__).SolverPCISPH.Config
+    elif name == "WCSPHConfig":  # alias of SolverWCSPH.Config (Scene.wcsph)
+        value = importlib.import_module(".solvers", __name__).SolverWCSPH.Config
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "Box",
     "Frame",
     "InputError",
+    "OutputError",
     "METHODS",
     "PCISPHConfig",
     "RunSummary",

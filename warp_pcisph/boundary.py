@@ -38,17 +38,52 @@ def _axis_samples(a: float, b: float, spacing: float) -> np.ndarray:
 
 
 def sample_box_surface(lo, hi, spacing: float) -> np.ndarray:
-    """Points on the surface of the box [lo, hi] at about ``spacing`` apart, shape (m, 3), float32."""
-    axes = [_axis_samples(float(lo[d]), float(hi[d]), spacing) for d in range(3)]
-    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
-    on_surface = np.zeros(gx.shape, dtype=bool)
-    for d, g in enumerate((gx, gy, gz)):
-        if len(axes[d]) <= 2:
-            on_surface[...] = True
-        else:
-            on_surface |= (g == axes[d][0]) | (g == axes[d][-1])
-    pts = np.stack([gx[on_surface], gy[on_surface], gz[on_surface]], axis=1)
-    return pts.astype(np.float32)
+    """Points on the surface of the box [lo, hi] at about ``spacing`` apart, shape (m, 3), float32.
+
+    The nodes of the lattice of :func:`_axis_samples` that lie on one of the six faces, in
+    lexicographic (x, y, z) order. Built slice by slice along x, so memory is that of the
+    surface points, not of the box's volume.
+    """
+    ax, ay, az = (_axis_samples(float(lo[d]), float(hi[d]), spacing) for d in range(3))
+    gy, gz = np.meshgrid(ay, az, indexing="ij")
+    if len(ay) <= 2 or len(az) <= 2:
+        ring = np.ones(gy.shape, dtype=bool)
+    else:
+        ring = (gy == ay[0]) | (gy == ay[-1]) | (gz == az[0]) | (gz == az[-1])
+    plane = np.stack([gy.ravel(), gz.ravel()], axis=1)
+    edge = np.stack([gy[ring], gz[ring]], axis=1)
+    parts = []
+    for i, x in enumerate(ax):
+        yz = plane if (i == 0 or i == len(ax) - 1 or len(ax) <= 2) else edge
+        parts.append(np.column_stack([np.full(len(yz), x), yz]))
+    return np.concatenate(parts, axis=0).astype(np.float32)
+
+
+def _axis_count(a: float, b: float, spacing: float) -> int:
+    """len(_axis_samples(a, b, spacing)) without building it."""
+    q = (b - a) / spacing
+    if not np.isfinite(q):
+        return 1 << 62
+    n = int(round(q))
+    return 1 if n <= 0 else n + 1
+
+
+def surface_sample_count(box: Box, spacing: float) -> int:
+    """How many points :func:`sample_box_surface` returns for ``box``, computed without sampling."""
+    n = [_axis_count(float(box.lo[d]), float(box.hi[d]), spacing) for d in range(3)]
+    inner = 1
+    for k in n:
+        inner *= max(k - 2, 0)
+    return n[0] * n[1] * n[2] - inner
+
+
+def fill_count(box: Box, spacing: float) -> int:
+    """How many particles :func:`fill_box` puts in ``box``, computed without filling it."""
+    total = 1
+    for d in range(3):
+        q = (box.hi[d] - box.lo[d]) / spacing + 1e-6
+        total *= int(np.floor(q)) if np.isfinite(q) else 1 << 62
+    return total
 
 
 def wall_layer_offset(spacing: float) -> float:

@@ -63,10 +63,24 @@ def choice(name: str, value, options) -> str:
     return value
 
 
-def writable_file(name: str, path, suffixes: tuple[str, ...] | None = None) -> Path:
+def _has_control_characters(text: str) -> bool:
+    return any(ord(c) < 32 or ord(c) == 127 for c in text)
+
+
+def _name_max(folder: Path) -> int:
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - platform dependent
+        return 255
+
+
+def writable_file(name: str, path, suffixes: tuple[str, ...] | None = None, reserve: int = 0) -> Path:
     """An absolute path whose folder exists and is writable and that is not a folder itself.
 
-    ``suffixes`` (lower case, with the dot) restricts the extension.
+    ``suffixes`` (lower case, with the dot) restricts the extension. ``reserve`` is how many
+    bytes the writer adds to the file name for its own files (temporary files, a frame
+    folder, a lock), so that a name too long for them is refused here, before anything is
+    written. Names with control characters (a newline) are refused.
     """
     try:
         p = Path(os.fspath(path))
@@ -74,6 +88,8 @@ def writable_file(name: str, path, suffixes: tuple[str, ...] | None = None) -> P
         raise InputError(f"{name}: {path!r} is not a file path") from None
     if str(path) == "" or p.name == "":
         raise InputError(f"{name}: '{path}' is not a file path")
+    if _has_control_characters(str(path)):
+        raise InputError(f"{name}: {str(path)!r} contains a control character (newline, tab, ...)")
     if suffixes is not None and p.suffix.lower() not in suffixes:
         raise InputError(f"{name}: '{p}' has extension '{p.suffix}', expected one of {', '.join(suffixes)}")
     p = p.absolute()
@@ -93,11 +109,17 @@ def writable_file(name: str, path, suffixes: tuple[str, ...] | None = None) -> P
         raise InputError(f"{name}: folder '{folder}' is not writable")
     if p.exists() and not os.access(p, os.W_OK):
         raise InputError(f"{name}: file '{p}' exists and is not writable")
+    limit = _name_max(folder) - reserve
+    if len(p.name.encode(errors="surrogateescape")) > limit:
+        raise InputError(f"{name}: file name is {len(p.name.encode(errors='surrogateescape'))} bytes long, at most {limit} allowed "
+                         f"(the folder allows {limit + reserve}, the writer adds up to {reserve} for its own files)")
     return p
 
 
 def writable_dir(name: str, path) -> Path:
     """A folder that exists and is writable, or can be created in a writable parent."""
+    if str(path) == "" or _has_control_characters(str(path)):
+        raise InputError(f"{name}: {str(path)!r} is not a folder path")
     p = Path(os.fspath(path)).absolute()
     if p.exists():
         if not p.is_dir():
@@ -110,6 +132,33 @@ def writable_dir(name: str, path) -> Path:
     if not os.access(p.parent, os.W_OK | os.X_OK):
         raise InputError(f"{name}: parent folder '{p.parent}' is not writable")
     return p
+
+
+MAX_THREADS_PER_CORE = 4
+
+
+def max_threads() -> int:
+    """The most worker threads accepted: 4 x the machine's cores (more only slows a run down)."""
+    return MAX_THREADS_PER_CORE * (os.cpu_count() or 1)
+
+
+def threads(name: str, value) -> int:
+    """A worker thread count: an integer in [1, :func:`max_threads`]."""
+    integer(name, value, minimum=1)
+    if value > max_threads():
+        raise InputError(f"{name}: at most {max_threads()} ({MAX_THREADS_PER_CORE} x the {os.cpu_count() or 1} cores), got {value!r}")
+    return value
+
+
+def plain_name(name: str, value) -> str:
+    """A name usable as a file name in the current folder: a non-empty string without
+    path separators or control characters, not ``.`` or ``..``, not starting with ``-``."""
+    if not isinstance(value, str):
+        raise InputError(f"{name}: expected a string, got {value!r}")
+    if (value in ("", ".", "..") or "/" in value or "\\" in value or "\0" in value or _has_control_characters(value)
+            or value.startswith("-")):
+        raise InputError(f"{name}: must be a plain file name (no '/', '\\', control characters; not '', '.', '..'), got {value!r}")
+    return value
 
 
 def positive_float_arg(text: str) -> float:
@@ -131,4 +180,23 @@ def positive_int_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def threads_arg(text: str) -> int:
+    """argparse ``type=``: a thread count in [1, :func:`max_threads`]."""
+    v = positive_int_arg(text)
+    if v > max_threads():
+        raise argparse.ArgumentTypeError(f"at most {max_threads()} ({MAX_THREADS_PER_CORE} x the {os.cpu_count() or 1} cores), got {text!r}")
+    return v
+
+
+def non_negative_int_arg(text: str) -> int:
+    """argparse ``type=``: an integer >= 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
     return v

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from . import inputs
 from .errors import InputError
+from .boundary import fill_count, obstacle_layer_box, surface_sample_count, tank_layer_box
 from .frame import Box, Vec3
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
 from .simulation import Simulation
@@ -69,6 +70,12 @@ class Scene:
     """Output frames per simulated second [1/s]."""
     reorder_interval: int = 1
     """Re-sort particle arrays by hash-grid cell every this many steps (0: never)."""
+    allow_escape: bool = False
+    """Keep running when fluid particles leave the tank or enter an obstacle (by default the
+    run stops as diverged: :class:`~warp_pcisph.errors.SimulationDiverged`, exit 3)."""
+    max_particles: int = 10_000_000
+    """Refuse to build a scene with more fluid + boundary particles than this (an estimate from
+    the geometry, made before anything is allocated; about 1 KiB per fluid particle)."""
     tank: Box | None = None
     fluid_blocks: list[Box] = field(default_factory=list)
     obstacles: list[Box] = field(default_factory=list)
@@ -99,24 +106,59 @@ class Scene:
         """The options of the selected method: the scene field named after it."""
         return getattr(self, self.method)
 
-    def validate(self) -> None:
-        """Raise :class:`InputError` naming the first bad field and its value."""
-        self._validate_material()
-        inputs.choice("method", self.method, tuple(METHODS))
+    def estimate(self) -> dict:
+        """Particle counts and memory of the built scene, from the geometry alone (nothing is allocated).
+
+        Returns ``{"fluid": n, "boundary": m, "bytes": b}``; call after :meth:`validate`'s geometry checks.
+        """
+        s = float(self.spacing)
+        fluid = sum(fill_count(b, s) for b in self.fluid_blocks)
+        boundary = surface_sample_count(tank_layer_box(self.tank, s), s)
+        boundary += sum(surface_sample_count(obstacle_layer_box(ob, s), s) for ob in self.obstacles)
+        return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY}
+
+    def check_configs(self) -> None:
+        """The solver options and the time-step rule are of the right types (before they are edited)."""
         for name, cls in METHODS.items():
             cfg = getattr(self, name, None)
             if not isinstance(cfg, cls.Config):
                 raise InputError(f"{name}: expected a {cls.__name__}.Config, got {cfg!r}")
-            cfg.validate()
         if not isinstance(self.time, TimeStepConfig):
             raise InputError(f"time: expected a TimeStepConfig, got {self.time!r}")
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the first bad field and its value."""
+        inputs.plain_name("name", self.name)
+        if not isinstance(self.description, str):
+            raise InputError(f"description: expected a string, got {self.description!r}")
+        self._validate_material()
+        inputs.choice("method", self.method, tuple(METHODS))
+        self.check_configs()
+        for name in METHODS:
+            getattr(self, name).validate()
         self.time.validate()
         inputs.positive("duration", self.duration)
         inputs.positive("fps", self.fps)
         if self.duration * self.fps < 1.0 - 1e-9:
             raise InputError(f"duration: shorter than one frame at fps {self.fps!r}, got {self.duration!r}")
         inputs.integer("reorder_interval", self.reorder_interval, minimum=0)
+        inputs.integer("max_particles", self.max_particles, minimum=1)
+        if not isinstance(self.allow_escape, bool):
+            raise InputError(f"allow_escape: expected True or False, got {self.allow_escape!r}")
         self._validate_geometry()
+        est = self.estimate()
+        if est["fluid"] + est["boundary"] > self.max_particles:
+            raise InputError(f"spacing: {self.spacing!r} m gives about {est['fluid']:.3g} fluid + {est['boundary']:.3g} boundary particles "
+                             f"(~{_gib(est['bytes'])} of memory), above max_particles = {self.max_particles} "
+                             f"(raise it with scene.max_particles or --max-particles)")
+
+    def check_memory(self) -> None:
+        """Refuse a scene whose estimated memory exceeds what the machine has available."""
+        est = self.estimate()
+        avail = available_memory()
+        if avail is not None and est["bytes"] > avail:
+            raise InputError(f"spacing: {self.spacing!r} m gives about {est['fluid']:.3g} fluid + {est['boundary']:.3g} boundary particles, "
+                             f"which need ~{_gib(est['bytes'])} of memory; {_gib(avail)} is available")
 
     def _validate_material(self) -> None:
         inputs.positive("spacing", self.spacing)
@@ -166,7 +208,34 @@ class Scene:
             threads: CPU worker threads (default: every core); 1 is the serial path.
         """
         self.validate()
+        self.check_memory()
         return Simulation(copy.deepcopy(self), device=device, threads=threads)
+
+
+# -- size estimate --------------------------------------------------------------------------
+BYTES_PER_FLUID = 1024
+"""Memory per fluid particle [B]: measured 720-1,050 B (neighbour lists with 40 + 32 slots,
+state and scratch arrays), rounded up."""
+BYTES_PER_BOUNDARY = 128
+"""Memory per boundary particle [B] (position, volume, its slot in the hash grid), rounded up."""
+BASE_BYTES = 64 * 2**20
+"""Hash grids (at most 128^3 cells) and fixed buffers [B]."""
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo [B], or None where it cannot be read."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB"
 
 
 # -- validation helpers -------------------------------------------------------------------
@@ -233,6 +302,8 @@ def _exec_script(path: Path, label: str):
         raise
     except Exception as exc:  # the script's own error, reported as bad input
         raise InputError(f"scene: {label!r} failed to load: {type(exc).__name__}: {exc}") from None
+    except SystemExit as exc:  # the script must not decide the program's exit code
+        raise InputError(f"scene: {label!r} failed to load: it called sys.exit({exc.code!r})") from None
     finally:
         sys.modules.pop(mod_name, None)
     return module
@@ -272,6 +343,8 @@ def load_scene(name_or_path: str | Path) -> Scene:
         raise
     except Exception as exc:
         raise InputError(f"scene: {text!r} make_scene() failed: {type(exc).__name__}: {exc}") from None
+    except SystemExit as exc:
+        raise InputError(f"scene: {text!r} make_scene() failed: it called sys.exit({exc.code!r})") from None
     if not isinstance(scene, Scene):
         raise InputError(f"scene: {text!r} make_scene() returned {type(scene).__name__}, not a Scene")
     if not scene.description:

@@ -10,13 +10,15 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
+from . import checkpoint, inputs
 from .errors import InputError, SimulationDiverged
 from .frame import Frame, SceneGeometry
 from .model import Model
 from .parallel import Launcher, default_thread_count
 from .solvers import METHODS
 from .stats import RunStats, RunSummary, StepRecord, StepStats
-from .timestep import adaptive_dt, viscous_dt
+from .quiet import captured_fd2
+from .timestep import dt_bounds, viscous_dt
 
 FrameCallback = Callable[[Frame], None]
 StepCallback = Callable[[StepRecord], None]
@@ -41,11 +43,12 @@ class Simulation:
     def __init__(self, scene, device: str | None = "cpu", threads: int | None = None):
         wp.init()
         try:
-            self.device = wp.get_device(device)
+            with captured_fd2(replay_on_error=False):  # Warp's native lines about a missing driver
+                self.device = wp.get_device(device)
         except (RuntimeError, ValueError, KeyError) as exc:
             raise InputError(f"device: {device!r} is not available ({exc})") from None
-        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
-            raise InputError(f"threads: must be an integer >= 1, got {threads!r}")
+        if threads is not None:
+            inputs.threads("threads", threads)
         self.scene = scene
         self.fps = float(scene.fps)
         self.launcher = Launcher(self.device, threads or default_thread_count())
@@ -65,7 +68,10 @@ class Simulation:
         self.frame_callbacks: list[FrameCallback] = []
         self.step_callbacks: list[StepCallback] = []
         self._emitted = -1
+        self._escaped_at_start = escaped
         self.stats = RunStats(escaped_at_start=escaped)
+        if t.dt is None:
+            self._check_first_dt()
 
     # -- callbacks -------------------------------------------------------------------------
     def add_frame_callback(self, fn: FrameCallback) -> None:
@@ -95,14 +101,37 @@ class Simulation:
         """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0)."""
         return viscous_dt(self.scene.time, self.model.spacing, self.model.viscosity)
 
+    def _dt_bounds(self) -> dict[str, float]:
+        return dt_bounds(self.scene.time, spacing=self.model.spacing, viscosity=self.model.viscosity,
+                         signal_speed=self.solver.signal_speed(self._max_speed), solver_bound=self.solver.max_dt(self._fluid_height))
+
+    _BOUND_TEXT = {
+        "time.dt_max": "time.dt_max",
+        "pressure": "the solver's pressure bound (for PCISPH: pcisph.eta, pcisph.min_iterations and the depth of the water)",
+        "viscous": "the explicit-viscosity bound time.viscous_factor s^2 / viscosity",
+        "cfl": "the CFL bound time.cfl s / speed",
+    }
+
+    def _check_first_dt(self) -> None:
+        """A step below ``dt_min`` before anything moved is bad input, not a divergence: name the bound."""
+        bounds = self._dt_bounds()
+        which = min(bounds, key=bounds.get)
+        dt_min = self.scene.time.dt_min
+        if bounds[which] < dt_min:
+            field = {"pressure": "pcisph.eta" if self.scene.method == "pcisph" else self.scene.method, "viscous": "viscosity"}.get(which, which)
+            raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, set by {self._BOUND_TEXT[which]}, "
+                             f"below time.dt_min = {dt_min:g} s (viscosity {self.model.viscosity:g} m^2/s, spacing {self.model.spacing:g} m)")
+
     def _target_dt(self) -> float:
         cfg = self.scene.time
         if cfg.dt is not None:
             return float(cfg.dt)
-        dt = adaptive_dt(cfg, spacing=self.model.spacing, viscosity=self.model.viscosity,
-                         signal_speed=self.solver.signal_speed(self._max_speed), solver_bound=self.solver.max_dt(self._fluid_height))
+        bounds = self._dt_bounds()
+        which = min(bounds, key=bounds.get)
+        dt = bounds[which]
         if dt < cfg.dt_min:
-            raise SimulationDiverged(f"CFL step {dt:.3g} s is below time.dt_min {cfg.dt_min:g} s (speed {self._max_speed:.3g} m/s)", self.step_count, self.time)
+            raise SimulationDiverged(f"time step {dt:.3g} s, set by {self._BOUND_TEXT[which]}, is below time.dt_min {cfg.dt_min:g} s "
+                                     f"(largest speed {self._max_speed:.3g} m/s)", self.step_count, self.time)
         return dt
 
     # -- stepping --------------------------------------------------------------------------
@@ -139,10 +168,25 @@ class Simulation:
         return rec
 
     def _check_divergence(self, stats: StepStats, t_start: float) -> None:
+        """The run's rule for wrong results; each ends the run with :class:`SimulationDiverged` (exit 3):
+
+        - a NaN/inf position or velocity;
+        - a compression above :attr:`divergence_compression` (50 %);
+        - a fluid particle that left the tank or entered an obstacle (more escaped than at the
+          start), unless the scene's ``allow_escape`` is set;
+        - what the solver's :meth:`~warp_pcisph.solvers.base.SolverBase.step_problem` reports
+          (PCISPH: a converged step above η, or an unconverged one above 10 η).
+        """
         if stats.nonfinite:
             raise SimulationDiverged(f"{stats.nonfinite} particles have NaN/inf positions or velocities", self.step_count, t_start)
         if stats.density_error_max > self.divergence_compression:
             raise SimulationDiverged(f"compression {stats.density_error_max * 100:.1f} % exceeds {self.divergence_compression * 100:.0f} %", self.step_count, t_start)
+        if stats.escaped > self._escaped_at_start and not getattr(self.scene, "allow_escape", False):
+            raise SimulationDiverged(f"{stats.escaped - self._escaped_at_start} fluid particles left the tank or entered an obstacle "
+                                     f"(allow it with scene.allow_escape / --allow-escape)", self.step_count, t_start)
+        problem = self.solver.step_problem(stats)
+        if problem:
+            raise SimulationDiverged(problem, self.step_count, t_start)
 
     def run(self, duration: float | None = None) -> RunSummary:
         """Advance to ``duration`` [s] (default the scene's), emitting every frame on the way.
@@ -224,6 +268,63 @@ class Simulation:
         frame = self.frame_data()
         for fn in self.frame_callbacks:
             fn(frame)
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def _checkpoint_arrays(self) -> dict[str, wp.array]:
+        s = self.state
+        arrays = {f"state/{k}": getattr(s, k) for k in ("x", "v", "ids", "rho", "p")}
+        arrays.update({f"solver/{k}": a for k, a in self.solver.checkpoint_arrays().items()})
+        return arrays
+
+    def save_checkpoint(self, path, extra: dict | None = None) -> None:
+        """Write the complete state of the run to ``path`` (atomically), to continue it with :meth:`resume`.
+
+        ``extra``: JSON-serialisable data stored with it (the command line keeps its output options there).
+        Raises :class:`~warp_pcisph.errors.OutputError` when the file cannot be written.
+        """
+        meta = {
+            "frame": self.frame, "since_frame": self._since_frame, "step_count": self.step_count, "emitted": self._emitted,
+            "max_speed": self._max_speed, "fluid_height": self._fluid_height, "escaped_at_start": self._escaped_at_start,
+            "stats": dict(vars(self.stats)), "threads": self.launcher.threads, "extra": extra or {},
+        }
+        checkpoint.write(path, {k: a.numpy() for k, a in self._checkpoint_arrays().items()}, meta, self.scene)
+
+    @classmethod
+    def resume(cls, path, device: str | None = "cpu", threads: int | None = None, duration: float | None = None) -> "Simulation":
+        """A simulation continuing from a checkpoint of :meth:`save_checkpoint`; its steps are bit-identical
+        to those of the run that wrote it. ``duration`` [s] replaces the scene's (e.g. to run longer).
+
+        Raises :class:`InputError` for a missing or corrupt checkpoint or one of another version.
+        """
+        arrays, meta, scene = checkpoint.read(path)
+        if duration is not None:
+            scene.duration = inputs.positive("duration", duration)
+        scene.validate()
+        sim = cls(scene, device=device, threads=threads or meta.get("threads"))
+        sim.checkpoint_meta = meta
+        try:
+            sim._restore(arrays, meta)
+        except BaseException:
+            sim.close()
+            raise
+        return sim
+
+    def _restore(self, arrays: dict, meta: dict) -> None:
+        for key, arr in self._checkpoint_arrays().items():
+            saved = arrays.get(key)
+            want = arr.numpy()
+            if saved is None or saved.shape != want.shape or saved.dtype != want.dtype:
+                raise InputError(f"checkpoint: '{key}' is missing or does not match the scene "
+                                 f"({None if saved is None else saved.shape} vs {want.shape})")
+            arr.assign(saved)
+        try:
+            self.frame, self._since_frame, self.step_count = int(meta["frame"]), float(meta["since_frame"]), int(meta["step_count"])
+            self._emitted, self._escaped_at_start = int(meta["emitted"]), int(meta["escaped_at_start"])
+            self._max_speed, self._fluid_height = float(meta["max_speed"]), float(meta["fluid_height"])
+            vars(self.stats).update(meta["stats"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"checkpoint: its clock or statistics are unreadable ({type(exc).__name__}: {exc})") from None
+        self.state.version += 1  # neighbour lists and density follow the restored positions
 
     def close(self) -> None:
         """Stop the worker threads."""

@@ -58,6 +58,17 @@ def viscous_dt(config: TimeStepConfig, spacing: float, viscosity: float) -> floa
     return config.viscous_factor * spacing**2 / viscosity if viscosity > 0 else math.inf
 
 
+def dt_bounds(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float, solver_bound: float) -> dict[str, float]:
+    """Each bound an adaptive step obeys [s], by what sets it: ``"time.dt_max"``, ``"pressure"``
+    (``pressure_factor`` × the solver's bound), ``"viscous"`` (C s²/ν) and ``"cfl"`` (λ s / speed)."""
+    return {
+        "time.dt_max": config.dt_max,
+        "pressure": config.pressure_factor * solver_bound,
+        "viscous": viscous_dt(config, spacing, viscosity),
+        "cfl": config.cfl * spacing / signal_speed if signal_speed > 0 else math.inf,
+    }
+
+
 def adaptive_dt(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float, solver_bound: float) -> float:
     """The adaptive step [s]: min(dt_max, pressure_factor × solver bound, viscous bound, λ s / speed).
 
@@ -67,7 +78,4 @@ def adaptive_dt(config: TimeStepConfig, *, spacing: float, viscosity: float, sig
         signal_speed: the speed the CFL rule divides by [m/s] (WCSPH adds the speed of sound).
         solver_bound: the solver's own bound [s] (``inf`` if none).
     """
-    dt = min(config.dt_max, config.pressure_factor * solver_bound, viscous_dt(config, spacing, viscosity))
-    if signal_speed > 0:
-        dt = min(dt, config.cfl * spacing / signal_speed)
-    return dt
+    return min(dt_bounds(config, spacing=spacing, viscosity=viscosity, signal_speed=signal_speed, solver_bound=solver_bound).values())

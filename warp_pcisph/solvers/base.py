@@ -140,6 +140,16 @@ class SolverBase:
         """Speed the CFL rule divides by [m/s]."""
         return max_speed
 
+    def checkpoint_arrays(self) -> dict[str, wp.array]:
+        """The solver's arrays that carry over from one step to the next (a checkpoint saves and
+        restores them, in storage order). None by default: scratch arrays are rewritten every step.
+        A solver that keeps state between steps returns it here (name -> array)."""
+        return {}
+
+    def step_problem(self, stats: StepStats) -> str | None:
+        """Why a finished step's result is wrong for this method (the run then stops as diverged), or None."""
+        return None
+
     def max_dt(self, fluid_height: float) -> float:
         """A method-specific bound on the time step [s] (none by default)."""
         return math.inf

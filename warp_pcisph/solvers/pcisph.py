@@ -134,6 +134,21 @@ class SolverPCISPH(SolverBase):
         self._p_alt = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
         self._p_best = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
 
+    unconverged_limit = (10.0, 0.05)
+    """An unconverged step whose compression (by the stopping norm) exceeds max(10 η, 5 %) ends the run."""
+
+    def step_problem(self, stats) -> str | None:
+        """A converged step above η (by the stopping norm), or an unconverged one above :attr:`unconverged_limit` η."""
+        c = self.config
+        err = stats.density_error_max if c.error == "max" else stats.density_error_mean
+        if stats.converged and err > c.eta * (1.0 + 1e-6):
+            return f"a converged step reports compression {err * 100:.3g} % ({c.error}) above pcisph.eta = {c.eta * 100:.3g} %"
+        limit = max(self.unconverged_limit[0] * c.eta, self.unconverged_limit[1])
+        if not stats.converged and err > limit:
+            return (f"the pressure solve did not converge in {stats.iterations} iterations: compression {err * 100:.3g} % ({c.error}) "
+                    f"is above max({self.unconverged_limit[0]:g} x pcisph.eta, {self.unconverged_limit[1] * 100:g} %) = {limit * 100:.3g} %")
+        return None
+
     def max_dt(self, fluid_height: float) -> float:
         """Largest step [s] at which a water column of ``fluid_height`` [m] stays within η.
 

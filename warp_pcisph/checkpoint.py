@@ -1,0 +1,114 @@
+"""Checkpoint files: the complete state of a run, to resume it bit for bit.
+
+A checkpoint is a NumPy ``.npz`` archive (read with ``allow_pickle=False``) holding
+
+- ``meta``: JSON text: a magic string, :data:`FORMAT_VERSION`, the library version, the
+  clock (frame, time since that frame, step count, last frame emitted), the solver's carried
+  scalars, the run statistics, the scene's fingerprint and what the caller adds (``extra``:
+  the command line stores its output options there);
+- ``scene``: the scene as built (a pickle of the dataclasses, read back by an unpickler
+  that only accepts this library's classes and plain built-in types);
+- ``state/<name>`` and ``solver/<name>``: every array of the state and every persistent
+  solver array, in storage order.
+
+It is written atomically (temp file in the same folder, fsync, ``os.replace``), so a
+checkpoint on disk is always a whole one. What is saved and restored is decided by
+:class:`~warp_pcisph.simulation.Simulation` (``save_checkpoint`` / ``resume``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import os
+import pickle
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, OutputError
+from .version import __version__
+
+MAGIC = "warp-pcisph checkpoint"
+FORMAT_VERSION = 1
+SUFFIX = ".checkpoint"
+"""A run writing ``NAME.usd`` checkpoints to ``NAME.usd.checkpoint``."""
+
+_SAFE_BUILTINS = {"tuple", "list", "dict", "set", "frozenset", "float", "int", "str", "bool", "complex", "object", "NoneType"}
+
+
+class _SceneUnpickler(pickle.Unpickler):
+    def find_class(self, module: str, name: str):
+        if module == "warp_pcisph" or module.startswith("warp_pcisph."):
+            return super().find_class(module, name)
+        if (module == "builtins" and name in _SAFE_BUILTINS) or (module == "copyreg" and name in ("_reconstructor", "__newobj__")):
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
+
+
+def fingerprint(scene) -> str:
+    """A hash of what makes the physics of ``scene`` (every field but duration, description and limits)."""
+    d = dataclasses.asdict(scene)
+    for key in ("duration", "description", "max_particles", "allow_escape"):
+        d.pop(key, None)
+    return hashlib.sha256(repr(sorted(d.items())).encode()).hexdigest()
+
+
+def write(path, arrays: dict[str, np.ndarray], meta: dict, scene) -> None:
+    """Write a checkpoint atomically; raises :class:`OutputError` if it cannot be written."""
+    path = Path(path)
+    meta = dict(meta, magic=MAGIC, format_version=FORMAT_VERSION, version=__version__, fingerprint=fingerprint(scene))
+    payload = {"meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+               "scene": np.frombuffer(pickle.dumps(scene, protocol=4), dtype=np.uint8)}
+    payload.update(arrays)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, **payload)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise OutputError.from_os_error(path, exc) from None
+
+
+def read(path) -> tuple[dict[str, np.ndarray], dict, object]:
+    """``(arrays, meta, scene)`` of a checkpoint.
+
+    Raises:
+        InputError: the file is missing, corrupt, of another format or library version.
+    """
+    path = Path(path)
+    label = f"checkpoint: '{path}'"
+    if not path.is_file():
+        raise InputError(f"{label} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+        meta = json.loads(bytes(data.pop("meta")).decode())
+        scene_bytes = bytes(data.pop("scene"))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, UnicodeDecodeError) as exc:
+        raise InputError(f"{label} is not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("magic") != MAGIC:
+        raise InputError(f"{label} is not a warp-pcisph checkpoint")
+    if meta.get("format_version") != FORMAT_VERSION or meta.get("version") != __version__:
+        raise InputError(f"{label} was written by warp-pcisph {meta.get('version')} (format {meta.get('format_version')}); "
+                         f"this is {__version__} (format {FORMAT_VERSION}) and cannot resume it")
+    try:
+        scene = _SceneUnpickler(io.BytesIO(scene_bytes)).load()
+    except Exception as exc:  # any unpickling failure is a corrupt file
+        raise InputError(f"{label} holds an unreadable scene ({type(exc).__name__}: {exc})") from None
+    try:
+        same = fingerprint(scene) == meta.get("fingerprint")
+    except TypeError:
+        same = False
+    if not same:
+        raise InputError(f"{label} is corrupt: its scene does not match its fingerprint")
+    return data, meta, scene
