@@ -141,7 +141,7 @@ def test_interrupted_run_keeps_finished_frames(tmp_path, sig, code):
          "--out", "x.usd", "--quiet"],
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    frames_dir = tmp_path / "x.frames"
+    frames_dir = tmp_path / "x.usd.frames"
     deadline = time.time() + 240
     while time.time() < deadline:
         if frames_dir.is_dir() and len(list(frames_dir.glob("frame.*.usdc"))) >= 5:

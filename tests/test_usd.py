@@ -96,7 +96,7 @@ def test_round_trip(tmp_path, ext):
 
     head = path.read_bytes()[:8]
     assert head.startswith(b"#usda") if ext == ".usda" else head == b"PXR-USDC"
-    clip = tmp_path / "run.frames" / "frame.000003.usdc"
+    clip = tmp_path / f"run{ext}.frames" / "frame.000003.usdc"
     assert clip.read_bytes()[:8] == b"PXR-USDC"  # frame layers are crate for every root format
 
     stage = Usd.Stage.Open(str(path))
@@ -217,7 +217,7 @@ def test_validators_report_no_errors(tmp_path):
         assert not errors, [(e.GetName(), e.GetMessage()) for e in errors]
         # warnings would be allowed (listed here when they appear); none are expected
         assert not others, [(e.GetName(), e.GetMessage()) for e in others]
-        frames_dir = tmp_path / (path.stem + ".frames")
+        frames_dir = tmp_path / (path.name + ".frames")
         for layer_path in [path, *sorted(frames_dir.iterdir())]:
             errors, _ = validate(Sdf.Layer.FindOrOpen(str(layer_path)))
             assert not errors, (layer_path, [(e.GetName(), e.GetMessage()) for e in errors])
@@ -293,7 +293,7 @@ def test_uneven_frame_indices_and_rewrite(tmp_path):
     for k in (0, 1, 3, 7):
         np.testing.assert_array_equal(np.asarray(inst.GetPositionsAttr().Get(k)), syn.frame(k).positions)
     # rewriting the same name removed the first run's frame files
-    files = sorted(p.name for p in (tmp_path / "gaps.frames").glob("frame.*.usdc"))
+    files = sorted(p.name for p in (tmp_path / "gaps.usd.frames").glob("frame.*.usdc"))
     assert files == [f"frame.{k:06d}.usdc" for k in (0, 1, 3, 7)]
     assert not validate(stage)[0]
 
@@ -538,7 +538,7 @@ def test_describe(tmp_path):
     np.testing.assert_allclose(d["bbox"]["min"], allpos.min(0), atol=1e-6)
     np.testing.assert_allclose(d["bbox"]["max"], allpos.max(0), atol=1e-6)
     disk = d["disk"]
-    frames_dir = tmp_path / "d.frames"
+    frames_dir = tmp_path / "d.usd.frames"
     assert disk["clip_files"] == 5 and disk["clip_files_missing"] == 0
     assert disk["root_bytes"] == path.stat().st_size
     assert disk["clip_bytes"] == sum(f.stat().st_size for f in frames_dir.glob("frame.*.usdc"))

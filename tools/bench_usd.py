@@ -114,7 +114,7 @@ def _worker(kind: str, n: int, frames: int, folder: str) -> dict:
         t1 = time.perf_counter()
         ex.close()
         write_s += time.perf_counter() - t1
-        files = [out, *sorted((out.parent / (out.stem + ".frames")).iterdir())]
+        files = [out, *sorted((out.parent / (out.name + ".frames")).iterdir())]
     else:
         r = warp.render.UsdRenderer(str(out), up_axis="Y", fps=int(FPS))
         for k, t, p, v, d, pr, ids in _frames(n, frames):

@@ -17,12 +17,18 @@ OBSTACLES_PATH = "/World/Obstacles"
 SUFFIXES = (".usd", ".usdc", ".usda")
 """Extensions of a root file: ``.usd``/``.usdc`` binary crate, ``.usda`` text."""
 FRAMES_SUFFIX = ".frames"
-"""The frame layers of ``NAME.usd`` live in the folder ``NAME.frames`` beside it."""
+"""The frame layers of ``NAME.usd`` live in the folder ``NAME.usd.frames`` beside it (the full
+file name, so that ``x.usd``, ``x.usdc`` and ``x.usda`` never share a folder)."""
 MANIFEST_NAME = "manifest.usda"
 BOUNDARY_LAYER_NAME = "boundary.usdc"
 FRAME_FILE_RE = re.compile(r"^frame\.\d+\.usdc$")
 FRAME_TEMPLATE = "frame.######.usdc"
 """USD clip templates need basename.###.ext."""
+
+
+def frames_dir_for(path):
+    """The frames folder of root file ``path`` (a ``pathlib.Path``)."""
+    return path.with_name(path.name + FRAMES_SUFFIX)
 
 
 def frame_file_name(index: int) -> str:

@@ -2,10 +2,11 @@
 
 Layout on disk (see ``docs/usd_layout.md``)::
 
-    NAME.usd                  root layer, rewritten atomically after every frame
-    NAME.frames/manifest.usda value-clip manifest: the animated attributes and their types
-    NAME.frames/boundary.usdc boundary particles (only with ``boundary_particles=True``)
-    NAME.frames/frame.000123.usdc   one crate layer per frame: that frame's time samples only
+    NAME.usd                      root layer, rewritten atomically after every frame
+    NAME.usd.frames/manifest.usda value-clip manifest: the animated attributes and their types
+    NAME.usd.frames/boundary.usdc boundary particles (only with ``boundary_particles=True``)
+    NAME.usd.frames/frame.000123.usdc   one crate layer per frame: that frame's time samples only
+    .NAME.usd.lock                while a writer is open: its exclusive lock (see filelock)
 
 The root layer holds the stage metadata, the static geometry (tank, obstacles, the
 fluid prim with its prototype and attribute declarations) and value-clip metadata on
@@ -29,27 +30,19 @@ import pathlib
 
 import numpy as np
 
-from .. import inputs
-from ..errors import InputError
+from ..errors import InputError, OutputError
+from ..filelock import OutputLock
 from ..frame import Frame, SceneGeometry
+from . import files
+from .files import NAME_RESERVE, check_output_path
 from .colormap import VIRIDIS, speed_colors
-from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FRAME_FILE_RE, FRAME_TEMPLATE, FRAMES_SUFFIX
-from .schema import MANIFEST_NAME, SUFFIXES, WORLD_PATH, frame_file_name, pxr
+from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FRAME_TEMPLATE
+from .schema import MANIFEST_NAME, WORLD_PATH, frame_file_name, frames_dir_for, pxr
 from .static import boundary_layer, define_obstacles, define_tank, vec3f_list
 
-__all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS"]
+__all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS", "NAME_RESERVE"]
 
 GRAVITY = 9.81  # [m/s^2], only for the default speed range of the colour map
-
-
-def check_output_path(path) -> pathlib.Path:
-    """Validate an output path for :class:`UsdExporter`; returns it as an absolute path.
-
-    Raises:
-        InputError: the extension is not .usd/.usdc/.usda, the folder is missing, is not a
-            folder, or is not writable, or the path itself is a folder.
-    """
-    return inputs.writable_file("--out", path, SUFFIXES)
 
 
 class UsdExporter:
@@ -63,10 +56,17 @@ class UsdExporter:
         points: write ``UsdGeom.Points`` (with widths) instead of ``UsdGeom.PointInstancer``.
         speed_range: ``(vmin, vmax)`` [m/s] of the displayColor colour map; default
             ``(0, sqrt(2 g H))`` with H the tank height (free-fall speed over the tank).
+        run_id: an identifier stored in the root (``customLayerData["runId"]``).
+        append_until: reopen an existing output written with the same ``run_id`` and keep its
+            frames 0..``append_until`` (frames after it are dropped); the next frame written
+            must come after it. Used to resume a run from a checkpoint.
 
-    The constructor validates the path, then writes an empty but valid stage (static
-    geometry, no frames). After every :meth:`write_frame` the root file is a valid stage
-    holding all frames written so far.
+    The constructor validates the path and takes an exclusive lock on it (a second writer
+    gets :class:`InputError` naming the first one's pid), then writes an empty but valid
+    stage (static geometry, no frames; or the kept frames). After every :meth:`write_frame`
+    the root file is a valid stage holding all frames written so far. A file that cannot be
+    written raises :class:`~warp_pcisph.errors.OutputError`; one at the start leaves no
+    frames folder behind.
     """
 
     def __init__(
@@ -77,8 +77,18 @@ class UsdExporter:
         boundary_particles: bool = False,
         points: bool = False,
         speed_range: tuple[float, float] | None = None,
+        run_id: str | None = None,
+        append_until: int | None = None,
     ):
         self.path = check_output_path(path)
+        self._lock = OutputLock(self.path)
+        try:
+            self._start(geometry, points, boundary_particles, speed_range, run_id, append_until)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _start(self, geometry, points, boundary_particles, speed_range, run_id, append_until) -> None:
         Gf, Sdf, Usd, UsdGeom, Vt = pxr()
         fps = float(geometry.fps)
         if not math.isfinite(fps) or fps <= 0:
@@ -98,24 +108,36 @@ class UsdExporter:
             raise InputError(f"speed_range: {speed_range!r} must be two finite numbers with max > min")
         self.speed_range = (vmin, vmax)
         self._binary_root = self.path.suffix.lower() != ".usda"
-
-        self.frames_dir = self.path.with_name(self.path.stem + FRAMES_SUFFIX)
-        if self.frames_dir.exists() and not self.frames_dir.is_dir():
-            raise InputError(f"--out: '{self.frames_dir}' (frame folder) exists and is not a folder")
-        self.frames_dir.mkdir(exist_ok=True)
+        self.run_id = run_id
+        self.frames_dir = frames_dir_for(self.path)
         self._rel_dir = "./" + self.frames_dir.name
-        self._clean_stale_files()
-
         self._frames: list[int] = []  # index (= time code) of each finished frame
         self._uniform = True  # finished frame indices are evenly spaced (clip template)
         self._closed = False
-        self._fluid_attr_paths = {}
-        self._write_manifest()
-        if self.boundary_particles:
-            self._atomic_export(boundary_layer(self.geometry, self.points), self.frames_dir / BOUNDARY_LAYER_NAME, "usdc")
-        self._root = self._build_root_layer()
-        self._fluid_spec = self._root.GetPrimAtPath(Sdf.Path(FLUID_PATH))
-        self._write_root(self._frames, True)
+        if append_until is not None:
+            found = files.read_root_data(self.path).get("runId")
+            if run_id is None or found != run_id:
+                raise InputError(f"--out: cannot resume into '{self.path}': it was written by another run (run id {found!r}, expected {run_id!r})")
+            self._frames = files.existing_frames(self.path, self.frames_dir, int(append_until))
+        if self.frames_dir.exists() and not self.frames_dir.is_dir():
+            raise InputError(f"--out: '{self.frames_dir}' (frame folder) exists and is not a folder")
+        created = not self.frames_dir.exists()
+        try:
+            self.frames_dir.mkdir(exist_ok=True)
+            self._write_manifest()
+            if self.boundary_particles:
+                self._atomic_export(boundary_layer(self.geometry, self.points), self.frames_dir / BOUNDARY_LAYER_NAME, "usdc")
+            self._root = self._build_root_layer()
+            self._fluid_spec = self._root.GetPrimAtPath(Sdf.Path(FLUID_PATH))
+            self._write_root(self._frames, True)
+        except OSError as exc:
+            files.remove_created(self.frames_dir, created)
+            raise OutputError.from_os_error(self.frames_dir, exc) from None
+        except BaseException:
+            files.remove_created(self.frames_dir, created)
+            raise
+        # only now that the new root is on disk: the earlier run's frame layers go
+        files.clean_stale_files(self.path, self.frames_dir, append_until)
 
     # ------------------------------------------------------------------ public API
     @property
@@ -145,14 +167,23 @@ class UsdExporter:
         self._uniform = uniform
 
     def close(self) -> None:
-        """Finalise: rewrite the root from the frames completed so far. Idempotent."""
+        """Finalise: rewrite the root from the frames completed so far and release the lock. Idempotent.
+
+        If that rewrite fails (a full disk), the root on disk is the one of the last finished
+        frame, which is just as complete; the error is not raised again.
+        """
         if self._closed:
             return
         self._closed = True
         f = self._frames
-        self._write_root(f, all(b - a == f[1] - f[0] for a, b in zip(f, f[1:])))
-        self._root = None
-        self._fluid_spec = None
+        try:
+            self._write_root(f, all(b - a == f[1] - f[0] for a, b in zip(f, f[1:])))
+        except OutputError:
+            pass
+        finally:
+            self._root = None
+            self._fluid_spec = None
+            self._lock.release()
 
     def __enter__(self) -> UsdExporter:
         return self
@@ -164,22 +195,6 @@ class UsdExporter:
     @staticmethod
     def _frame_name(index: int) -> str:
         return frame_file_name(index)
-
-    def _clean_stale_files(self) -> None:
-        """Remove frame layers and temp files of an earlier run with the same name."""
-        for f in self.frames_dir.iterdir():
-            if FRAME_FILE_RE.match(f.name) or f.name.startswith(".tmp-"):
-                try:
-                    f.unlink()
-                except OSError:
-                    pass
-        prefix = f".{self.path.name}.tmp-"
-        for f in self.path.parent.iterdir():
-            if f.name.startswith(prefix):
-                try:
-                    f.unlink()
-                except OSError:
-                    pass
 
     def _animated_attrs(self):
         """(name, Sdf type, interpolation or None, units) of the per-frame attributes."""
@@ -203,17 +218,7 @@ class UsdExporter:
         return attrs
 
     def _atomic_export(self, layer, final: pathlib.Path, fmt: str) -> None:
-        tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}{final.suffix}")
-        try:
-            if not layer.Export(str(tmp), args={"format": fmt} if final.suffix == ".usd" else {}):
-                raise OSError(f"could not write USD layer '{tmp}'")
-            os.replace(tmp, final)
-        except BaseException:
-            try:
-                tmp.unlink()
-            except OSError:
-                pass
-            raise
+        files.atomic_export(layer, final, fmt)
 
     def _set_layer_times(self, layer, start: float, end: float) -> None:
         layer.startTimeCode = start
@@ -265,6 +270,8 @@ class UsdExporter:
             "particleRadius": float(self.geometry.particle_radius),
             "layout": "value clips: one crate layer per frame in " + self._rel_dir,
         }
+        if self.run_id is not None:
+            layer.customLayerData = dict(layer.customLayerData, runId=str(self.run_id))
         world = UsdGeom.Xform.Define(stage, WORLD_PATH)
         stage.SetDefaultPrim(world.GetPrim())
         Usd.ModelAPI(world.GetPrim()).SetKind("assembly")
