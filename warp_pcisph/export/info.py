@@ -44,7 +44,18 @@ def describe(path) -> dict:
         d["attributes"] = {}
     d.update(scan.summary(d["time_codes_per_second"] or 1.0))
     d["disk"] = _disk_summary(p, root, scan)
+    d["problems"] = _problems(root, scan)
     return d
+
+
+def _problems(root, scan: "_FrameScan") -> list[str]:
+    """What makes the output not whole: missing or unreadable frame layers, a missing manifest,
+    fewer frames than the root says were written."""
+    out = list(scan.problems)
+    written = dict(root.customLayerData).get("framesWritten")
+    if isinstance(written, int) and written != len(scan.frames):
+        out.append(f"the root says {written} frames were written, {len(scan.frames)} are readable")
+    return out
 
 
 def _open_stage(p: pathlib.Path):
@@ -118,6 +129,7 @@ class _FrameScan:
         self.hi = np.full(3, -np.inf)
         self.clip_files: list[pathlib.Path] = []
         self.other_files: list[pathlib.Path] = []
+        self.problems: list[str] = []
 
     def add(self, index: int, positions) -> None:
         arr = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
@@ -144,7 +156,15 @@ def _scan_frames(fluid, root, scan: _FrameScan) -> None:
     pos_name = "points" if fluid.IsA(UsdGeom.Points) else "positions"
     clips = Usd.ClipsAPI(fluid)
     has_clips = "default" in (clips.GetClips() or {})
-    assets = list(clips.ComputeClipAssetPaths() or []) if has_clips else []  # explicit lists or a template
+    assets = _clip_files(clips, root) if has_clips else []  # explicit lists or a template
+    clip_attr_path = Sdf.Path(clips.GetClipPrimPath() or str(fluid.GetPath())).AppendProperty(pos_name) if has_clips else None
+    manifest = clips.GetClipManifestAssetPath() if has_clips else None
+    if manifest and manifest.path:
+        mp = pathlib.Path(root.ComputeAbsolutePath(manifest.path))
+        if mp.is_file():
+            scan.other_files.append(mp)
+        else:
+            scan.problems.append(f"the value-clip manifest '{mp}' is missing: USD reads no frame data")
     if not assets:
         attr = fluid.GetAttribute(pos_name)
         samples = list(attr.GetTimeSamples()) if attr else []
@@ -153,26 +173,56 @@ def _scan_frames(fluid, root, scan: _FrameScan) -> None:
         for t in samples:
             scan.add(0 if isinstance(t, Usd.TimeCode) else int(round(t)), attr.Get(t))
         return
-    clip_attr_path = Sdf.Path(clips.GetClipPrimPath() or str(fluid.GetPath())).AppendProperty(pos_name)
-    manifest = clips.GetClipManifestAssetPath()
-    if manifest and manifest.path:
-        mp = pathlib.Path(root.ComputeAbsolutePath(manifest.path))
-        if mp.is_file():
-            scan.other_files.append(mp)
-    for asset in assets:
-        fpath = pathlib.Path(asset.resolvedPath or root.ComputeAbsolutePath(asset.path))
+    for fpath in assets:
         scan.clip_files.append(fpath)
+        layer = _open_clip(fpath, scan)
+        if layer is None:
+            continue
+        # our clips map clip time k to stage time k (identity clip times)
+        samples = layer.ListTimeSamplesForPath(clip_attr_path)
+        if not samples:
+            scan.problems.append(f"frame layer '{fpath.name}' holds no positions")
+        for t in samples:
+            scan.add(int(round(t)), layer.QueryTimeSample(clip_attr_path, t))
+        del layer
+
+
+def _clip_files(clips, root) -> list[pathlib.Path]:
+    """Every clip layer the metadata names, existing or not (USD itself skips missing template files)."""
+    import re
+
+    template = clips.GetClipTemplateAssetPath()
+    if template:
+        start, end = clips.GetClipTemplateStartTime(), clips.GetClipTemplateEndTime()
+        stride = clips.GetClipTemplateStride() or 1.0
+        m = re.search(r"#+", template)
+        if m and end >= start and (end - start) / stride < 1e7:
+            width = len(m.group(0))
+            count = int(round((end - start) / stride)) + 1
+            names = [template[: m.start()] + f"{int(round(start + k * stride)):0{width}d}" + template[m.end():] for k in range(count)]
+            return [pathlib.Path(root.ComputeAbsolutePath(n)) for n in names]
+    return [pathlib.Path(a.resolvedPath or root.ComputeAbsolutePath(a.path)) for a in (clips.GetClipAssetPaths() or [])]
+
+
+def _open_clip(fpath: pathlib.Path, scan: "_FrameScan"):
+    """The frame layer at ``fpath``, or None (noted as a problem) when it is missing or unreadable."""
+    _, Sdf, _, _, _ = pxr()
+    if not fpath.is_file():
+        scan.problems.append(f"frame layer '{fpath.name}' is missing ({fpath.parent})")
+        return None
+    try:
         layer = Sdf.Layer.Find(str(fpath))
         if layer is not None:
             layer.Reload()  # only re-reads if the file changed
         else:
             layer = Sdf.Layer.FindOrOpen(str(fpath))
-        if layer is None:
-            continue
-        # our clips map clip time k to stage time k (identity clip times)
-        for t in layer.ListTimeSamplesForPath(clip_attr_path):
-            scan.add(int(round(t)), layer.QueryTimeSample(clip_attr_path, t))
-        del layer
+    except Exception as exc:  # pxr raises Tf.ErrorException for a truncated or garbage layer
+        msg = (str(exc).strip().splitlines() or [type(exc).__name__])[-1].rsplit(" : ", 1)[-1].strip(" '")
+        scan.problems.append(f"frame layer '{fpath.name}' is unreadable ({msg})")
+        return None
+    if layer is None:
+        scan.problems.append(f"frame layer '{fpath.name}' is unreadable")
+    return layer
 
 
 def _disk_summary(p: pathlib.Path, root, scan: _FrameScan) -> dict:
@@ -254,4 +304,11 @@ def format_description(d: dict) -> str:
         f" {_fmt_bytes(dk['clip_bytes'])}{missing} + {len(dk['other_files'])} other;"
         f" total {_fmt_bytes(dk['total_bytes'])}"
     )
+    problems = d.get("problems") or []
+    for text in problems[:10]:
+        lines.append(f"  DAMAGED      {text}")
+    if len(problems) > 10:
+        lines.append(f"  DAMAGED      ... and {len(problems) - 10} more")
+    if problems:
+        lines.append(f"  status       NOT WHOLE: {len(problems)} problems; only the readable frames are counted above")
     return "\n".join(lines)
