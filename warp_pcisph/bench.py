@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from . import inputs
-from .errors import EXIT_FAIL, EXIT_OK, InputError
+from .errors import EXIT_FAIL, EXIT_OK, InputError, OutputError
 
 CASES = ("dam_break", "wcsph", "scaling")
 DEFAULT_WCSPH_STIFFNESS = 400_000.0
@@ -180,7 +180,7 @@ def _check(args) -> list[str]:
     inputs.positive("--wcsph-stiffness", args.wcsph_stiffness)
     inputs.positive("--wcsph-spacing", args.wcsph_spacing)
     if args.threads is not None:
-        inputs.integer("--threads", args.threads, minimum=1)
+        inputs.threads("--threads", args.threads)
     try:
         sizes = [int(s) for s in str(args.sizes).split(",") if s.strip()]
     except ValueError:
@@ -188,7 +188,7 @@ def _check(args) -> list[str]:
     if not sizes or min(sizes) < 8:
         raise InputError(f"--sizes: expected particle counts >= 8, got {args.sizes!r}")
     args.size_list = sizes
-    inputs.writable_file("--json", args.json)  # before the benchmark runs, not after
+    inputs.probe_write("--json", inputs.writable_file("--json", args.json).parent)  # before the benchmark runs, not after
     return cases
 
 
@@ -283,7 +283,10 @@ def run_bench(args) -> int:
         machine["warp"] = warp.__version__
     except Exception:  # pragma: no cover
         pass
-    Path(args.json).write_text(json.dumps({"machine": machine, "quick": quick, "rows": rows, "ratios": ratios}, indent=2, default=str))
+    try:
+        Path(args.json).write_text(json.dumps({"machine": machine, "quick": quick, "rows": rows, "ratios": ratios}, indent=2, default=str))
+    except OSError as exc:
+        raise OutputError.from_os_error(args.json, exc) from None
     print(f"wrote {args.json}")
     return EXIT_OK if all("error" not in r for r in rows) else EXIT_FAIL
 

@@ -116,6 +116,24 @@ def writable_file(name: str, path, suffixes: tuple[str, ...] | None = None, rese
     return p
 
 
+def probe_write(name: str, folder: Path) -> Path:
+    """Create and remove a file in ``folder``: catches what permission bits do not show (a
+    read-only mount, a full disk, root on a read-only folder) before a long run.
+
+    Raises :class:`~warp_pcisph.errors.OutputError` naming the folder and the OS error.
+    """
+    import tempfile
+
+    from .errors import OutputError
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".warp-pcisph-probe-"):
+            pass
+    except OSError as exc:
+        raise OutputError(folder, f"[Errno {exc.errno}] {exc.strerror}" if exc.strerror else str(exc)) from None
+    return folder
+
+
 def writable_dir(name: str, path) -> Path:
     """A folder that exists and is writable, or can be created in a writable parent."""
     if str(path) == "" or _has_control_characters(str(path)):

@@ -148,7 +148,7 @@ class Scene:
         self._validate_geometry()
         est = self.estimate()
         if est["fluid"] + est["boundary"] > self.max_particles:
-            raise InputError(f"spacing: {self.spacing!r} m gives about {est['fluid']:.3g} fluid + {est['boundary']:.3g} boundary particles "
+            raise InputError(f"spacing: {self.spacing!r} m gives about {_approx(est['fluid'])} fluid + {_approx(est['boundary'])} boundary particles "
                              f"(~{_gib(est['bytes'])} of memory), above max_particles = {self.max_particles} "
                              f"(raise it with scene.max_particles or --max-particles)")
 
@@ -157,7 +157,7 @@ class Scene:
         est = self.estimate()
         avail = available_memory()
         if avail is not None and est["bytes"] > avail:
-            raise InputError(f"spacing: {self.spacing!r} m gives about {est['fluid']:.3g} fluid + {est['boundary']:.3g} boundary particles, "
+            raise InputError(f"spacing: {self.spacing!r} m gives about {_approx(est['fluid'])} fluid + {_approx(est['boundary'])} boundary particles, "
                              f"which need ~{_gib(est['bytes'])} of memory; {_gib(avail)} is available")
 
     def _validate_material(self) -> None:
@@ -234,8 +234,18 @@ def available_memory() -> int | None:
     return None
 
 
-def _gib(n: float) -> str:
-    return f"{n / 2**30:.3g} GiB"
+def _approx(n: int) -> str:
+    try:
+        return f"{float(n):.3g}"
+    except OverflowError:
+        return "more than 1e308"
+
+
+def _gib(n: int) -> str:
+    try:
+        return f"{n / 2**30:.3g} GiB"
+    except OverflowError:
+        return "more than 1e308 GiB"
 
 
 # -- validation helpers -------------------------------------------------------------------

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Callable
 
 from .. import inputs
-from ..errors import InputError, SimulationDiverged
+from ..errors import InputError, OutputError, SimulationDiverged
 from .cases import DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD_DEPTH, QUICK_SPACING, VISCOSITY, RunData, run_dam_break, run_hydrostatic
 from .metrics import TOL, Metric, compression_metrics, conservation_metrics, hydrostatic_metrics, surge_metrics
 from .reference import load_martin_moyce
@@ -147,7 +147,11 @@ def run_validation(args) -> int:
     device = getattr(args, "device", None) or "cpu"
     threads = getattr(args, "threads", None)
     quick = bool(getattr(args, "quick", False))
-    out.mkdir(exist_ok=True)
+    try:
+        out.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise OutputError.from_os_error(out, exc) from None
+    inputs.probe_write("--out-dir", out)  # a read-only mount shows here, not after the runs
     t_start = time.perf_counter()
     ctx = {"reference": load_martin_moyce()}
     selected = [c for c in CASE_LIST if c.name in cases]
@@ -165,12 +169,18 @@ def run_validation(args) -> int:
     report["wall_s"] = wall
     report["metrics"] = [m.to_dict() for m in metrics]
     report["passed"] = all(m.passed for m in metrics)
-    plots = write_plots(out, report, ctx["reference"])
+    try:
+        plots = write_plots(out, report, ctx["reference"])
+    except OSError as exc:
+        raise OutputError.from_os_error(out, exc) from None
     report["plots"] = [Path(p).name for p in plots]
     print(metrics_table(metrics))
     if not plots:
         print("(matplotlib is not installed: no plots were written)")
-    write_report(out, report, metrics)
+    try:
+        write_report(out, report, metrics)
+    except OSError as exc:
+        raise OutputError.from_os_error(out, exc) from None
     passed = report["passed"]
     print(f"{'all metrics pass' if passed else 'some metrics FAIL'} ({wall:.1f} s); report in {out}/report.md")
     return 0 if passed else 1
