@@ -208,13 +208,3 @@ def threads_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"at most {max_threads()} ({MAX_THREADS_PER_CORE} x the {os.cpu_count() or 1} cores), got {text!r}")
     return v
 
-
-def non_negative_int_arg(text: str) -> int:
-    """argparse ``type=``: an integer >= 0."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return v

@@ -155,8 +155,6 @@ class _StatsFile:
 def cmd_run(args) -> int:
     if args.resume is not None:
         return _resume(args)
-    if args.checkpoint_every is not None and args.checkpoint_every < 1:
-        raise InputError(f"--checkpoint-every: must be >= 1, got {args.checkpoint_every}")
     scene = _scene_from_args(args)
     outputs = _outputs(args, scene.name)
     signals.check()
@@ -288,7 +286,7 @@ def run_arguments(r) -> None:
     r.add_argument("--threads", type=inputs.threads_arg, help=f"CPU worker threads (default: all cores; at most {inputs.max_threads()})")
     r.add_argument("--max-particles", type=inputs.positive_int_arg, help="refuse scenes with more particles (default 10,000,000)")
     r.add_argument("--allow-escape", action="store_true", help="keep running when fluid leaves the tank (default: stop, exit 3)")
-    r.add_argument("--checkpoint-every", type=inputs.non_negative_int_arg, metavar="K",
+    r.add_argument("--checkpoint-every", type=inputs.positive_int_arg, metavar="K",
                    help="write OUT.checkpoint every K frames and on SIGINT/SIGTERM")
     r.add_argument("--resume", metavar="FILE.checkpoint", help="continue the run of a checkpoint, appending to its USD")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -6,7 +6,6 @@ and the operating system's reason (the command line exits 4 with it).
 
 from __future__ import annotations
 
-import errno
 import os
 import pathlib
 import shutil
@@ -36,16 +35,23 @@ NAME_RESERVE = 32
 
 
 def _reason(final: pathlib.Path, exc: BaseException | None) -> str:
-    """Why pxr could not write: its message, else the likely OS reason (a full disk)."""
+    """Why pxr could not write (it does not say which OS error): a probe write in the same folder
+    usually shows it (a full disk, a file-size limit, a read-only mount); else pxr's own message."""
+    probe = final.with_name(f".{final.name}.probe-{os.getpid()}")
     try:
-        st = os.statvfs(final.parent)
-        if st.f_bavail == 0:
-            return f"[Errno {errno.ENOSPC}] {os.strerror(errno.ENOSPC)}"
-    except OSError:
-        pass
-    if exc is not None and str(exc).strip():
-        return str(exc).strip().splitlines()[-1]
-    return "USD could not write the layer"
+        with open(probe, "wb") as f:
+            f.write(b"\0" * (1 << 20))
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as err:
+        return f"[Errno {err.errno}] {err.strerror}" if err.strerror else str(err)
+    finally:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+    text = str(exc).strip() if exc is not None else ""
+    return text.splitlines()[-1].rsplit(" : ", 1)[-1].strip(" '") if text else "USD could not write the layer"
 
 
 def atomic_export(layer, final: pathlib.Path, fmt: str) -> None:
