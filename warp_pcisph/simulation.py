@@ -39,6 +39,9 @@ class Simulation:
 
     divergence_compression = 0.5
     """A step whose compression exceeds this (50 %) stops the run as diverged [1]."""
+    check_results = True
+    """Stop on escaped particles and on the solver's step problems (see :meth:`_check_divergence`).
+    The validation sets it False on its runs: it measures those as metrics instead."""
 
     def __init__(self, scene, device: str | None = "cpu", threads: int | None = None):
         wp.init()
@@ -181,6 +184,8 @@ class Simulation:
             raise SimulationDiverged(f"{stats.nonfinite} particles have NaN/inf positions or velocities", self.step_count, t_start)
         if stats.density_error_max > self.divergence_compression:
             raise SimulationDiverged(f"compression {stats.density_error_max * 100:.1f} % exceeds {self.divergence_compression * 100:.0f} %", self.step_count, t_start)
+        if not self.check_results:
+            return
         if stats.escaped > self._escaped_at_start and not getattr(self.scene, "allow_escape", False):
             raise SimulationDiverged(f"{stats.escaped - self._escaped_at_start} fluid particles left the tank or entered an obstacle "
                                      f"(allow it with scene.allow_escape / --allow-escape)", self.step_count, t_start)

@@ -234,6 +234,7 @@ def _drive(sim, args, o: Outputs, append_until, stats_offset, duration) -> int:
         sim.add_step_callback(progress.update)
         sim.add_step_callback(lambda rec: signals.check())
         summary = sim.run(duration)
+        signals.check()  # one that came during the last step still ends the run as interrupted
         if o.checkpoint is not None:  # the end of this run: it can be extended with --resume --duration
             _save_checkpoint(sim, o, stats)
         progress.close()

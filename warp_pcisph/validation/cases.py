@@ -143,6 +143,7 @@ def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = Non
     """The surge-front dam break at ``spacing``; ``configure(sim)`` may modify the built simulation (tests)."""
     sc = dam_break_scene(spacing, gravity_scale=gravity_scale)
     sim = sc.build(device=device, threads=threads)
+    sim.check_results = False  # escapes and unconverged steps are metrics here, not a reason to stop
     if configure is not None:
         configure(sim)
     run = RunData("dam_break", spacing, sim.model.fluid_count, sim.model.mass, eta=sc.pcisph.eta,
@@ -166,6 +167,7 @@ def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = N
     """The tank at rest; pressure and speeds are averaged per particle over the last quarter."""
     sc = hydrostatic_scene(spacing, gravity_scale=gravity_scale, duration=duration)
     sim = sc.build(device=device, threads=threads)
+    sim.check_results = False  # escapes and unconverged steps are metrics here, not a reason to stop
     if configure is not None:
         configure(sim)
     n = sim.model.fluid_count
