@@ -56,17 +56,13 @@ class UsdExporter:
         points: write ``UsdGeom.Points`` (with widths) instead of ``UsdGeom.PointInstancer``.
         speed_range: ``(vmin, vmax)`` [m/s] of the displayColor colour map; default
             ``(0, sqrt(2 g H))`` with H the tank height (free-fall speed over the tank).
-        run_id: an identifier stored in the root (``customLayerData["runId"]``).
-        append_until: reopen an existing output written with the same ``run_id`` and keep its
-            frames 0..``append_until`` (frames after it are dropped); the next frame written
-            must come after it. Used to resume a run from a checkpoint.
+        run_id: stored in the root (``customLayerData["runId"]``).
+        append_until: resume: reopen the output of the same ``run_id``, keep frames 0..append_until.
 
-    The constructor validates the path and takes an exclusive lock on it (a second writer
-    gets :class:`InputError` naming the first one's pid), then writes an empty but valid
-    stage (static geometry, no frames; or the kept frames). After every :meth:`write_frame`
-    the root file is a valid stage holding all frames written so far. A file that cannot be
-    written raises :class:`~warp_pcisph.errors.OutputError`; one at the start leaves no
-    frames folder behind.
+    The constructor validates the path, locks it (a second writer gets :class:`InputError`
+    naming the first one's pid), then writes an empty but valid stage (static geometry, no
+    frames; or the kept ones). After every :meth:`write_frame` the root file is a valid stage
+    holding all frames written so far. A failed write raises :class:`~warp_pcisph.errors.OutputError`.
     """
 
     def __init__(
