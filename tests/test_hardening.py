@@ -87,31 +87,76 @@ def test_pcisph_step_problems():
 
 
 # -- 2. signals -------------------------------------------------------------------------------
-@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_signal_during_start_up_is_never_lost(tmp_path, sig, code):
-    """Signals at several moments of the start (imports of warp and pxr, build, first frames)."""
-    delays = [0.3, 0.6, 0.9, 1.3]
+SIGNAL_AT_IMPORT = """
+import os, runpy, signal, sys
+target, sig = sys.argv[1], getattr(signal, sys.argv[2])
+
+class SignalOnImport:  # sends the signal to this process exactly when `target` is being imported
+    def find_spec(self, name, path=None, target_=None):
+        if name == target:
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), sig)
+        return None
+
+sys.meta_path.insert(0, SignalOnImport())
+sys.argv = ["warp_pcisph"] + sys.argv[3:]
+runpy.run_module("warp_pcisph", run_name="__main__", alter_sys=True)
+"""
+
+
+def _check_interrupted(proc, code, usd, what):
+    try:
+        _, err = proc.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail(f"the signal {what} was ignored")
+    assert proc.returncode == code, (what, proc.returncode, err)
+    assert "Traceback" not in err and len([ln for ln in err.splitlines() if ln.strip()]) == 1, (what, err)
+    if usd.exists():  # a valid file with every finished frame, or nothing
+        from warp_pcisph.export.info import describe
+
+        assert not describe(usd)["problems"], what
+
+
+def test_signal_during_imports_is_never_lost(tmp_path):
+    """The report's cases, made deterministic: the signal lands while warp or pxr's Vt module is
+    imported (pxr swallowed the exception a raising handler threw there, and the run exited 0)."""
+    cases = [("warp", "SIGINT", 130), ("warp", "SIGTERM", 143), ("pxr.Vt._vt", "SIGTERM", 143), ("pxr.Vt._vt", "SIGINT", 130)]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    procs = []
+    for k, (target, sig, code) in enumerate(cases):
+        cmd = [sys.executable, "-c", SIGNAL_AT_IMPORT, target, sig, "run", "dam_break", *SMALL, "--duration", "30", "--out", f"i{k}.usd"]
+        procs.append(subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    for k, ((target, sig, code), p) in enumerate(zip(cases, procs)):
+        _check_interrupted(p, code, tmp_path / f"i{k}.usd", f"{sig} while importing {target}")
+
+
+def test_signal_at_any_moment_of_the_start_is_never_lost(tmp_path):
+    delays = [0.3, 0.7, 1.2]
     procs = []
     for k, d in enumerate(delays):
-        p = popen("run", "dam_break", "--spacing", "0.1", "--duration", "30", "--fps", "60", "--threads", "1", "--quiet",
-                  "--out", f"s{k}.usd", cwd=tmp_path)
+        p = popen("run", "dam_break", *SMALL, "--duration", "30", "--out", f"s{k}.usd", cwd=tmp_path)
         procs.append((p, time.monotonic() + d))
     for p, at in procs:
         time.sleep(max(0.0, at - time.monotonic()))
-        p.send_signal(sig)
+        p.send_signal(signal.SIGTERM)
     for k, (p, _) in enumerate(procs):
-        try:
-            _, err = p.communicate(timeout=90)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            pytest.fail(f"the signal at {delays[k]} s was ignored")
-        assert p.returncode in (code, -sig), (delays[k], p.returncode, err)  # -sig: before Python ran any of ours
-        assert "Traceback" not in err and len([ln for ln in err.splitlines() if ln.strip()]) <= 1, err
-        usd = tmp_path / f"s{k}.usd"
-        if usd.exists():
-            from warp_pcisph.export.info import describe
+        _check_interrupted_or_default(p, tmp_path / f"s{k}.usd", delays[k])
 
-            assert not describe(usd)["problems"]
+
+def _check_interrupted_or_default(p, usd, delay):
+    try:
+        _, err = p.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        pytest.fail(f"the signal at {delay} s was ignored")
+    # -SIGTERM: it came before the interpreter ran any of our code (Python's default action)
+    assert p.returncode in (143, -signal.SIGTERM), (delay, p.returncode, err)
+    assert "Traceback" not in err and len([ln for ln in err.splitlines() if ln.strip()]) <= 1, err
+    if usd.exists():
+        from warp_pcisph.export.info import describe
+
+        assert not describe(usd)["problems"]
 
 
 # -- 3. collisions ---------------------------------------------------------------------------
