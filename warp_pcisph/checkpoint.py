@@ -37,13 +37,19 @@ FORMAT_VERSION = 1
 SUFFIX = ".checkpoint"
 """A run writing ``NAME.usd`` checkpoints to ``NAME.usd.checkpoint``."""
 
-_SAFE_BUILTINS = {"tuple", "list", "dict", "set", "frozenset", "float", "int", "str", "bool", "complex", "object", "NoneType"}
+_SAFE_BUILTINS = {"tuple", "list", "dict", "set", "frozenset", "float", "int", "str", "bool", "complex", "object"}
 
 
 class _SceneUnpickler(pickle.Unpickler):
+    """Only this library's dataclasses (Scene, Box, the Configs) and plain built-in types: a
+    checkpoint cannot make the unpickler call anything else."""
+
     def find_class(self, module: str, name: str):
         if module == "warp_pcisph" or module.startswith("warp_pcisph."):
-            return super().find_class(module, name)
+            obj = super().find_class(module, name)
+            if isinstance(obj, type) and dataclasses.is_dataclass(obj):
+                return obj
+            raise pickle.UnpicklingError(f"refusing to load {module}.{name}: not a dataclass of the scene")
         if (module == "builtins" and name in _SAFE_BUILTINS) or (module == "copyreg" and name in ("_reconstructor", "__newobj__")):
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
