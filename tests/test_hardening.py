@@ -349,6 +349,51 @@ def test_thread_count_is_bounded_in_python():
         _small_scene().build(threads=10**9)
 
 
+# -- 8. info on broken outputs ----------------------------------------------------------------
+def _damage(frames_dir: Path, how: str) -> None:
+    layer = frames_dir / "frame.000003.usdc"
+    if how == "deleted frame":
+        layer.unlink()
+    elif how == "no manifest":
+        (frames_dir / "manifest.usda").unlink()
+    elif how == "no frames folder":
+        import shutil
+
+        shutil.rmtree(frames_dir)
+    elif how == "zero-length":
+        layer.write_bytes(b"")
+    elif how == "truncated":
+        layer.write_bytes(layer.read_bytes()[:300])
+    elif how == "garbage":
+        layer.write_bytes(np.random.default_rng(0).bytes(4000))
+
+
+@pytest.mark.parametrize("how, fragment", [
+    ("deleted frame", "frame layer 'frame.000003.usdc' is missing"),
+    ("no manifest", "manifest"),
+    ("no frames folder", "the root says 6 frames were written, 0 are readable"),
+    ("zero-length", "frame layer 'frame.000003.usdc' is unreadable"),
+    ("truncated", "frame layer 'frame.000003.usdc' is unreadable"),
+    ("garbage", "frame layer 'frame.000003.usdc' is unreadable"),
+])
+def test_info_reports_a_damaged_output_and_exits_1(tmp_path, capsys, how, fragment):
+    from test_usd import write
+
+    from warp_pcisph.export.info import describe
+
+    path = tmp_path / "d.usd"
+    write(path, range(6))
+    assert not describe(path)["problems"] and run_main(capsys, "info", str(path))[0] == 0
+    _damage(tmp_path / "d.usd.frames", how)
+    d = describe(path)
+    assert any(fragment in p for p in d["problems"]), d["problems"]
+    if how not in ("no manifest",):
+        assert d["frames"] < 6
+    code, out, err = run_main(capsys, "info", str(path))
+    assert code == 1 and "Traceback" not in err
+    assert "NOT WHOLE" in out and fragment in out
+
+
 # -- 9, 10. output names ----------------------------------------------------------------------
 @pytest.mark.parametrize("args, fragment", [
     (["--stats", "x.usd", "--out", "x.usd"], "--stats: "),
