@@ -65,7 +65,7 @@ def test_cli_resume_appends_bit_identical_frames(tmp_path, capsys, monkeypatch):
     assert (tmp_path / "b.usd.checkpoint").is_file()
     code, out, err = run_main(capsys, "run", "--resume", "b.usd.checkpoint", "--duration", "0.4", "--quiet")
     assert code == 0, err
-    assert "wrote" in out and "(5 frames)" in out
+    assert "wrote" in out and "(5 frames at 10 fps" in out
     from warp_pcisph.export.info import describe
 
     d = describe(tmp_path / "b.usd")

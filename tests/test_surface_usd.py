@@ -91,7 +91,7 @@ def test_one_surface_mesh_per_frame(tmp_path):
         ext = np.asarray(m.GetExtentAttr().Get(k))
         np.testing.assert_allclose(ext, [pts.min(0), pts.max(0)], atol=1e-6)
     # the topology is animated too: every frame layer holds all of it
-    layer = Sdf.Layer.FindOrOpen(str(tmp_path / "s.frames" / "frame.000002.usdc"))
+    layer = Sdf.Layer.FindOrOpen(str(tmp_path / "s.usd.frames" / "frame.000002.usdc"))
     for name in ("points", "faceVertexCounts", "faceVertexIndices", "normals", "primvars:speed"):
         assert layer.ListTimeSamplesForPath(Sdf.Path(f"{SURFACE_PATH}.{name}")) == [2.0], name
     assert layer.customLayerData["surfaceTriangles"] == len(mesh_at(stage, 2)[3])
@@ -107,7 +107,7 @@ def test_validation_passes_with_surface_and_twin(tmp_path):
     stage = Usd.Stage.Open(str(path))
     problems = validate(stage)
     assert not problems, [(e.GetName(), e.GetMessage()) for e in problems]
-    for layer_path in [path, *sorted((tmp_path / "v.frames").iterdir())]:
+    for layer_path in [path, *sorted((tmp_path / "v.usd.frames").iterdir())]:
         problems = validate(Sdf.Layer.FindOrOpen(str(layer_path)))
         assert not problems, (layer_path, [(e.GetName(), e.GetMessage()) for e in problems])
 
@@ -130,7 +130,7 @@ def test_points_twin_carries_the_attributes_for_blender(tmp_path):
             assert a.GetInterpolation() == UsdGeom.Tokens.vertex
             np.testing.assert_array_equal(np.asarray(a.Get(k)), np.asarray(b.Get(k)))
     # crate stores an array written twice once: the twin costs (almost) nothing on disk
-    size = {p: sum(f.stat().st_size for f in (tmp_path / f"{p}.frames").glob("frame.*")) for p in ("twin", "plain")}
+    size = {p: sum(f.stat().st_size for f in (tmp_path / f"{p}.usd.frames").glob("frame.*")) for p in ("twin", "plain")}
     assert size["twin"] < 1.02 * size["plain"], size
     assert not Usd.Stage.Open(str(plain_path)).GetPrimAtPath(FLUID_POINTS_PATH)
 
