@@ -25,7 +25,7 @@ import numpy as np
 import warp as wp
 
 from .frame import Box
-from .sph_kernels import cubic_grad_w_np, cubic_w, cubic_w_np
+from .sph_kernels import cubic_grad_w_np, cubic_w_n, cubic_w_np, kernel_norms
 
 
 def _axis_samples(a: float, b: float, spacing: float) -> np.ndarray:
@@ -51,44 +51,70 @@ def sample_box_surface(lo, hi, spacing: float) -> np.ndarray:
     return pts.astype(np.float32)
 
 
-def wall_layer_offset(spacing: float) -> float:
+def sample_rect_outline(lo, hi, spacing: float) -> np.ndarray:
+    """2D: points on the outline of the rectangle [lo, hi] (x, y) at about ``spacing`` apart, z = 0; shape (m, 3), float32."""
+    ax = _axis_samples(float(lo[0]), float(hi[0]), spacing)
+    ay = _axis_samples(float(lo[1]), float(hi[1]), spacing)
+    gx, gy = np.meshgrid(ax, ay, indexing="ij")
+    on = np.zeros(gx.shape, dtype=bool)
+    for g, axis in ((gx, ax), (gy, ay)):
+        on |= True if len(axis) <= 2 else (g == axis[0]) | (g == axis[-1])
+    pts = np.stack([gx[on], gy[on], np.zeros(int(on.sum()))], axis=1)
+    return pts.astype(np.float32)
+
+
+def wall_layer_offset(spacing: float, dim: int = 3) -> float:
     """Distance [m] from a wall surface to its boundary-particle layer.
 
     Solves, by bisection, rho_fluid(first layer of a half-lattice) + rho0 psi sum_b W(d0) = rho0
-    for the layer distance d0 from the first fluid layer (psi from the layer's own plane sum),
-    and returns d0 - s/2: the first fluid layer sits s/2 inside the surface.
+    for the layer distance d0 from the first fluid layer (psi from the layer's own sum),
+    and returns d0 - s/2: the first fluid layer sits s/2 inside the surface. In 2D the
+    lattice is a square one and the wall layer a line.
     """
-    return _wall_offset_unit() * spacing
+    return _wall_offset_unit(dim) * spacing
 
 
 _K = np.arange(-3, 4, dtype=np.float64)  # lattice offsets reaching past h = 2 s
 _PX, _PZ = np.meshgrid(_K, _K, indexing="ij")
 
 
-def _plane(d: float) -> float:
-    """Σ W over a flat layer of unit spacing at distance d (h = 2)."""
-    return float(cubic_w_np(np.sqrt(_PX**2 + _PZ**2 + d * d), 2.0).sum())
+def _layer(d: float, dim: int) -> np.ndarray:
+    """Offsets x_i - x_b from a particle to a flat wall layer of unit spacing at distance d below it (h = 2)."""
+    if dim == 3:
+        return np.stack([-_PX.ravel(), np.full(_PX.size, d), -_PZ.ravel()], axis=1)
+    return np.stack([-_K, np.full(_K.size, d)], axis=1)
 
 
-@lru_cache(maxsize=1)
-def _wall_offset_unit() -> float:
-    # in units of the spacing (s = 1, h = 2), densities in units of rho0 (m = rho0 s^3)
+def _plane(d: float, dim: int = 3) -> float:
+    """Σ W over a flat layer (a line in 2D) of unit spacing at distance d (h = 2)."""
+    return float(cubic_w_np(np.linalg.norm(_layer(d, dim), axis=1), 2.0, dim).sum())
+
+
+def _half_lattice(dim: int, sign: int) -> np.ndarray:
+    """Offsets x_i - x_j from a particle to the lattice points on one side of it (sign > 0: y >= 0, < 0: y < 0)."""
+    ys = _K[_K >= 0] if sign > 0 else _K[_K < 0]
+    grids = np.meshgrid(_K, ys, _K, indexing="ij") if dim == 3 else np.meshgrid(_K, ys, indexing="ij")
+    return np.stack([-g.ravel() for g in grids], axis=1)
+
+
+@lru_cache(maxsize=2)
+def _wall_offset_unit(dim: int = 3) -> float:
+    # in units of the spacing (s = 1, h = 2), densities in units of rho0 (m = rho0 s^dim)
     h = 2.0
-    gx, gy, gz = np.meshgrid(_K, _K[_K >= 0], _K, indexing="ij")
-    own = float(cubic_w_np(np.sqrt(gx**2 + gy**2 + gz**2), h).sum())  # first layer of a half-lattice
-    psi = 1.0 / _plane(0.0)  # Akinci volume of a particle in a flat layer
+    own = float(cubic_w_np(np.linalg.norm(_half_lattice(dim, +1), axis=1), h, dim).sum())  # first layer of a half-lattice
+    psi = 1.0 / _plane(0.0, dim)  # Akinci volume of a particle in a flat layer
     lo, hi = 1.0, h
     for _ in range(60):  # the wall's share decreases with the distance d on (s, h)
         mid = 0.5 * (lo + hi)
-        if own + psi * _plane(mid) > 1.0:
+        if own + psi * _plane(mid, dim) > 1.0:
             lo = mid
         else:
             hi = mid
     return 0.5 * (lo + hi) - 0.5
 
 
-@lru_cache(maxsize=1)
-def wall_pressure_gain() -> float:
+@lru_cache(maxsize=2)
+def wall_pressure_gain(dim: int = 3) -> float:
     """κ: factor on Akinci's boundary pressure term -m ρ0 ψ_b (p_i/ρ_i²) ∇W_ib [1].
 
     In a fluid at uniform pressure p the symmetric pressure force on a particle vanishes
@@ -98,41 +124,44 @@ def wall_pressure_gain() -> float:
     uniform pressure exerts no net force next to a wall and the wall-adjacent layer carries
     the hydrostatic pressure: with κ = 1 (Akinci et al. 2012, eq. 10, as written) that
     layer needs 1.75x the hydrostatic pressure to hold the water up. κ = 1.754 for the
-    cubic spline with h = 2 s.
+    cubic spline with h = 2 s in 3D.
     """
     h = 2.0
-    d0 = _wall_offset_unit() + 0.5  # layer distance from the first fluid layer
-    gx, gy, gz = np.meshgrid(_K, _K[_K < 0], _K, indexing="ij")
-    missing = np.stack([-gx.ravel(), -gy.ravel(), -gz.ravel()], axis=1)  # x_i - x_j, fluid below the wall
-    g_missing = cubic_grad_w_np(missing, h).sum(axis=0)[1]
-    psi = 1.0 / _plane(0.0)
-    layer = np.stack([-_PX.ravel(), np.full(_PX.size, d0), -_PZ.ravel()], axis=1)
-    g_layer = psi * cubic_grad_w_np(layer, h).sum(axis=0)[1]
+    d0 = _wall_offset_unit(dim) + 0.5  # layer distance from the first fluid layer
+    g_missing = cubic_grad_w_np(_half_lattice(dim, -1), h).sum(axis=0)[1]  # the fluid below the wall
+    psi = 1.0 / _plane(0.0, dim)
+    g_layer = psi * cubic_grad_w_np(_layer(d0, dim), h).sum(axis=0)[1]
     return float(2.0 * g_missing / g_layer)
 
 
-def tank_layer_box(tank: Box, spacing: float) -> Box:
-    """The box through the tank's boundary-particle layer: the inner box grown by :func:`wall_layer_offset`."""
-    s = wall_layer_offset(spacing)
-    return Box(tuple(v - s for v in tank.lo), tuple(v + s for v in tank.hi))
+def tank_layer_box(tank: Box, spacing: float, dim: int = 3) -> Box:
+    """The box through the tank's boundary-particle layer: the inner box grown by :func:`wall_layer_offset`
+    (in 2D on x and y only; z stays 0)."""
+    s = wall_layer_offset(spacing, dim)
+    grow = [s if d < dim else 0.0 for d in range(3)]
+    return Box(tuple(v - g for v, g in zip(tank.lo, grow)), tuple(v + g for v, g in zip(tank.hi, grow)))
 
 
-def obstacle_layer_box(obstacle: Box, spacing: float) -> Box:
+def obstacle_layer_box(obstacle: Box, spacing: float, dim: int = 3) -> Box:
     """The box through an obstacle's boundary-particle layer: shrunk by :func:`wall_layer_offset` (never inverted)."""
     lo, hi = [], []
-    off = wall_layer_offset(spacing)
-    for a, b in zip(obstacle.lo, obstacle.hi):
-        s = min(off, 0.5 * (b - a))
+    off = wall_layer_offset(spacing, dim)
+    for d, (a, b) in enumerate(zip(obstacle.lo, obstacle.hi)):
+        s = min(off, 0.5 * (b - a)) if d < dim else 0.0
         lo.append(a + s)
         hi.append(b - s)
     return Box(tuple(lo), tuple(hi))
 
 
-def sample_boundaries(tank: Box, obstacles, spacing: float) -> np.ndarray:
-    """All boundary particles of a closed box tank and its box obstacles, shape (m, 3), float32 [m]."""
-    parts = [sample_box_surface(*_lohi(tank_layer_box(tank, spacing)), spacing)]
+def sample_boundaries(tank: Box, obstacles, spacing: float, dim: int = 3) -> np.ndarray:
+    """All boundary particles of a closed box tank and its box obstacles, shape (m, 3), float32 [m].
+
+    3D: one layer on the six faces of each box; 2D: one line on the four edges (z = 0).
+    """
+    sample = sample_box_surface if dim == 3 else sample_rect_outline
+    parts = [sample(*_lohi(tank_layer_box(tank, spacing, dim)), spacing)]
     for ob in obstacles:
-        parts.append(sample_box_surface(*_lohi(obstacle_layer_box(ob, spacing)), spacing))
+        parts.append(sample(*_lohi(obstacle_layer_box(ob, spacing, dim)), spacing))
     return np.concatenate(parts, axis=0)
 
 
@@ -140,17 +169,19 @@ def _lohi(box: Box):
     return box.lo, box.hi
 
 
-def fill_box(box: Box, spacing: float) -> np.ndarray:
-    """Fluid particle centres filling ``box`` on a cubic lattice: lo + (k + 1/2) s; shape (n, 3), float32.
+def fill_box(box: Box, spacing: float, dim: int = 3) -> np.ndarray:
+    """Fluid particle centres filling ``box`` on a cubic (2D: square) lattice: lo + (k + 1/2) s; shape (n, 3), float32.
 
     The count per axis is floor(L / s) (with a 1e-6 relative slack), so every particle's
-    cube lies inside the box.
+    cube lies inside the box. In 2D the particles lie at z = 0.
     """
     axes = []
-    for d in range(3):
+    for d in range(dim):
         length = box.hi[d] - box.lo[d]
         n = int(np.floor(length / spacing + 1e-6))
         axes.append(box.lo[d] + (np.arange(n) + 0.5) * spacing)
+    if dim == 2:
+        axes.append(np.zeros(1))
     gx, gy, gz = np.meshgrid(*axes, indexing="ij")
     return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1).astype(np.float32)
 
@@ -160,25 +191,26 @@ def compute_boundary_volume(
     grid: wp.uint64,
     xb: wp.array(dtype=wp.vec3),
     h: float,
+    norm: float,
     # outputs
     psi_b: wp.array(dtype=wp.float32),
 ):
-    """psi_b = 1 / sum_k W_bk over boundary neighbours, self included (Akinci et al. 2012) [m^3]."""
+    """psi_b = 1 / sum_k W_bk over boundary neighbours, self included (Akinci et al. 2012) [m^dim]."""
     b = wp.tid()
     xi = xb[b]
     s = float(0.0)
     query = wp.hash_grid_query(grid, xi, h)
     k = int(0)
     while wp.hash_grid_query_next(query, k):
-        s += cubic_w(wp.length(xi - xb[k]), h)
+        s += cubic_w_n(wp.length(xi - xb[k]), h, norm)
     psi_b[b] = 1.0 / s
 
 
-def boundary_volumes(xb: wp.array, grid_dims: tuple[int, int, int], h: float, device) -> wp.array:
-    """Akinci volumes ψ_b [m^3] of the boundary particles ``xb`` (support radius ``h`` [m])."""
+def boundary_volumes(xb: wp.array, grid_dims: tuple[int, int, int], h: float, device, dim: int = 3) -> wp.array:
+    """Akinci volumes ψ_b [m^dim] of the boundary particles ``xb`` (support radius ``h`` [m])."""
     psi = wp.zeros(xb.shape[0], dtype=wp.float32, device=device)
     if xb.shape[0]:
         grid = wp.HashGrid(*grid_dims, device=device)
         grid.build(xb, h)
-        wp.launch(compute_boundary_volume, dim=xb.shape[0], inputs=[grid.id, xb, h], outputs=[psi], device=device)
+        wp.launch(compute_boundary_volume, dim=xb.shape[0], inputs=[grid.id, xb, h, kernel_norms(dim, h)[0]], outputs=[psi], device=device)
     return psi

@@ -32,6 +32,7 @@ class SceneGeometry:
 
     Attributes:
         name: scene name.
+        dim: 3, or 2 for a 2D run (every z is 0; boxes have lo.z = hi.z = 0).
         tank: the tank's inner box [m]; fluid lives inside it.
         obstacles: solid boxes inside the tank [m].
         particle_radius: half the particle spacing [m].
@@ -45,6 +46,7 @@ class SceneGeometry:
     particle_radius: float
     boundary_positions: np.ndarray
     fps: float
+    dim: int = 3
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,28 @@ def vec3(name: str, value) -> tuple[float, float, float]:
     return tuple(finite(f"{name}[{i}]", v) for i, v in enumerate(items))  # type: ignore[return-value]
 
 
+def point(name: str, value, dim: int) -> tuple[float, float, float]:
+    """A point or vector of a ``dim``-dimensional scene as three floats.
+
+    3D: three numbers. 2D: two numbers (x, y), or three with z = 0; z is returned as 0.
+    """
+    if dim == 3:
+        return vec3(name, value)
+    try:
+        items = list(value)
+    except TypeError:
+        raise InputError(f"{name}: expected 2 numbers (x, y) in a 2D scene, got {value!r}") from None
+    if len(items) == 2:
+        x, y = (finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+        return (x, y, 0.0)
+    if len(items) == 3:
+        x, y, z = (finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+        if z != 0.0:
+            raise InputError(f"{name}: a 2D scene lies in the z = 0 plane, got z = {z!r} in {value!r}")
+        return (x, y, 0.0)
+    raise InputError(f"{name}: expected 2 numbers (x, y) in a 2D scene, got {value!r}")
+
+
 def choice(name: str, value, options) -> str:
     """``value`` if it is one of ``options``."""
     if value not in options:

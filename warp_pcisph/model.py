@@ -12,9 +12,10 @@ from .boundary import boundary_volumes, fill_box, obstacle_layer_box, sample_bou
 from .frame import Box, SceneGeometry
 
 
-def grid_dims(lo, hi, cell: float, cap: int = 128) -> tuple[int, int, int]:
-    """Hash grid dimensions covering [lo, hi] with cells of width ``cell``, capped per axis."""
-    return tuple(int(min(cap, max(1, math.ceil((hi[d] - lo[d]) / cell) + 1))) for d in range(3))  # type: ignore[return-value]
+def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, int, int]:
+    """Hash grid dimensions covering [lo, hi] with cells of width ``cell``, capped per axis (z = 1 in 2D)."""
+    caps = (cap, cap, cap) if dim == 3 else (1024, 1024, 1)
+    return tuple(int(min(c, max(1, math.ceil((hi[d] - lo[d]) / cell) + 1))) for d, c in enumerate(caps))  # type: ignore[return-value]
 
 
 def _vec3_array(points, device) -> wp.array:
@@ -29,9 +30,10 @@ class Model:
 
     Attributes:
         name: the scene's name.
+        dim: 3, or 2 for a 2D run (particles in the z = 0 plane, a slice of unit depth).
         spacing: particle spacing s [m]; particle radius s/2.
         h: support radius 2 s [m].
-        mass: fluid particle mass ρ0 s^3 [kg].
+        mass: fluid particle mass ρ0 s^dim [kg] (2D: per metre of depth).
         rest_density: ρ0 [kg/m^3].
         gravity: [m/s^2], as a tuple; ``gravity_wp`` the same as a ``wp.vec3``.
         viscosity: kinematic viscosity ν [m^2/s].
@@ -51,37 +53,40 @@ class Model:
     def __init__(self, scene, device):
         self.device = device
         self.name = str(scene.name)
+        self.dim = dim = int(scene.dim)
         s = float(scene.spacing)
         self.spacing = s
         self.h = 2.0 * s
         self.rest_density = float(scene.rest_density)
-        self.mass = self.rest_density * s**3
+        self.mass = self.rest_density * s**dim
         self.gravity = tuple(float(g) for g in scene.gravity)
         self.gravity_wp = wp.vec3(*self.gravity)
         self.viscosity = float(scene.viscosity)
         self.tank: Box = scene.tank
         self.obstacles: tuple[Box, ...] = tuple(scene.obstacles)
 
-        fluid = np.concatenate([fill_box(b, s) for b in scene.fluid_blocks], axis=0)
+        fluid = np.concatenate([fill_box(b, s, dim) for b in scene.fluid_blocks], axis=0)
         self.initial_positions = fluid
         self.fluid_count = int(fluid.shape[0])
 
-        bx = sample_boundaries(self.tank, self.obstacles, s)
+        bx = sample_boundaries(self.tank, self.obstacles, s, dim)
         self.boundary_positions = bx
         self.boundary_count = int(bx.shape[0])
-        layer = tank_layer_box(self.tank, s)
+        layer = tank_layer_box(self.tank, s, dim)
         self.escape_lo, self.escape_hi = layer.lo, layer.hi
+        if dim == 2:  # a particle can only leave the plane through NaN, which is tallied as non-finite
+            self.escape_lo, self.escape_hi = (*layer.lo[:2], -s), (*layer.hi[:2], s)
         self.domain_lo = tuple(v - self.h for v in layer.lo)
         self.domain_hi = tuple(v + self.h for v in layer.hi)
-        self.grid_dims = grid_dims(self.domain_lo, self.domain_hi, self.h)
+        self.grid_dims = grid_dims(self.domain_lo, self.domain_hi, self.h, dim=dim)
 
-        cores = [obstacle_layer_box(ob, s) for ob in self.obstacles]
+        cores = [obstacle_layer_box(ob, s, dim) for ob in self.obstacles]
         self.obstacle_core_lo = _vec3_array([c.lo for c in cores], device)
         self.obstacle_core_hi = _vec3_array([c.hi for c in cores], device)
 
         self.boundary_x = _vec3_array(bx, device)
-        self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device)
-        self.wall_gain = wall_pressure_gain()
+        self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device, dim)
+        self.wall_gain = wall_pressure_gain(dim)
 
     @property
     def particle_radius(self) -> float:
@@ -92,6 +97,7 @@ class Model:
         """The static description exporters need."""
         return SceneGeometry(
             name=self.name,
+            dim=self.dim,
             tank=self.tank,
             obstacles=self.obstacles,
             particle_radius=self.particle_radius,

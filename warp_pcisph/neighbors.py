@@ -18,7 +18,7 @@ import numpy as np
 import warp as wp
 
 from .parallel import Launcher
-from .sph_kernels import cubic_grad_factor, cubic_w
+from .sph_kernels import cubic_grad_factor_n, cubic_w_n, kernel_norms
 
 # columns of the list build's per-chunk reduction
 NBR_MAX_FLUID = 0
@@ -44,7 +44,11 @@ class NeighborLists:
     boundary_x: wp.array(dtype=wp.vec3)
     """Boundary particle centres [m]."""
     boundary_psi: wp.array(dtype=wp.float32)
-    """Boundary particle volumes ψ_b [m^3]."""
+    """Boundary particle volumes ψ_b [m^dim]."""
+    w_norm: float
+    """Normalisation of W for the run's dimension (:func:`~warp_pcisph.sph_kernels.kernel_norms`)."""
+    g_norm: float
+    """Normalisation of the gradient factor."""
 
 
 @wp.kernel
@@ -73,7 +77,7 @@ def build_neighbor_lists(
     h2 = h * h
     n = int(0)
     nb = int(0)
-    wf = cubic_w(0.0, h)
+    wf = cubic_w_n(0.0, h, nl.w_norm)
     wb = float(0.0)
     max_f = nl.fluid_slots
     max_b = nl.boundary_slots
@@ -88,16 +92,16 @@ def build_neighbor_lists(
                 if j < fluid_count:
                     if n < max_f:
                         nl.fluid[i * max_f + n] = j
-                        nl.fluid_grad[i * max_f + n] = cubic_grad_factor(r, h)
+                        nl.fluid_grad[i * max_f + n] = cubic_grad_factor_n(r, h, nl.g_norm)
                     n += 1
-                    wf += cubic_w(r, h)
+                    wf += cubic_w_n(r, h, nl.w_norm)
                 else:
                     b = j - fluid_count
                     if nb < max_b:
                         nl.boundary[i * max_b + nb] = b
-                        nl.boundary_grad[i * max_b + nb] = cubic_grad_factor(r, h)
+                        nl.boundary_grad[i * max_b + nb] = cubic_grad_factor_n(r, h, nl.g_norm)
                     nb += 1
-                    wb += nl.boundary_psi[b] * cubic_w(r, h)
+                    wb += nl.boundary_psi[b] * cubic_w_n(r, h, nl.w_norm)
     nl.fluid_count[i] = wp.min(n, max_f)
     nl.boundary_count[i] = wp.min(nb, max_b)
     rho[i] = mass * wf + rho0 * wb
@@ -160,6 +164,7 @@ class NeighborSearch:
         self.lists.boundary_count = wp.zeros(n, dtype=wp.int32, device=self.device)
         self.lists.boundary_x = model.boundary_x
         self.lists.boundary_psi = model.boundary_psi
+        self.lists.w_norm, self.lists.g_norm = kernel_norms(model.dim, model.h)
         self._alloc_lists(n, int(max_fluid), int(max_boundary))
         self.partial = launcher.reduction_array(2)
         self.grown = 0

@@ -41,6 +41,10 @@ class Scene:
 
     name: str = "scene"
     """Scene name (output file names derive from it)."""
+    dim: int = 3
+    """3, or 2 for a 2D scene: boxes, gravity and points take (x, y) (or (x, y, 0)); particles
+    lie in the z = 0 plane, mass ρ0 s² per metre of depth, the 2D cubic spline. Set it in the
+    constructor, before adding geometry: ``Scene(dim=2, ...)``."""
     description: str = ""
     """One line shown by ``warp-pcisph scenes``."""
     spacing: float = 0.02
@@ -75,19 +79,28 @@ class Scene:
 
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """The closed box tank's inner walls [m]. Boundary particles line all six walls."""
-        self.tank = Box(inputs.vec3("tank.lo", lo), inputs.vec3("tank.hi", hi))
+        """The closed box tank's inner walls [m] (2D: a rectangle). Boundary particles line every wall."""
+        self.tank = self._box_arg("tank", lo, hi)
         return self
 
     def add_fluid_block(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """A box of water [m], filled on a cubic lattice of the spacing."""
-        self.fluid_blocks.append(Box(inputs.vec3("fluid_block.lo", lo), inputs.vec3("fluid_block.hi", hi)))
+        """A box (2D: rectangle) of water [m], filled on a cubic (square) lattice of the spacing."""
+        self.fluid_blocks.append(self._box_arg("fluid_block", lo, hi))
         return self
 
     def add_obstacle_box(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """A static solid box inside the tank [m]."""
-        self.obstacles.append(Box(inputs.vec3("obstacle.lo", lo), inputs.vec3("obstacle.hi", hi)))
+        """A static solid box (2D: rectangle) inside the tank [m]."""
+        self.obstacles.append(self._box_arg("obstacle", lo, hi))
         return self
+
+    def _box_arg(self, name: str, lo, hi) -> Box:
+        d = self._dim()
+        return Box(inputs.point(f"{name}.lo", lo, d), inputs.point(f"{name}.hi", hi, d))
+
+    def _dim(self) -> int:
+        if isinstance(self.dim, bool) or self.dim not in (2, 3):
+            raise InputError(f"dim: expected 2 or 3, got {self.dim!r}")
+        return self.dim
 
     # -- derived ------------------------------------------------------------------------
     @property
@@ -119,19 +132,21 @@ class Scene:
         self._validate_geometry()
 
     def _validate_material(self) -> None:
+        self._dim()
         inputs.positive("spacing", self.spacing)
         inputs.positive("rest_density", self.rest_density)
         inputs.finite("viscosity", self.viscosity)
         if self.viscosity < 0:
             raise InputError(f"viscosity: must be >= 0, got {self.viscosity!r}")
-        inputs.vec3("gravity", self.gravity)
+        self.gravity = inputs.point("gravity", self.gravity, self.dim)
 
     def _validate_geometry(self) -> None:
         if self.tank is None:
             raise InputError("tank: not set (call scene.set_tank(lo, hi))")
-        _box("tank", self.tank)
-        if min(self.tank.size) < 2 * self.spacing:
-            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {self.tank.size}")
+        d = self.dim
+        _box("tank", self.tank, d)
+        if min(self.tank.size[:d]) < 2 * self.spacing:
+            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {self.tank.size[:d]}")
         if not isinstance(self.fluid_blocks, list) or not self.fluid_blocks:
             raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi))")
         if not isinstance(self.obstacles, list):
@@ -139,21 +154,21 @@ class Scene:
         eps = 1e-9
         for k, b in enumerate(self.fluid_blocks):
             name = f"fluid_blocks[{k}]"
-            _box(name, b)
-            if not _inside(b, self.tank, eps):
+            _box(name, b, d)
+            if not _inside(b, self.tank, eps, d):
                 raise InputError(f"{name}: {_fmt(b)} is not inside the tank {_fmt(self.tank)}")
-            if min(b.size) < self.spacing * (1 - 1e-6):
-                raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), got size {b.size}")
+            if min(b.size[:d]) < self.spacing * (1 - 1e-6):
+                raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), got size {b.size[:d]}")
             for m, other in enumerate(self.fluid_blocks[:k]):
-                if _overlap(b, other, eps):
+                if _overlap(b, other, eps, d):
                     raise InputError(f"{name}: {_fmt(b)} overlaps fluid_blocks[{m}] {_fmt(other)}")
         for k, ob in enumerate(self.obstacles):
             name = f"obstacles[{k}]"
-            _box(name, ob)
-            if not _inside(ob, self.tank, eps):
+            _box(name, ob, d)
+            if not _inside(ob, self.tank, eps, d):
                 raise InputError(f"{name}: {_fmt(ob)} is not inside the tank {_fmt(self.tank)}")
             for m, b in enumerate(self.fluid_blocks):
-                if _overlap(ob, b, eps):
+                if _overlap(ob, b, eps, d):
                     raise InputError(f"{name}: {_fmt(ob)} overlaps fluid_blocks[{m}] {_fmt(b)}")
 
     def build(self, device: str | None = "cpu", threads: int | None = None):
@@ -170,22 +185,24 @@ class Scene:
 
 
 # -- validation helpers -------------------------------------------------------------------
-def _box(name: str, b: Box) -> None:
+def _box(name: str, b: Box, dim: int = 3) -> None:
     if not isinstance(b, Box):
         raise InputError(f"{name}: expected a Box (use the scene's set_/add_ methods), got {b!r}")
-    inputs.vec3(f"{name}.lo", b.lo)
-    inputs.vec3(f"{name}.hi", b.hi)
-    for d in range(3):
+    inputs.point(f"{name}.lo", b.lo, dim)
+    inputs.point(f"{name}.hi", b.hi, dim)
+    if len(b.lo) != 3 or len(b.hi) != 3:
+        raise InputError(f"{name}: expected a Box of 3-component corners (use the scene's set_/add_ methods), got {_fmt(b)}")
+    for d in range(dim):
         if not b.hi[d] > b.lo[d]:
             raise InputError(f"{name}: hi must exceed lo on every axis, got {_fmt(b)}")
 
 
-def _inside(inner: Box, outer: Box, eps: float) -> bool:
-    return all(inner.lo[d] >= outer.lo[d] - eps and inner.hi[d] <= outer.hi[d] + eps for d in range(3))
+def _inside(inner: Box, outer: Box, eps: float, dim: int = 3) -> bool:
+    return all(inner.lo[d] >= outer.lo[d] - eps and inner.hi[d] <= outer.hi[d] + eps for d in range(dim))
 
 
-def _overlap(a: Box, b: Box, eps: float) -> bool:
-    return all(min(a.hi[d], b.hi[d]) - max(a.lo[d], b.lo[d]) > eps for d in range(3))
+def _overlap(a: Box, b: Box, eps: float, dim: int = 3) -> bool:
+    return all(min(a.hi[d], b.hi[d]) - max(a.lo[d], b.lo[d]) > eps for d in range(dim))
 
 
 def _fmt(b: Box) -> str:

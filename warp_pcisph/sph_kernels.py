@@ -15,6 +15,12 @@ and Solids", Eurographics tutorial (2019).
 
 Warp functions (``cubic_w``, ``cubic_grad_w`` ...) are used by the solver kernels; the
 numpy twins (``cubic_w_np`` ...) serve host-side set-up (the PCISPH scaling factor) and tests.
+
+One code path for 2D and 3D: the solver kernels call :func:`cubic_w_n` and
+:func:`cubic_grad_factor_n` with the normalisation constants of the run's dimension
+(:func:`kernel_norms`, computed once on the host in float32 exactly as the 3D functions
+compute them, so 3D results are bit-identical to :func:`cubic_w`). A 2D run keeps its
+particles in the z = 0 plane of the same ``wp.vec3`` arrays.
 """
 
 from __future__ import annotations
@@ -38,6 +44,44 @@ def cubic_shape(q: float) -> float:
         a = 1.0 - q
         w = 2.0 * a * a * a
     return w
+
+
+@wp.func
+def cubic_w_n(r: float, h: float, norm: float) -> float:
+    """Cubic spline W(r) with the normalisation ``norm`` (:func:`kernel_norms`) [1/m^dim]."""
+    return norm * cubic_shape(r / h)
+
+
+@wp.func
+def cubic_grad_factor_n(r: float, h: float, gnorm: float) -> float:
+    """The scalar g with grad W = (x_i - x_j) g, for the gradient normalisation ``gnorm`` [1/m^(dim+2)]."""
+    q = r / h
+    g = float(0.0)
+    if r > 1.0e-9 * h and q <= 1.0:
+        if q <= 0.5:
+            g = gnorm * q * (3.0 * q - 2.0) / (r * h)
+        else:
+            a = 1.0 - q
+            g = -gnorm * a * a / (r * h)
+    return g
+
+
+def kernel_norms(dim: int, h: float) -> tuple[float, float]:
+    """(W normalisation, gradient normalisation) of the cubic spline for support radius ``h`` [m].
+
+    3D: 8/(π h³) and 48/(π h³); 2D: 40/(7π h²) and 240/(7π h²). Evaluated in float32 in the
+    order the Warp functions evaluate them.
+    """
+    f = np.float32
+    h32 = f(h)
+    pi = f(3.14159265358979)
+    if dim == 3:
+        cube = pi * h32 * h32 * h32
+        return float(f(8.0) / cube), float(f(48.0) / cube)
+    if dim == 2:
+        sq = f(7.0) * pi * h32 * h32
+        return float(f(40.0) / sq), float(f(240.0) / sq)
+    raise ValueError(f"dim: expected 2 or 3, got {dim!r}")
 
 
 @wp.func

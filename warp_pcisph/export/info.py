@@ -90,6 +90,7 @@ def _stage_summary(stage, p: pathlib.Path) -> dict:
         "end_time_code": float(stage.GetEndTimeCode()),
         "default_prim": str(stage.GetDefaultPrim().GetPath()) if stage.GetDefaultPrim() else None,
         "scene": dict(stage.GetRootLayer().customLayerData).get("scene"),
+        "dimension": int(dict(stage.GetRootLayer().customLayerData).get("dimension", 3)),
         "static_prims": [
             str(x.GetPath()) for x in stage.Traverse() if x.IsA(UsdGeom.Mesh) or str(x.GetPath()) == BOUNDARY_PATH
         ],
@@ -210,7 +211,7 @@ def format_description(d: dict) -> str:
         lines.append(f"  scene        {d['scene']}")
     lines.append(
         f"  stage        upAxis {d['up_axis']}, metersPerUnit {d['meters_per_unit']:g}, "
-        f"defaultPrim {d['default_prim']}"
+        f"defaultPrim {d['default_prim']}" + (", 2D (particles in the z = 0 plane)" if d.get("dimension") == 2 else ", 3D")
     )
     tr = d["time_range_s"]
     fi = d["frame_indices"]

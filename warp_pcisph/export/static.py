@@ -8,6 +8,14 @@ from ..frame import Box, SceneGeometry
 from .schema import OBSTACLES_PATH, TANK_PATH, pxr
 
 
+def display_box(box: Box, geometry: SceneGeometry) -> Box:
+    """The box as drawn: in 2D the flat box gets a depth of one particle diameter (z = ±radius)."""
+    if geometry.dim == 3:
+        return box
+    r = float(geometry.particle_radius)
+    return Box((box.lo[0], box.lo[1], -r), (box.hi[0], box.hi[1], r))
+
+
 def vec3f_list(pts):
     Gf, _, _, _, Vt = pxr()
     return Vt.Vec3fArray([Gf.Vec3f(*map(float, p)) for p in pts])
@@ -52,17 +60,20 @@ def define_box_mesh(stage, path: str, box: Box, faces: tuple[str, ...], inward: 
     mesh.CreateDisplayColorAttr().Set(vec3f_list([color]))
     return mesh
 
-def define_tank(stage, tank: Box) -> None:
+def define_tank(stage, tank: Box, dim: int = 3) -> None:
     """The floor and the two back walls (-x, -z) as a visible, inward-facing mesh that
     leaves the front and the top open for a camera; the whole tank (5 faces, open top)
     as a guide-purpose mesh for viewers that show guides."""
     Gf, _, _, UsdGeom, Vt = pxr()
     tank_xf = UsdGeom.Xform.Define(stage, TANK_PATH)
-    walls = define_box_mesh(stage, TANK_PATH + "/Walls", tank, ("-y", "-x", "-z"), True, (0.8, 0.8, 0.82))
+    # 2D: the side walls and the floor edge-on, the back plane z = -r as a backdrop
+    faces = ("-y", "-x", "-z") if dim == 3 else ("-y", "-x", "+x", "-z")
+    walls = define_box_mesh(stage, TANK_PATH + "/Walls", tank, faces, True, (0.8, 0.8, 0.82))
     walls.CreateDisplayOpacityAttr().Set(Vt.FloatArray([0.35]))
     outline = define_box_mesh(stage, TANK_PATH + "/Outline", tank, ("-y", "+x", "-x", "+z", "-z"), True, (0.6, 0.6, 0.65))
     outline.CreatePurposeAttr().Set(UsdGeom.Tokens.guide)
     tank_xf.GetPrim().SetCustomDataByKey("box", {"lo": Gf.Vec3d(*tank.lo), "hi": Gf.Vec3d(*tank.hi)})
+
 
 def define_obstacles(stage, obstacles) -> None:
     """Closed, outward-facing boxes."""

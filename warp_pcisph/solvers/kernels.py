@@ -17,7 +17,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..neighbors import NeighborLists
-from ..sph_kernels import cubic_w
+from ..sph_kernels import cubic_w_n
 
 # columns of the compression reduction (pressure solvers)
 ERR_MAX = 0  # largest compression (rho/rho0 - 1, clamped >= 0)
@@ -36,14 +36,14 @@ TALLY_COLUMNS = 5
 def density_at(i: int, x: wp.array(dtype=wp.vec3), nl: NeighborLists, mass: float, rho0: float, h: float):
     """rho_i at positions ``x`` over the step's neighbour lists [kg/m^3] (fluid plus boundary)."""
     xi = x[i]
-    s = cubic_w(0.0, h)
+    s = cubic_w_n(0.0, h, nl.w_norm)
     for k in range(nl.fluid_count[i]):
         j = nl.fluid[i * nl.fluid_slots + k]
-        s += cubic_w(wp.length(xi - x[j]), h)
+        s += cubic_w_n(wp.length(xi - x[j]), h, nl.w_norm)
     sb = float(0.0)
     for k in range(nl.boundary_count[i]):
         b = nl.boundary[i * nl.boundary_slots + k]
-        sb += nl.boundary_psi[b] * cubic_w(wp.length(xi - nl.boundary_x[b]), h)
+        sb += nl.boundary_psi[b] * cubic_w_n(wp.length(xi - nl.boundary_x[b]), h, nl.w_norm)
     return mass * s + rho0 * sb
 
 

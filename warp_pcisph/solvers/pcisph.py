@@ -33,24 +33,25 @@ from .base import SolverBase
 ERROR_NORMS = ("max", "mean")
 
 
-def prototype_neighbors(spacing: float, h: float) -> np.ndarray:
-    """Offsets x_i - x_j [m] of the neighbours of a particle inside a full cubic lattice of ``spacing``."""
+def prototype_neighbors(spacing: float, h: float, dim: int = 3) -> np.ndarray:
+    """Offsets x_i - x_j [m] of the neighbours of a particle inside a full cubic (2D: square) lattice of ``spacing``; shape (k, dim)."""
     r = int(math.ceil(h / spacing))
     k = np.arange(-r, r + 1, dtype=np.float64) * spacing
-    d = np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
+    d = np.stack(np.meshgrid(*([k] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
     dist = np.linalg.norm(d, axis=1)
     return d[(dist > 0) & (dist < h)]
 
 
-def pcisph_delta_dt2(spacing: float, h: float, mass: float, rest_density: float) -> float:
+def pcisph_delta_dt2(spacing: float, h: float, mass: float, rest_density: float, dim: int = 3) -> float:
     """PCISPH scaling factor times Δt^2: δ Δt^2 [m^2] (Solenthaler & Pajarola 2009, eq. 8).
 
     δ = -1 / (β (-Σ∇W_ij · Σ∇W_ij - Σ ∇W_ij · ∇W_ij)), β = Δt^2 m^2 2 / ρ0^2, evaluated once
     for a prototype particle with a filled neighbourhood (a lattice of the particle spacing)
     and used for every particle. It is stored without Δt so that an adaptive step only
-    divides by Δt^2: δ = (δ Δt^2) / Δt^2 [m^2/s^2].
+    divides by Δt^2: δ = (δ Δt^2) / Δt^2 [m^2/s^2]. In 2D the prototype sits in a square
+    lattice and m = ρ0 s².
     """
-    grads = cubic_grad_w_np(prototype_neighbors(spacing, h), h)
+    grads = cubic_grad_w_np(prototype_neighbors(spacing, h, dim), h)
     sum_grad = grads.sum(axis=0)
     denom = -float(sum_grad @ sum_grad) - float(np.einsum("ij,ij->", grads, grads))
     beta_over_dt2 = 2.0 * (mass / rest_density) ** 2
@@ -130,7 +131,7 @@ class SolverPCISPH(SolverBase):
     def __init__(self, model, launcher: Launcher, config: "SolverPCISPH.Config | None" = None):
         super().__init__(model, launcher)
         self.config = config or SolverPCISPH.Config()
-        self.delta_dt2 = pcisph_delta_dt2(model.spacing, model.h, model.mass, model.rest_density)
+        self.delta_dt2 = pcisph_delta_dt2(model.spacing, model.h, model.mass, model.rest_density, model.dim)
         self._p_alt = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
         self._p_best = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
 

@@ -32,7 +32,7 @@ Tolerances and what they catch are listed in ``docs/validation.md``; every metri
 stated tolerance and a pass/fail.
 """
 
-from .cases import (  # noqa: F401 - the scenes' constants are part of the package's interface
+from .cases import (  # the scenes' constants are part of the package's interface
     DAM_A, DAM_DEPTH_LAYERS, DAM_LEVELS, DAM_T_END, DAM_TANK_LENGTH, DAM_Z_LIMIT, ETA, FRONT_BAND, FRONT_MIN_NEIGHBORS,
     FRONT_RADIUS, FULL_SPACING, G, HYD_AVERAGE_FROM, HYD_DEPTH, HYD_DURATION, HYD_SKIP_SURFACE_LAYERS, HYD_WIDTH,
     QUICK_SPACING, REFERENCE_SERIES, RHO0, VISCOSITY, RunData, dam_break_scene, hydrostatic_scene, run_dam_break,
@@ -44,6 +44,9 @@ from .reference import load_martin_moyce, reference_path
 from .report import metrics_table, write_plots, write_report
 
 __all__ = [
+    "DAM_A", "DAM_DEPTH_LAYERS", "DAM_LEVELS", "DAM_T_END", "DAM_TANK_LENGTH", "DAM_Z_LIMIT", "ETA", "FRONT_BAND",
+    "FRONT_MIN_NEIGHBORS", "FRONT_RADIUS", "FULL_SPACING", "G", "HYD_AVERAGE_FROM", "HYD_DEPTH", "HYD_DURATION",
+    "HYD_SKIP_SURFACE_LAYERS", "HYD_WIDTH", "QUICK_SPACING", "REFERENCE_SERIES", "RHO0", "VISCOSITY",
     "CASES", "CASE_LIST", "RUNS", "TOL", "Case", "Metric", "RunData", "add_arguments", "compression_metrics",
     "conservation_metrics", "dam_break_scene", "front_change", "front_errors", "hydrostatic_metrics",
     "hydrostatic_scene", "load_martin_moyce", "metrics_table", "reference_path", "run_dam_break",

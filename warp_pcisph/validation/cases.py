@@ -55,6 +55,10 @@ FULL_SPACING = DAM_A / 15
 to 0.003 in Z/a at 2.5x the cost; docs/validation.md)."""
 DAM_LEVELS = (("coarse", 2.0), ("medium", 1.0), ("fine", 0.5))
 """The dam-break resolutions: label and spacing in units of M (``--spacing``)."""
+DAM2D_AOS = {"full": (25.0, 50.0, 100.0), "quick": (10.0, 20.0, 40.0)}
+"""a/s of the coarse, medium and fine 2D dam breaks (a true 2D run costs a fraction of the slab)."""
+HYD2D_LAYERS = {"full": 40, "quick": 20}
+"""Particle layers across the depth of the 2D tank at rest."""
 
 def surge_front(positions: np.ndarray, spacing: float, floor: float = 0.0) -> float:
     """Surge front position [m]: the leading edge of the fluid on the floor.
@@ -111,27 +115,31 @@ def _frame_recorder(run: RunData, spacing: float, front: bool):
     return cb
 
 
-def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0):
+def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0, dim: int = 3):
+    """Martin & Moyce's column (a wide, 2a high) in a tank 8a long: a quasi-2D slab
+    ``DAM_DEPTH_LAYERS`` spacings deep between free-slip walls, or (``dim=2``) a true 2D run."""
     from ..scene import Scene
 
     t_end = DAM_T_END * math.sqrt(a / (2 * G))
-    depth = DAM_DEPTH_LAYERS * spacing
-    sc = Scene(name="validation_dam_break", spacing=spacing, viscosity=VISCOSITY, rest_density=RHO0,
-               gravity=(0.0, -G * gravity_scale, 0.0), duration=t_end, fps=20.0 / math.sqrt(a / (2 * G)))
+    depth = DAM_DEPTH_LAYERS * spacing if dim == 3 else 0.0
+    sc = Scene(name="validation_dam_break" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing, viscosity=VISCOSITY,
+               rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=t_end, fps=20.0 / math.sqrt(a / (2 * G)))
     sc.pcisph.eta = ETA
     sc.set_tank((0.0, 0.0, 0.0), (DAM_TANK_LENGTH * a, 2.5 * a, depth))
     sc.add_fluid_block((0.0, 0.0, 0.0), (a, 2 * a, depth))
     return sc
 
 
-def hydrostatic_scene(spacing: float, gravity_scale: float = 1.0, duration: float = HYD_DURATION):
+def hydrostatic_scene(spacing: float, gravity_scale: float = 1.0, duration: float = HYD_DURATION, dim: int = 3):
+    """A pool HYD_DEPTH deep at rest in a tank HYD_WIDTH wide (3D: square; 2D: a rectangle)."""
     from ..scene import Scene
 
-    sc = Scene(name="validation_hydrostatic", spacing=spacing, viscosity=VISCOSITY, rest_density=RHO0,
-               gravity=(0.0, -G * gravity_scale, 0.0), duration=duration, fps=30.0)
+    sc = Scene(name="validation_hydrostatic" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing, viscosity=VISCOSITY,
+               rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=duration, fps=30.0)
     sc.pcisph.eta = ETA
-    sc.set_tank((0.0, 0.0, 0.0), (HYD_WIDTH, 1.5 * HYD_DEPTH, HYD_WIDTH))
-    sc.add_fluid_block((0.0, 0.0, 0.0), (HYD_WIDTH, HYD_DEPTH, HYD_WIDTH))
+    width = HYD_WIDTH if dim == 3 else 0.0
+    sc.set_tank((0.0, 0.0, 0.0), (HYD_WIDTH, 1.5 * HYD_DEPTH, width))
+    sc.add_fluid_block((0.0, 0.0, 0.0), (HYD_WIDTH, HYD_DEPTH, width))
     return sc
 
 
@@ -139,13 +147,13 @@ Configure = Callable[[object], None]
 
 
 def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = None,
-                  configure: Configure | None = None, gravity_scale: float = 1.0, log=print) -> RunData:
+                  configure: Configure | None = None, gravity_scale: float = 1.0, log=print, dim: int = 3) -> RunData:
     """The surge-front dam break at ``spacing``; ``configure(sim)`` may modify the built simulation (tests)."""
-    sc = dam_break_scene(spacing, gravity_scale=gravity_scale)
+    sc = dam_break_scene(spacing, gravity_scale=gravity_scale, dim=dim)
     sim = sc.build(device=device, threads=threads)
     if configure is not None:
         configure(sim)
-    run = RunData("dam_break", spacing, sim.model.fluid_count, sim.model.mass, eta=sc.pcisph.eta,
+    run = RunData("dam_break" + ("_2d" if dim == 2 else ""), spacing, sim.model.fluid_count, sim.model.mass, eta=sc.pcisph.eta,
                   max_iterations=sc.pcisph.max_iterations)
     sim.add_step_callback(run.records.append)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=True))
@@ -156,20 +164,20 @@ def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = Non
         run.wall_s = time.perf_counter() - t0
         sim.close()
     run.extra["summary"] = asdict(summary)
-    log(f"  dam break s = {spacing:g} m: {summary.line()}")
+    log(f"  dam break{' 2D' if dim == 2 else ''} s = {spacing:g} m: {summary.line()}")
     return run
 
 
 def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = None,
                     configure: Configure | None = None, gravity_scale: float = 1.0,
-                    duration: float = HYD_DURATION, log=print) -> RunData:
+                    duration: float = HYD_DURATION, log=print, dim: int = 3) -> RunData:
     """The tank at rest; pressure and speeds are averaged per particle over the last quarter."""
-    sc = hydrostatic_scene(spacing, gravity_scale=gravity_scale, duration=duration)
+    sc = hydrostatic_scene(spacing, gravity_scale=gravity_scale, duration=duration, dim=dim)
     sim = sc.build(device=device, threads=threads)
     if configure is not None:
         configure(sim)
     n = sim.model.fluid_count
-    run = RunData("hydrostatic", spacing, n, sim.model.mass, eta=sc.pcisph.eta, max_iterations=sc.pcisph.max_iterations)
+    run = RunData("hydrostatic" + ("_2d" if dim == 2 else ""), spacing, n, sim.model.mass, eta=sc.pcisph.eta, max_iterations=sc.pcisph.max_iterations)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=False))
     p_sum = np.zeros(n)
     v2_sum = 0.0
@@ -199,7 +207,7 @@ def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = N
     run.extra["pressure_avg"] = p_sum / max(count, 1)
     run.extra["rms_speed_late"] = math.sqrt(v2_sum / max(count, 1))
     run.extra["summary"] = asdict(summary)
-    log(f"  hydrostatic s = {spacing:g} m: {summary.line()}")
+    log(f"  hydrostatic{' 2D' if dim == 2 else ''} s = {spacing:g} m: {summary.line()}")
     return run
 
 

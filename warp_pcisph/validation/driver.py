@@ -17,19 +17,41 @@ from typing import Callable
 
 from .. import inputs
 from ..errors import InputError, SimulationDiverged
-from .cases import DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD_DEPTH, QUICK_SPACING, VISCOSITY, RunData, run_dam_break, run_hydrostatic
+from .cases import (DAM2D_AOS, DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD2D_LAYERS, HYD_DEPTH, QUICK_SPACING, VISCOSITY,
+                    RunData, run_dam_break, run_hydrostatic)
 from .metrics import TOL, Metric, compression_metrics, conservation_metrics, hydrostatic_metrics, surge_metrics
 from .reference import load_martin_moyce
 from .report import metrics_table, write_plots, write_report
 
-RunFn = Callable[[float, str, "int | None"], RunData]
-"""(spacing M [m], device, threads) -> the run."""
+@dataclass(frozen=True)
+class RunContext:
+    """What a run needs to know: the spacing M [m] (``--spacing``), quick or full, device, threads."""
+
+    spacing: float
+    quick: bool
+    device: str
+    threads: int | None
+
+    @property
+    def mode(self) -> str:
+        return "quick" if self.quick else "full"
+
+
+RunFn = Callable[[RunContext], RunData]
+
+
+def _dam2d(level: int) -> RunFn:
+    return lambda c: run_dam_break(DAM_A / DAM2D_AOS[c.mode][level], c.device, c.threads, dim=2)
+
 
 RUNS: dict[str, RunFn] = {
-    **{f"dam_{label}": (lambda k: lambda s, dev, thr: run_dam_break(s * k, dev, thr))(k) for label, k in DAM_LEVELS},
-    "hydrostatic": lambda s, dev, thr: run_hydrostatic(s, dev, thr),
+    **{f"dam_{label}": (lambda k: lambda c: run_dam_break(c.spacing * k, c.device, c.threads))(k) for label, k in DAM_LEVELS},
+    "hydrostatic": lambda c: run_hydrostatic(c.spacing, c.device, c.threads),
+    **{f"dam2d_{label}": _dam2d(k) for k, (label, _) in enumerate(DAM_LEVELS)},
+    "hydrostatic_2d": lambda c: run_hydrostatic(HYD_DEPTH / HYD2D_LAYERS[c.mode], c.device, c.threads, dim=2),
 }
-"""Every simulation a case can read, by key; ``dam_coarse``/``dam_medium``/``dam_fine`` run at 2M, M, M/2."""
+"""Every simulation a case can read, by key; ``dam_coarse``/``dam_medium``/``dam_fine`` run the
+quasi-2D slab at 2M, M, M/2; ``dam2d_*`` the true 2D column at the a/s of :data:`DAM2D_AOS`."""
 
 
 @dataclass(frozen=True)
@@ -46,11 +68,31 @@ class Case:
 
 
 def _label(run: RunData) -> str:
-    return f"{'dam break' if run.name == 'dam_break' else run.name} s={run.spacing:g}"
+    name = {"dam_break": "dam break", "dam_break_2d": "dam break 2D"}.get(run.name, run.name)
+    return f"{name} s={run.spacing:g}"
 
 
 def _surge(runs, ctx):
     return surge_metrics({label: runs.get(f"dam_{label}") for label, _ in DAM_LEVELS}, ctx["reference"])
+
+
+def _surge_2d(runs, ctx):
+    metrics, data = surge_metrics({label: runs.get(f"dam2d_{label}") for label, _ in DAM_LEVELS}, ctx["reference"],
+                                  case="surge_front_2d", mae_tol=TOL["surge2d_mae"])
+    fine = runs["dam2d_fine"]
+    for make in (compression_metrics, lambda r, lab: conservation_metrics([(lab, r)], None)):
+        m, _ = make(fine, _label(fine))
+        metrics += [Metric("surge_front_2d", x.name, x.value, x.tol, x.op, x.unit, x.note) for x in m]
+    return metrics, data
+
+
+def _hydrostatic_2d(runs, ctx):
+    run = runs["hydrostatic_2d"]
+    metrics, data = hydrostatic_metrics(run, case="hydrostatic_2d")
+    for make in (compression_metrics, lambda r, lab: conservation_metrics([(lab, r)], r)):
+        m, _ = make(run, _label(run))
+        metrics += [Metric("hydrostatic_2d", x.name, x.value, x.tol, x.op, x.unit, x.note) for x in m]
+    return metrics, data
 
 
 def _incompressibility(runs, ctx):
@@ -72,6 +114,8 @@ CASE_LIST: tuple[Case, ...] = (
     Case("hydrostatic", ("hydrostatic",), lambda runs, ctx: hydrostatic_metrics(runs["hydrostatic"])),
     Case("incompressibility", ("dam_fine", "hydrostatic"), _incompressibility),
     Case("conservation", ("dam_fine", "hydrostatic"), _conservation),
+    Case("surge_front_2d", tuple(f"dam2d_{label}" for label, _ in DAM_LEVELS), _surge_2d),
+    Case("hydrostatic_2d", ("hydrostatic_2d",), _hydrostatic_2d),
 )
 CASES = tuple(c.name for c in CASE_LIST)
 
@@ -124,14 +168,14 @@ def _check_args(args) -> tuple[list[str], float, Path]:
 
 
 # -- the driver -------------------------------------------------------------------------------
-def _run_all(keys, spacing: float, device: str, threads, metrics: list[Metric]) -> dict[str, RunData]:
+def _run_all(keys, context: RunContext, metrics: list[Metric]) -> dict[str, RunData]:
     """Run each needed simulation once; a diverged run becomes a failing metric and is left out."""
     runs: dict[str, RunData] = {}
     for key in RUNS:
         if key not in keys:
             continue
         try:
-            runs[key] = RUNS[key](spacing, device, threads)
+            runs[key] = RUNS[key](context)
         except SimulationDiverged as exc:
             print(f"  {key}: {exc}")
             metrics.append(Metric("run", f"{key} completed (diverged: {exc})", 0.0, 1.0, ">="))
@@ -153,7 +197,7 @@ def run_validation(args) -> int:
     selected = [c for c in CASE_LIST if c.name in cases]
     print(f"validation ({'quick' if quick else 'full'}), spacing {spacing:g} m, cases: {', '.join(cases)}")
     metrics: list[Metric] = []
-    runs = _run_all({k for c in selected for k in c.runs}, spacing, device, threads, metrics)
+    runs = _run_all({k for c in selected for k in c.runs}, RunContext(spacing, quick, device, threads), metrics)
     report: dict = {"quick": quick, "spacing": spacing, "eta": ETA, "viscosity": VISCOSITY, "cases": {}, "tolerances": TOL}
     for case in selected:
         if all(k in runs for k in case.runs):  # a case whose run diverged has its failing metric already

@@ -12,6 +12,7 @@ from .cases import DAM_A, DAM_LEVELS, DAM_Z_LIMIT, G, HYD_AVERAGE_FROM, HYD_DEPT
 # -- tolerances ------------------------------------------------------------------------------
 TOL = {
     "surge_mae": 0.2,  # mean |Z/a - Z_ref/a| on the fine run
+    "surge2d_mae": 0.1,  # the same for the fine (a/s = 100) true 2D run (issue 13's target)
     "surge_max_err": 0.5,  # largest |error| of Z/a at any reference time (fine run)
     "surge_refine_gain": 0.0,  # MAE(medium) - MAE(coarse) <= 0: refining from 2M to M improves the agreement
     "surge_convergence_ratio": 0.5,  # |Z(M/2) - Z(M)| / |Z(M) - Z(2M)| <= 0.5: at least first-order convergence
@@ -102,7 +103,8 @@ def front_change(a_run: tuple[np.ndarray, np.ndarray], b_run: tuple[np.ndarray, 
     return float(np.abs(zb - za).mean())
 
 
-def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a: float = DAM_A):
+def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a: float = DAM_A, case: str = "surge_front",
+                  mae_tol: float | None = None):
     """Metrics of the surge front; returns (metrics, data for the report and plot).
 
     ``runs`` maps the labels of :data:`DAM_LEVELS` ("coarse", "medium", "fine") to their
@@ -137,23 +139,23 @@ def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a
         mae[label] = per[REFERENCE_SERIES]["mae"]
         name = f"MAE Z/a vs {REFERENCE_SERIES}, a/s={a / run.spacing:g}"
         if label == "fine":
-            metrics.append(Metric("surge_front", name, mae[label], TOL["surge_mae"],
+            metrics.append(Metric(case, name, mae[label], TOL["surge_mae"] if mae_tol is None else mae_tol,
                                   note="mean |Z/a - Z_ref/a| at the reference times"))
-            metrics.append(Metric("surge_front", f"max |error| Z/a, a/s={a / run.spacing:g}", per[REFERENCE_SERIES]["max_abs"],
+            metrics.append(Metric(case, f"max |error| Z/a, a/s={a / run.spacing:g}", per[REFERENCE_SERIES]["max_abs"],
                                   TOL["surge_max_err"]))
         else:
-            metrics.append(Metric("surge_front", name, mae[label], float("inf"), note=f"{label} run, reported"))
+            metrics.append(Metric(case, name, mae[label], float("inf"), note=f"{label} run, reported"))
     if "fine" not in curves:
         raise ValueError("surge_metrics needs the fine run")
     if "coarse" in curves and "medium" in curves:
-        metrics.append(Metric("surge_front", "MAE(medium) - MAE(coarse)", mae["medium"] - mae["coarse"], TOL["surge_refine_gain"],
+        metrics.append(Metric(case, "MAE(medium) - MAE(coarse)", mae["medium"] - mae["coarse"], TOL["surge_refine_gain"],
                               note="halving the spacing from 2M to M must improve the agreement"))
-        metrics.append(Metric("surge_front", "MAE(fine) - MAE(medium)", mae["fine"] - mae["medium"], float("inf"),
+        metrics.append(Metric(case, "MAE(fine) - MAE(medium)", mae["fine"] - mae["medium"], float("inf"),
                               note="reported: once the front has converged this is the model's error, not the spacing's"))
         d1 = front_change(curves["coarse"], curves["medium"])
         d2 = front_change(curves["medium"], curves["fine"])
         ratio = d2 / d1 if d1 > 0 else float("inf")
-        metrics.append(Metric("surge_front", "front change M->M/2 over change 2M->M", ratio, TOL["surge_convergence_ratio"],
+        metrics.append(Metric(case, "front change M->M/2 over change 2M->M", ratio, TOL["surge_convergence_ratio"],
                               note=f"mean |dZ/a| {d2:.4f} over {d1:.4f}; <= 0.5 is at least first-order convergence"))
         # geometric (Richardson) estimate of the fine front's remaining discretisation error
         est = d2 * ratio / (1.0 - ratio) if ratio < 1 else float("inf")
@@ -163,7 +165,7 @@ def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a
     return metrics, data
 
 
-def hydrostatic_metrics(run: RunData):
+def hydrostatic_metrics(run: RunData, case: str = "hydrostatic"):
     s = run.spacing
     H = HYD_DEPTH
     x = run.extra["positions"]
@@ -188,12 +190,12 @@ def hydrostatic_metrics(run: RunData):
     dens_dev = float(np.abs(b[below, 5] / RHO0 - 1).max())
     rms = run.extra["rms_speed_late"] / math.sqrt(2 * G * H)
     metrics = [
-        Metric("hydrostatic", f"pressure rel. L2 error (below top {HYD_SKIP_SURFACE_LAYERS} layers), s={s:g}", l2, TOL["pressure_l2"],
+        Metric(case, f"pressure rel. L2 error (below top {HYD_SKIP_SURFACE_LAYERS} layers), s={s:g}", l2, TOL["pressure_l2"],
                note="binned time-averaged p vs rho0 g (H - y)"),
-        Metric("hydrostatic", "|dp/dy / (-rho0 g) - 1| (linear fit)", abs(slope_ratio - 1), TOL["pressure_slope"],
+        Metric(case, "|dp/dy / (-rho0 g) - 1| (linear fit)", abs(slope_ratio - 1), TOL["pressure_slope"],
                note=f"fit slope ratio {slope_ratio:.4f}, p = 0 at y = {-icpt / slope:.4f} m (H = {H} m)"),
-        Metric("hydrostatic", "max |rho_bin/rho0 - 1| (below surface layers)", dens_dev, TOL["density_dev"]),
-        Metric("hydrostatic", "late RMS speed / sqrt(2 g H)", rms, TOL["rest_speed"],
+        Metric(case, "max |rho_bin/rho0 - 1| (below surface layers)", dens_dev, TOL["density_dev"]),
+        Metric(case, "late RMS speed / sqrt(2 g H)", rms, TOL["rest_speed"],
                note=f"RMS speed {run.extra['rms_speed_late'] * 1e3:.2f} mm/s over t >= {HYD_AVERAGE_FROM * HYD_DURATION:g} s"),
     ]
     data = {"spacing": s, "depth": H, "fluid_particles": run.fluid_count,

@@ -28,13 +28,13 @@ def write_plots(out_dir: Path, report: dict, ref: dict[str, np.ndarray], dpi: in
         return []
     written = []
     cases = report["cases"]
-    if "surge_front" in cases:
-        d = cases["surge_front"]
+    if "surge_front" in cases or "surge_front_2d" in cases:
         fig, ax = plt.subplots(figsize=(5.5, 4))
         for series, pts in ref.items():
             ax.plot(pts[:, 0], pts[:, 1], "o" if series == REFERENCE_SERIES else "s", mfc="none", label=f"Martin & Moyce {series}")
-        for label, run in d["runs"].items():
-            ax.plot(run["T"], run["Z_over_a"], "-", label=f"PCISPH a/s = {run['a_over_s']:g}")
+        for case, style, kind in (("surge_front", "-", "slab"), ("surge_front_2d", "--", "2D")):
+            for label, run in cases.get(case, {"runs": {}})["runs"].items():
+                ax.plot(run["T"], run["Z_over_a"], style, label=f"PCISPH {kind} a/s = {run['a_over_s']:g}")
         ax.set_xlabel("T = t sqrt(2g/a)")
         ax.set_ylabel("Z / a")
         ax.set_xlim(0, DAM_T_END)
@@ -137,14 +137,32 @@ def write_report(out: Path, report: dict, metrics: list[Metric]) -> None:
           f"Spacing M = {spacing:g} m (dam break at {', '.join(f'{spacing * k:g}' for _, k in DAM_LEVELS)} m), "
           f"eta {ETA:g}, viscosity {VISCOSITY:g} m^2/s, wall time {report['wall_s']:.1f} s.", "",
           table, "", note]
-    if "surge_front" in report["cases"]:
-        md += _surge_section(report["cases"]["surge_front"])
+    for case, title in (("surge_front", "quasi-2D slab"), ("surge_front_2d", "true 2D")):
+        if case in report["cases"]:
+            md += _surge_section(report["cases"][case], title)
+    if "surge_front" in report["cases"] and "surge_front_2d" in report["cases"]:
+        md += _side_by_side(report["cases"]["surge_front"], report["cases"]["surge_front_2d"])
     md += [f"![{p}]({p})" for p in report["plots"]]
     (out / "report.md").write_text("\n".join(md) + "\n")
 
 
-def _surge_section(d: dict) -> list[str]:
-    md = ["## Surge front errors (Z/a, simulated - reference)", ""]
+def _side_by_side(slab: dict, flat: dict) -> list[str]:
+    """The slab and the true 2D ladder in one table: a/s and MAE against the pass/fail series per level."""
+    md = ["## Surge front: quasi-2D slab and true 2D side by side", "",
+          "| level | slab a/s | slab MAE | 2D a/s | 2D MAE |", "|---|---|---|---|---|"]
+    for label in ("coarse", "medium", "fine"):
+        a, b = slab["runs"].get(label), flat["runs"].get(label)
+        cells = [f"{r['a_over_s']:g} | {r['errors'][REFERENCE_SERIES]['mae']:.3f}" if r else "- | -" for r in (a, b)]
+        md.append(f"| {label} | {cells[0]} | {cells[1]} |")
+    for name, d in (("slab", slab), ("2D", flat)):
+        conv = d.get("convergence")
+        if conv:
+            md.append(f"\nObserved order of convergence of the {name} front: {conv['observed_order']:.2f}.")
+    return md + [""]
+
+
+def _surge_section(d: dict, title: str = "quasi-2D slab") -> list[str]:
+    md = [f"## Surge front errors, {title} (Z/a, simulated - reference)", ""]
     for label, run in d["runs"].items():
         for series, e in run["errors"].items():
             pts = ", ".join(f"T={t:.2f}: {err:+.3f}" for t, err in zip(e["T"], e["error"]))
