@@ -9,6 +9,10 @@ Cases (all run in the same invocation, so their ratios are comparable on a share
   max compression also stays near 1 %, Δt from the CFL rule with the speed of sound),
   against PCISPH at the same spacing (0.03 m by default, see DEFAULT_WCSPH_SPACING).
 * ``scaling``: time per particle-step of a block of water at rest from ~10k to ~1M particles.
+* ``dam_break_2d``: the true 2D dam break of the validation (Martin & Moyce's column, a = 0.1 m,
+  2a high) at a/s = 100 (20,000 particles) for 1 s with PCISPH, and PCISPH against WCSPH over
+  the collapse (``--wcsph-2d-duration``) at a stiffness whose max compression also stays
+  near 1 % (``--wcsph-2d-stiffness``).
 
 The side-by-side with SPlisHSPlasH needs a source checkout (its headless driver lives in
 ``../shared/anchors/splishsplash``): ``python tools/bench_splishsplash.py``.
@@ -32,12 +36,16 @@ from pathlib import Path
 from . import inputs
 from .errors import EXIT_FAIL, EXIT_OK, InputError
 
-CASES = ("dam_break", "wcsph", "scaling")
+CASES = ("dam_break", "wcsph", "scaling", "dam_break_2d")
 DEFAULT_WCSPH_STIFFNESS = 400_000.0
 """k = c0^2 [m^2/s^2] of WCSPH in the equal-accuracy case. Measured max compression over the
 0.5 s dam break at spacing 0.03 m: k = 2,500: 12.0 %; 5,000: 7.1 %; 10,000: 5.1 %;
 250,000: 1.17 % (c ~ k^-0.46), so about 350,000 reaches 1 %; the impact on the far wall
 sets it, the collapse alone would need only k ~ 600."""
+DEFAULT_WCSPH_2D_STIFFNESS = 1000.0
+"""k [m^2/s^2] of WCSPH in the 2D pair: over the collapse (no wall impact yet) of the 2D column at
+a/s = 100 (the 0.6 m tank, s = 6 mm) k = 1500 kept the max compression at 0.70 % and k = 5000 at
+0.56 %; c0 = sqrt(1000) = 32 m/s is the usual ten times the fastest flow."""
 DEFAULT_WCSPH_SPACING = 0.03
 """Spacing [m] of the WCSPH comparison: at 1 % WCSPH needs ~20 us steps, which at 0.02 m would
 take about 25 minutes; PCISPH runs at the same spacing in the same benchmark for the ratio."""
@@ -88,6 +96,11 @@ def run_case(spec: dict) -> dict:
     kind = spec["kind"]
     if kind == "scaling":
         sc = _block_scene(spec["particles"], spec["spacing"])
+    elif kind == "dam2d":
+        from .validation.cases import DAM_A, dam_break_scene
+
+        sc = dam_break_scene(DAM_A / spec["a_over_s"], dim=2)
+        sc.duration, sc.method, sc.wcsph.stiffness = spec["duration"], spec["method"], spec["stiffness"]
     else:
         sc = _dam_break_scene(spec["spacing"], spec["duration"], spec["method"], spec["stiffness"])
     sim = sc.build(device=spec.get("device", "cpu"), threads=spec["threads"])
@@ -166,6 +179,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wcsph-stiffness", type=float, default=DEFAULT_WCSPH_STIFFNESS, help="WCSPH k = c0^2 [m^2/s^2]")
     p.add_argument("--wcsph-spacing", type=float, default=DEFAULT_WCSPH_SPACING, help="spacing of the WCSPH comparison [m]")
     p.add_argument("--sizes", default="10000,100000,1000000", help="particle counts of the scaling case")
+    p.add_argument("--aos-2d", type=float, default=100.0, help="a/s of the 2D dam break (default 100: 20,000 particles)")
+    p.add_argument("--duration-2d", type=float, default=1.0, help="simulated time of the 2D PCISPH run [s] (default 1)")
+    p.add_argument("--wcsph-2d-duration", type=float, default=0.15, help="simulated time of the 2D PCISPH/WCSPH pair [s]")
+    p.add_argument("--wcsph-2d-stiffness", type=float, default=DEFAULT_WCSPH_2D_STIFFNESS, help="2D WCSPH k = c0^2 [m^2/s^2]")
     p.add_argument("--json", default="bench.json", help="where to write the results (default bench.json)")
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per case")
 
@@ -179,6 +196,8 @@ def _check(args) -> list[str]:
     inputs.positive("--duration", args.duration)
     inputs.positive("--wcsph-stiffness", args.wcsph_stiffness)
     inputs.positive("--wcsph-spacing", args.wcsph_spacing)
+    for name in ("aos_2d", "duration_2d", "wcsph_2d_duration", "wcsph_2d_stiffness"):
+        inputs.positive("--" + name.replace("_", "-"), getattr(args, name))
     if args.threads is not None:
         inputs.integer("--threads", args.threads, minimum=1)
     try:
@@ -271,6 +290,8 @@ def run_bench(args) -> int:
         if len(scal) >= 2:
             per = [r["ns_per_particle_step"] for r in scal]
             ratios["scaling_max_over_min_time_per_particle_step"] = max(per) / min(per)
+    if "dam_break_2d" in cases:
+        _bench_2d(args, threads, quick, emit, ratios)
     print()
     for k, v in ratios.items():
         print(f"{k}: {v:.2f}")
@@ -286,6 +307,20 @@ def run_bench(args) -> int:
     Path(args.json).write_text(json.dumps({"machine": machine, "quick": quick, "rows": rows, "ratios": ratios}, indent=2, default=str))
     print(f"wrote {args.json}")
     return EXIT_OK if all("error" not in r for r in rows) else EXIT_FAIL
+
+
+def _bench_2d(args, threads: int, quick: bool, emit, ratios: dict) -> None:
+    """The 2D rows: PCISPH for ``--duration-2d``, then PCISPH and WCSPH over the collapse."""
+    aos = 10.0 if quick else args.aos_2d
+    base = {"kind": "dam2d", "a_over_s": aos, "threads": threads, "stiffness": args.wcsph_2d_stiffness}
+    emit(_child({**base, "name": "dam_break_2d", "method": "pcisph", "duration": 0.05 if quick else args.duration_2d}, args.timeout))
+    dur = 0.02 if quick else args.wcsph_2d_duration
+    pci = _child({**base, "name": "wcsph_vs_pcisph_2d", "method": "pcisph", "duration": dur}, args.timeout)
+    emit(pci)
+    wc = _child({**base, "name": "wcsph_vs_pcisph_2d", "method": "wcsph", "duration": dur}, args.timeout)
+    emit(wc)
+    if "error" not in wc and "error" not in pci:
+        ratios["pcisph_over_wcsph_speedup_2d"] = wc["wall_s"] / pci["wall_s"]
 
 
 def main(argv: list[str] | None = None) -> int:
