@@ -60,11 +60,12 @@ def define_box_mesh(stage, path: str, box: Box, faces: tuple[str, ...], inward: 
     mesh.CreateDisplayColorAttr().Set(vec3f_list([color]))
     return mesh
 
-def define_tank(stage, tank: Box, dim: int = 3) -> None:
+def define_tank(stage, geometry: SceneGeometry) -> None:
     """The floor and the two back walls (-x, -z) as a visible, inward-facing mesh that
     leaves the front and the top open for a camera; the whole tank (5 faces, open top)
     as a guide-purpose mesh for viewers that show guides."""
     Gf, _, _, UsdGeom, Vt = pxr()
+    tank, dim = display_box(geometry.tank, geometry), geometry.dim
     tank_xf = UsdGeom.Xform.Define(stage, TANK_PATH)
     # 2D: the side walls and the floor edge-on, the back plane z = -r as a backdrop
     faces = ("-y", "-x", "-z") if dim == 3 else ("-y", "-x", "+x", "-z")
@@ -75,11 +76,11 @@ def define_tank(stage, tank: Box, dim: int = 3) -> None:
     tank_xf.GetPrim().SetCustomDataByKey("box", {"lo": Gf.Vec3d(*tank.lo), "hi": Gf.Vec3d(*tank.hi)})
 
 
-def define_obstacles(stage, obstacles) -> None:
+def define_obstacles(stage, geometry: SceneGeometry) -> None:
     """Closed, outward-facing boxes."""
     _, _, _, UsdGeom, _ = pxr()
     UsdGeom.Xform.Define(stage, OBSTACLES_PATH)
-    for i, box in enumerate(obstacles):
+    for i, box in enumerate(display_box(b, geometry) for b in geometry.obstacles):
         define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, (0.75, 0.45, 0.25))
 
 
