@@ -8,8 +8,8 @@ PKG = Path(__file__).resolve().parents[1] / "warp_pcisph"
 
 # The core, bottom to top: a module may import only modules of its own or a lower layer.
 LAYERS = [
-    {"errors", "inputs", "frame", "sph_kernels", "parallel"},
-    {"neighbors", "boundary", "stats", "timestep"},
+    {"errors", "inputs", "frame", "sph_kernels", "parallel", "meshes", "mesh_shapes"},
+    {"neighbors", "boundary", "mesh_boundary", "stats", "timestep"},
     {"model", "solvers.kernels"},
     {"solvers.base"},
     {"solvers.pcisph", "solvers.wcsph"},

@@ -153,13 +153,14 @@ def obstacle_layer_box(obstacle: Box, spacing: float, dim: int = 3) -> Box:
     return Box(tuple(lo), tuple(hi))
 
 
-def sample_boundaries(tank: Box, obstacles, spacing: float, dim: int = 3) -> np.ndarray:
+def sample_boundaries(tank: Box, obstacles, spacing: float, dim: int = 3, walls: bool = True) -> np.ndarray:
     """All boundary particles of a closed box tank and its box obstacles, shape (m, 3), float32 [m].
 
     3D: one layer on the six faces of each box; 2D: one line on the four edges (z = 0).
+    ``walls=False`` leaves out the tank's walls (a container mesh holds the water instead).
     """
     sample = sample_box_surface if dim == 3 else sample_rect_outline
-    parts = [sample(*_lohi(tank_layer_box(tank, spacing, dim)), spacing)]
+    parts = [sample(*_lohi(tank_layer_box(tank, spacing, dim)), spacing)] if walls else [np.zeros((0, 3), np.float32)]
     for ob in obstacles:
         parts.append(sample(*_lohi(obstacle_layer_box(ob, spacing, dim)), spacing))
     return np.concatenate(parts, axis=0)

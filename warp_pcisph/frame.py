@@ -38,6 +38,10 @@ class SceneGeometry:
         particle_radius: half the particle spacing [m].
         boundary_positions: boundary particle centres [m], shape (boundary_count, 3), float32.
         fps: frames per second of the run [1/s].
+        obstacle_meshes: placed obstacle meshes (:class:`~warp_pcisph.meshes.TriMesh`: ``name``,
+            ``points`` [m], ``triangles``).
+        container_mesh: the mesh that holds the water instead of the tank's walls, or ``None``
+            (then ``tank`` is its bounding box).
     """
 
     name: str
@@ -47,6 +51,8 @@ class SceneGeometry:
     boundary_positions: np.ndarray
     fps: float
     dim: int = 3
+    obstacle_meshes: tuple = ()
+    container_mesh: object = None
 
 
 @dataclass(frozen=True)

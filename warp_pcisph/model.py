@@ -10,6 +10,7 @@ import warp as wp
 
 from .boundary import boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, tank_layer_box, wall_pressure_gain
 from .frame import Box, SceneGeometry
+from .mesh_boundary import MeshBoundary
 
 
 def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, int, int]:
@@ -37,7 +38,11 @@ class Model:
         rest_density: ρ0 [kg/m^3].
         gravity: [m/s^2], as a tuple; ``gravity_wp`` the same as a ``wp.vec3``.
         viscosity: kinematic viscosity ν [m^2/s].
-        tank, obstacles: the scene's boxes [m].
+        tank, obstacles: the scene's boxes [m] (with a container mesh, ``tank`` is its bounding box).
+        obstacle_meshes, container_mesh: the scene's placed meshes
+            (:class:`~warp_pcisph.meshes.TriMesh`; ``container_mesh`` is ``None`` with a box tank).
+        mesh_tally: the escape data of the closed meshes
+            (:class:`~warp_pcisph.mesh_boundary.MeshTally`, empty without meshes).
         fluid_count / boundary_count: particle counts.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
         boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
@@ -62,17 +67,22 @@ class Model:
         self.gravity = tuple(float(g) for g in scene.gravity)
         self.gravity_wp = wp.vec3(*self.gravity)
         self.viscosity = float(scene.viscosity)
-        self.tank: Box = scene.tank
         self.obstacles: tuple[Box, ...] = tuple(scene.obstacles)
+        meshes = self._meshes(scene, device)
 
-        fluid = np.concatenate([fill_box(b, s, dim) for b in scene.fluid_blocks], axis=0)
+        fluid = np.concatenate([fill_box(b, s, dim) for b in scene.fluid_blocks] + [np.zeros((0, 3), np.float32)], axis=0)
+        if self.obstacle_meshes or self.container_mesh is not None or getattr(scene, "fluid_meshes", ()):
+            fluid = meshes.fluid(fluid)
         self.initial_positions = fluid
         self.fluid_count = int(fluid.shape[0])
 
-        bx = sample_boundaries(self.tank, self.obstacles, s, dim)
+        bx = sample_boundaries(self.tank, self.obstacles, s, dim, walls=self.container_mesh is None)
+        bx = np.concatenate([bx, meshes.boundary_points], axis=0)
         self.boundary_positions = bx
         self.boundary_count = int(bx.shape[0])
         layer = tank_layer_box(self.tank, s, dim)
+        if self.container_mesh is not None:  # the mesh test decides; this box only has to hold the layer
+            layer = Box(*meshes.outer_box(self.tank.lo, self.tank.hi))
         self.escape_lo, self.escape_hi = layer.lo, layer.hi
         if dim == 2:  # a particle can only leave the plane through NaN, which is tallied as non-finite
             self.escape_lo, self.escape_hi = (*layer.lo[:2], -s), (*layer.hi[:2], s)
@@ -87,6 +97,16 @@ class Model:
         self.boundary_x = _vec3_array(bx, device)
         self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device, dim)
         self.wall_gain = wall_pressure_gain(dim)
+
+    def _meshes(self, scene, device) -> MeshBoundary:
+        """The scene's meshes (none in 2D or in a box-only scene) and the tank box they imply."""
+        self.obstacle_meshes = tuple(getattr(scene, "obstacle_meshes", ()))
+        self.container_mesh = getattr(scene, "container_mesh", None)
+        c = self.container_mesh
+        self.tank: Box = scene.tank if c is None else Box(c.lo, c.hi)
+        self._mesh_boundary = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device)
+        self.mesh_tally = self._mesh_boundary.tally
+        return self._mesh_boundary
 
     @property
     def particle_radius(self) -> float:
@@ -103,6 +123,8 @@ class Model:
             particle_radius=self.particle_radius,
             boundary_positions=self.boundary_positions,
             fps=float(fps),
+            obstacle_meshes=self.obstacle_meshes,
+            container_mesh=self.container_mesh,
         )
 
     def state(self) -> "State":

@@ -27,6 +27,7 @@ from pathlib import Path
 from . import inputs
 from .errors import InputError
 from .frame import Box, Vec3
+from .meshes import TriMesh, check_scene_meshes, place_mesh
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
 from .simulation import Simulation
 from .timestep import TimeStepConfig
@@ -76,6 +77,9 @@ class Scene:
     tank: Box | None = None
     fluid_blocks: list[Box] = field(default_factory=list)
     obstacles: list[Box] = field(default_factory=list)
+    obstacle_meshes: list[TriMesh] = field(default_factory=list)
+    container_mesh: TriMesh | None = None
+    fluid_meshes: list[TriMesh] = field(default_factory=list)
 
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
@@ -91,6 +95,40 @@ class Scene:
     def add_obstacle_box(self, lo: Vec3, hi: Vec3) -> "Scene":
         """A static solid box (2D: rectangle) inside the tank [m]."""
         self.obstacles.append(self._box_arg("obstacle", lo, hi))
+        return self
+
+    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+        """A static solid triangle mesh the water flows around (3D only).
+
+        Args:
+            source: a ``.obj``, ``.stl`` or USD file (``.usd``/``.usda``/``.usdc``: its first
+                ``UsdGeom.Mesh``, or ``"file.usd:/Prim/Path"``, in world space and metres), or a
+                ``(points [m], triangles)`` pair of arrays. A closed mesh gets an inside (a
+                particle in it counts as escaped); an open one is a sheet sampled on its surface.
+            translate: offset [m], applied last.
+            rotate_deg: rotations about x, then y, then z [degrees], applied after ``scale``.
+            scale: a factor [1] or three per-axis factors, each > 0, applied first (about the origin).
+            name: a label (default: the file's stem).
+        """
+        self.obstacle_meshes.append(place_mesh(self, f"obstacle_meshes[{len(self.obstacle_meshes)}]", source, translate, rotate_deg, scale, name))
+        return self
+
+    def set_container_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+        """A closed triangle mesh that holds the water inside it, instead of :meth:`set_tank` (3D only).
+
+        Arguments as :meth:`add_obstacle_mesh`; the mesh must be closed (watertight). Fluid
+        blocks and fluid meshes are clipped to its inside (particle centres at least s/2 in).
+        """
+        self.container_mesh = place_mesh(self, "container_mesh", source, translate, rotate_deg, scale, name, closed=True)
+        return self
+
+    def add_fluid_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+        """Water filling the inside of a closed triangle mesh, on a lattice of the spacing (3D only).
+
+        Arguments as :meth:`add_obstacle_mesh`. Particle centres lie on lo + (k + 1/2) s of the
+        mesh's bounding box, at least s/2 inside the mesh; where fills overlap, the earlier keeps its particles.
+        """
+        self.fluid_meshes.append(place_mesh(self, f"fluid_meshes[{len(self.fluid_meshes)}]", source, translate, rotate_deg, scale, name, closed=True))
         return self
 
     def _box_arg(self, name: str, lo, hi) -> Box:
@@ -141,22 +179,26 @@ class Scene:
         self.gravity = inputs.point("gravity", self.gravity, self.dim)
 
     def _validate_geometry(self) -> None:
-        if self.tank is None:
-            raise InputError("tank: not set (call scene.set_tank(lo, hi))")
+        check_scene_meshes(self)
+        if self.tank is None and self.container_mesh is None:
+            raise InputError("tank: not set (call scene.set_tank(lo, hi) or scene.set_container_mesh(source))")
+        if self.tank is not None and self.container_mesh is not None:
+            raise InputError("container_mesh: the scene has both a tank and a container mesh (set one of them)")
         d = self.dim
-        _box("tank", self.tank, d)
-        if min(self.tank.size[:d]) < 2 * self.spacing:
-            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {self.tank.size[:d]}")
-        if not isinstance(self.fluid_blocks, list) or not self.fluid_blocks:
-            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi))")
+        tank = self.tank if self.container_mesh is None else Box(self.container_mesh.lo, self.container_mesh.hi)
+        _box("tank", tank, d)
+        if min(tank.size[:d]) < 2 * self.spacing:
+            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {tank.size[:d]}")
+        if not isinstance(self.fluid_blocks, list) or not (self.fluid_blocks or self.fluid_meshes):
+            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi) or scene.add_fluid_mesh(source))")
         if not isinstance(self.obstacles, list):
             raise InputError(f"obstacles: expected a list of boxes (use scene.add_obstacle_box), got {self.obstacles!r}")
         eps = 1e-9
         for k, b in enumerate(self.fluid_blocks):
             name = f"fluid_blocks[{k}]"
             _box(name, b, d)
-            if not _inside(b, self.tank, eps, d):
-                raise InputError(f"{name}: {_fmt(b)} is not inside the tank {_fmt(self.tank)}")
+            if not _inside(b, tank, eps, d):
+                raise InputError(f"{name}: {_fmt(b)} is not inside the tank {_fmt(tank)}")
             if min(b.size[:d]) < self.spacing * (1 - 1e-6):
                 raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), got size {b.size[:d]}")
             for m, other in enumerate(self.fluid_blocks[:k]):
@@ -165,8 +207,8 @@ class Scene:
         for k, ob in enumerate(self.obstacles):
             name = f"obstacles[{k}]"
             _box(name, ob, d)
-            if not _inside(ob, self.tank, eps, d):
-                raise InputError(f"{name}: {_fmt(ob)} is not inside the tank {_fmt(self.tank)}")
+            if not _inside(ob, tank, eps, d):
+                raise InputError(f"{name}: {_fmt(ob)} is not inside the tank {_fmt(tank)}")
             for m, b in enumerate(self.fluid_blocks):
                 if _overlap(ob, b, eps, d):
                     raise InputError(f"{name}: {_fmt(ob)} overlaps fluid_blocks[{m}] {_fmt(b)}")

@@ -13,6 +13,7 @@ FLUID_PATH = "/World/Fluid"
 BOUNDARY_PATH = "/World/Boundary"
 TANK_PATH = "/World/Tank"
 OBSTACLES_PATH = "/World/Obstacles"
+CONTAINER_PATH = "/World/Container"
 
 SUFFIXES = (".usd", ".usdc", ".usda")
 """Extensions of a root file: ``.usd``/``.usdc`` binary crate, ``.usda`` text."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..frame import Box, SceneGeometry
-from .schema import OBSTACLES_PATH, TANK_PATH, pxr
+from .schema import CONTAINER_PATH, OBSTACLES_PATH, TANK_PATH, pxr
 
 
 def display_box(box: Box, geometry: SceneGeometry) -> Box:
@@ -83,6 +83,32 @@ def define_obstacles(stage, geometry: SceneGeometry) -> None:
     for i, box in enumerate(display_box(b, geometry) for b in geometry.obstacles):
         define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, (0.75, 0.45, 0.25))
 
+
+def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = None):
+    """A placed :class:`~warp_pcisph.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in customData)."""
+    _, _, _, UsdGeom, Vt = pxr()
+    prim = UsdGeom.Mesh.Define(stage, path)
+    pts = np.ascontiguousarray(mesh.points, dtype=np.float32)
+    prim.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts))
+    prim.CreateFaceVertexCountsAttr().Set(Vt.IntArray([3] * len(mesh.triangles)))
+    prim.CreateFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(mesh.triangles, dtype=np.int32).reshape(-1)))
+    prim.CreateExtentAttr().Set(vec3f_list([pts.min(axis=0), pts.max(axis=0)]))
+    prim.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
+    prim.CreateDisplayColorAttr().Set(vec3f_list([color]))
+    if opacity is not None:
+        prim.CreateDisplayOpacityAttr().Set(Vt.FloatArray([opacity]))
+        prim.CreateDoubleSidedAttr().Set(True)
+    prim.GetPrim().SetCustomDataByKey("name", str(mesh.name))
+    prim.GetPrim().SetCustomDataByKey("source", str(mesh.source))
+    return prim
+
+
+def define_meshes(stage, geometry: SceneGeometry) -> None:
+    """Obstacle meshes under ``/World/Obstacles/Mesh_NN`` and the container mesh at ``/World/Container``."""
+    for i, mesh in enumerate(geometry.obstacle_meshes):
+        define_triangle_mesh(stage, f"{OBSTACLES_PATH}/Mesh_{i:02d}", mesh, (0.75, 0.45, 0.25))
+    if geometry.container_mesh is not None:
+        define_triangle_mesh(stage, CONTAINER_PATH, geometry.container_mesh, (0.8, 0.8, 0.82), opacity=0.35)
 
 
 def boundary_layer(geometry: SceneGeometry, points: bool):

@@ -35,7 +35,7 @@ from ..frame import Frame, SceneGeometry
 from .colormap import VIRIDIS, speed_colors
 from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FRAME_FILE_RE, FRAME_TEMPLATE, FRAMES_SUFFIX
 from .schema import MANIFEST_NAME, SUFFIXES, WORLD_PATH, frame_file_name, pxr
-from .static import boundary_layer, define_obstacles, define_tank, vec3f_list
+from .static import boundary_layer, define_meshes, define_obstacles, define_tank, vec3f_list
 
 __all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS"]
 
@@ -238,8 +238,10 @@ class UsdExporter:
         layer = Sdf.Layer.CreateAnonymous(".usdc" if self._binary_root else ".usda")
         stage = Usd.Stage.Open(layer)
         self._define_stage(stage, layer)
-        define_tank(stage, self.geometry)
+        if self.geometry.container_mesh is None:  # a container mesh replaces the tank's walls
+            define_tank(stage, self.geometry)
         define_obstacles(stage, self.geometry)
+        define_meshes(stage, self.geometry)
         self._define_fluid(stage)
         # Detach: a live stage would try to open clip layers whenever the clip
         # metadata changes; later edits go through Sdf on the layer only.

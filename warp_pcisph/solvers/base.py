@@ -87,7 +87,7 @@ class SolverBase:
         self.launcher.launch(
             K.integrate,
             state.particle_count,
-            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, state.x, state.v, self.tally_partial],
+            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, state.x, state.v, self.tally_partial],
         )
         state.version += 1
         return self._read_tally()
@@ -99,7 +99,7 @@ class SolverBase:
         self.launcher.launch(
             K.tally_state,
             state.particle_count,
-            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, self.tally_partial],
+            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, self.tally_partial],
         )
         return self._read_tally()
 

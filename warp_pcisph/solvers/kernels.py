@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import warp as wp
 
+from ..mesh_boundary import MeshTally, mesh_escaped
 from ..neighbors import NeighborLists
 from ..sph_kernels import cubic_w_n
 
@@ -25,7 +26,7 @@ ERR_SUM = 1  # sum of compression over fluid particles
 
 # columns of the step tally (integrate, tally_state)
 TALLY_VMAX = 0  # largest speed after integration [m/s]
-TALLY_ESCAPED = 1  # particles outside the tank's boundary layer or inside an obstacle core
+TALLY_ESCAPED = 1  # particles outside the tank's boundary layer or inside an obstacle core (boxes and meshes)
 TALLY_NONFINITE = 2  # particles with a NaN/inf position or velocity
 TALLY_TOP = 3  # largest height x . up of a fluid particle [m]
 TALLY_NEG_BOTTOM = 4  # minus the smallest height [m]
@@ -143,12 +144,15 @@ def tally_particle(
     up: wp.vec3,
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
+    meshes: MeshTally,
     partial: wp.array2d(dtype=wp.float32),
 ):
     """Adds one particle to the step tally: speed, height along ``up``, escape, non-finite values.
 
     A particle has escaped when its centre is outside ``[lo, hi]`` (the box through the
-    tank's boundary-particle layer) or inside the core ``[obst_lo, obst_hi]`` of an obstacle.
+    tank's boundary-particle layer) or inside the core ``[obst_lo, obst_hi]`` of an obstacle,
+    or deeper than the layer inside an obstacle mesh or outside the container mesh
+    (:func:`~warp_pcisph.mesh_boundary.mesh_escaped`).
     """
     s = wp.length(vi)
     if wp.isfinite(s) and wp.isfinite(xi[0]) and wp.isfinite(xi[1]) and wp.isfinite(xi[2]):
@@ -162,6 +166,8 @@ def tally_particle(
             b = obst_hi[k]
             if xi[0] > a[0] and xi[1] > a[1] and xi[2] > a[2] and xi[0] < b[0] and xi[1] < b[1] and xi[2] < b[2]:
                 out = True
+        if not out and meshes.ids.shape[0] > 0:
+            out = mesh_escaped(xi, meshes)
         if out:
             wp.atomic_add(partial, chunk, TALLY_ESCAPED, 1.0)
     else:
@@ -180,6 +186,7 @@ def integrate(
     up: wp.vec3,
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
+    meshes: MeshTally,
     # outputs
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
@@ -191,7 +198,7 @@ def integrate(
     xi = x[i] + dt * vi
     v[i] = vi
     x[i] = xi
-    tally_particle(chunk, xi, vi, lo, hi, up, obst_lo, obst_hi, partial)
+    tally_particle(chunk, xi, vi, lo, hi, up, obst_lo, obst_hi, meshes, partial)
 
 
 @wp.kernel
@@ -205,9 +212,10 @@ def tally_state(
     up: wp.vec3,
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
+    meshes: MeshTally,
     # outputs
     partial: wp.array2d(dtype=wp.float32),
 ):
     """The tally of :func:`integrate` without moving anything (for the initial state)."""
     i = wp.tid() + offset
-    tally_particle(chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, partial)
+    tally_particle(chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, meshes, partial)

@@ -1,0 +1,359 @@
+"""Boundary particles on triangle meshes and inside tests with ``wp.Mesh`` (Akinci et al. 2012).
+
+Where the samples go, as for the box walls of :mod:`warp_pcisph.boundary`: one layer at
+the spacing, :func:`~warp_pcisph.boundary.wall_layer_offset` (0.598 s) behind the surface,
+into the solid: inwards for an obstacle, outwards for a container (the water is inside
+it). The layer is the mesh with every vertex moved along its angle-weighted normal by the
+offset over the smallest cosine to its faces (a mitred offset: a box's corner moves by
+(d, d, d), exactly the grown or shrunk box of the box walls), but never past half the
+solid's thickness there (a ray cast from the vertex into the solid; a 1 cm plate at 2 cm
+spacing collapses to one layer in its mid-plane, as ``obstacle_layer_box`` does for a thin
+box). That offset mesh is sampled densely (vertices first, then edges, then faces, so
+corners and edges keep a sample) and thinned to a blue-noise set by greedy dart
+throwing (:func:`poisson_cull`) at radius :data:`CULL_RADIUS` s, which gives the number
+density of the s-lattice on a flat face. ψ_b = 1/Σ W_bk then evens out what is left uneven.
+
+Inside tests use ``wp.mesh_query_point_sign_normal`` (watertight, consistently oriented
+meshes: :func:`warp_pcisph.meshes.place` checks it). The escape tally runs every step for
+every particle, and a closest-point query with an unbounded radius costs ~5 µs, so each
+closed mesh gets a grid of cells of one spacing labelled once at build time: deep inside,
+deep outside (both certain for any point of the cell), or near the surface, where the
+kernel asks the mesh with a radius of a few spacings (~0.35 µs).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from .boundary import wall_layer_offset
+from .errors import InputError
+from .meshes import TriMesh
+
+CULL_RADIUS = 0.765
+"""Dart-throwing radius in spacings: random sequential adsorption at this radius leaves about one
+sample per s^2 on a face (measured: 2,150 on a unit cube at s = 0.05 m, the box walls have 2,168)."""
+DENSE_STEP = 0.25
+"""Step of the dense sampling that the dart throwing thins, in spacings."""
+FAR = 1.0e6
+LABEL_OUTSIDE, LABEL_INSIDE, LABEL_NEAR = 0, 1, 2
+
+
+def wp_mesh(mesh: TriMesh, device) -> wp.Mesh:
+    """A ``wp.Mesh`` of ``mesh`` (keep it alive while its id is used)."""
+    return wp.Mesh(points=wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device=device),
+                   indices=wp.array(mesh.triangles.reshape(-1).astype(np.int32), dtype=wp.int32, device=device))
+
+
+@wp.kernel
+def _signed_distance(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), use_sign: int, out: wp.array(dtype=float)):
+    i = wp.tid()
+    xi = x[i]
+    d = float(FAR)
+    if use_sign == 1:
+        q = wp.mesh_query_point_sign_normal(mesh, xi, float(FAR))
+        if q.result:
+            d = q.sign * wp.length(xi - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+    else:
+        q = wp.mesh_query_point_no_sign(mesh, xi, float(FAR))
+        if q.result:
+            d = wp.length(xi - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+    out[i] = d
+
+
+def signed_distances(wmesh: wp.Mesh, x: np.ndarray, closed: bool, device) -> np.ndarray:
+    """Distance [m] of each point to the mesh: negative inside a closed mesh; unsigned for an open one."""
+    out = wp.zeros(len(x), dtype=float, device=device)
+    if len(x):
+        xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=device)
+        wp.launch(_signed_distance, dim=len(x), inputs=[wmesh.id, xs, int(closed)], outputs=[out], device=device)
+    return out.numpy().astype(np.float64)
+
+
+@wp.kernel
+def _ray_depth(mesh: wp.uint64, start: wp.array(dtype=wp.vec3), direction: wp.array(dtype=wp.vec3), max_t: wp.array(dtype=float), out: wp.array(dtype=float)):
+    i = wp.tid()
+    q = wp.mesh_query_ray(mesh, start[i], direction[i], max_t[i])
+    out[i] = wp.where(q.result, q.t, float(FAR))
+
+
+def vertex_normals(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Angle-weighted unit vertex normals and, per vertex, the smallest cosine between it and its faces' normals."""
+    a, b, c = (points[tris[:, k]] for k in range(3))
+    fn = np.cross(b - a, c - a)
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    vn = np.zeros_like(points)
+    for k, (p, q, r) in enumerate(((a, b, c), (b, c, a), (c, a, b))):
+        u, v = q - p, r - p
+        ang = np.arccos(np.clip(np.einsum("ij,ij->i", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)), -1, 1))
+        np.add.at(vn, tris[:, k], fn * ang[:, None])
+    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-30)
+    cos = np.ones(len(points))
+    for k in range(3):
+        np.minimum.at(cos, tris[:, k], np.einsum("ij,ij->i", vn[tris[:, k]], fn))
+    return vn, cos
+
+
+def offset_vertices(mesh: TriMesh, wmesh: wp.Mesh, depth: float, outward: bool, device) -> np.ndarray:
+    """Vertices moved ``depth`` [m] into the solid (mitred, at most half the solid's thickness along the move)."""
+    if depth <= 0:
+        return mesh.points.copy()
+    vn, cos = vertex_normals(mesh.points, mesh.triangles)
+    direction = vn if outward else -vn
+    move = depth / np.maximum(cos, 1.0 / 3.0)
+    eps = 1e-4 * depth
+    start = mesh.points + direction * eps
+    t = wp.zeros(len(start), dtype=float, device=device)
+    wp.launch(_ray_depth, dim=len(start), inputs=[wmesh.id, wp.array(start.astype(np.float32), dtype=wp.vec3, device=device),
+              wp.array(direction.astype(np.float32), dtype=wp.vec3, device=device),
+              wp.array((2.0 * move + eps).astype(np.float32), dtype=float, device=device)], outputs=[t], device=device)
+    move = np.minimum(move, 0.5 * (t.numpy().astype(np.float64) + eps))
+    return mesh.points + direction * move[:, None]
+
+
+def _edges(tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique undirected edges (k, 2) and, per edge, the cosine between its two faces' normals (1 for a boundary edge)."""
+    directed = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    face = np.tile(np.arange(len(tris)), 3)
+    edges, inv = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    order = np.argsort(inv, kind="stable")
+    first = np.searchsorted(inv[order], np.arange(len(edges)))
+    last = np.searchsorted(inv[order], np.arange(len(edges)), side="right") - 1
+    return edges, face[order[first]], face[order[last]]
+
+
+def _segment_points(p0: np.ndarray, p1: np.ndarray, step: float) -> np.ndarray:
+    n_e = np.ceil(np.linalg.norm(p1 - p0, axis=1) / step).astype(np.int64)
+    parts = [np.zeros((0, 3))]
+    for n in np.unique(n_e[n_e > 1]):
+        sel = n_e == n
+        f = (np.arange(1, n) / n)[None, :, None]
+        parts.append((p0[sel][:, None, :] * (1 - f) + p1[sel][:, None, :] * f).reshape(-1, 3))
+    return np.concatenate(parts)
+
+
+def dense_points(points: np.ndarray, tris: np.ndarray, step: float, sharp_cos: float = 0.866) -> np.ndarray:
+    """Points about ``step`` [m] apart covering the mesh, in the order the dart throwing keeps them:
+    the vertices and points of sharp edges (faces meeting at more than 30 degrees, and open
+    edges) first, so corners and creases keep their samples, then every other vertex, edge and
+    face point (random on faces) in a fixed random order (ordered scans leave stripes on finely cut faces)."""
+    a, b, c = (points[tris[:, k]] for k in range(3))
+    fn = np.cross(b - a, c - a)
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    edges, f0, f1 = _edges(tris)
+    sharp = (np.einsum("ij,ij->i", fn[f0], fn[f1]) < sharp_cos) | (f0 == f1)
+    corner = np.zeros(len(points), dtype=bool)
+    corner[edges[sharp].reshape(-1)] = True
+    first = [points[corner], _segment_points(points[edges[sharp, 0]], points[edges[sharp, 1]], step)]
+    rest = [points[~corner], _segment_points(points[edges[~sharp, 0]], points[edges[~sharp, 1]], step)]
+    rng = np.random.default_rng(12)
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    count = rng.poisson(area / step**2)  # uniform random candidates: a lattice would quantise the distances
+    tri = np.repeat(np.arange(len(tris)), count)
+    r1, r2 = np.sqrt(rng.random(len(tri)))[:, None], rng.random(len(tri))[:, None]
+    rest.append(a[tri] * (1 - r1) + b[tri] * (r1 * (1 - r2)) + c[tri] * (r1 * r2))
+    rest = np.concatenate(rest)
+    rest = rest[rng.permutation(len(rest))]
+    return np.concatenate(first + [rest])
+
+
+@wp.kernel
+def _greedy_cull(grid: wp.uint64, x: wp.array(dtype=wp.vec3), r: float, keep: wp.array(dtype=wp.int32)):
+    # one thread, in index order: a point is kept unless an earlier kept point lies within r
+    for i in range(x.shape[0]):
+        xi = x[i]
+        ok = int(1)
+        q = wp.hash_grid_query(grid, xi, r)
+        j = int(0)
+        while wp.hash_grid_query_next(q, j):
+            if j < i and keep[j] == 1:
+                if wp.length(x[j] - xi) < r:
+                    ok = 0
+        keep[i] = ok
+
+
+def poisson_cull(points: np.ndarray, radius: float, device) -> np.ndarray:
+    """The points (in order) that no earlier kept point is closer to than ``radius`` [m]: greedy dart throwing."""
+    if len(points) == 0:
+        return points
+    x = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3, device=device)
+    ext = np.ptp(points, axis=0)
+    grid = wp.HashGrid(*(int(min(128, max(1, math.ceil(e / radius) + 1))) for e in ext), device=device)
+    grid.build(x, radius)
+    keep = wp.zeros(len(points), dtype=wp.int32, device=device)
+    wp.launch(_greedy_cull, dim=1, inputs=[grid.id, x, float(radius)], outputs=[keep], device=device)
+    return np.asarray(points)[keep.numpy() == 1]
+
+
+def sample_mesh_layer(mesh: TriMesh, wmesh: wp.Mesh, spacing: float, outward: bool, device) -> np.ndarray:
+    """Boundary particles of one mesh surface [m], shape (m, 3), float32.
+
+    A closed mesh's layer lies :func:`wall_layer_offset` into the solid (``outward`` for a
+    container); an open mesh (a sheet) is sampled on the surface itself.
+    """
+    depth = wall_layer_offset(spacing) if mesh.closed else 0.0
+    layer = offset_vertices(mesh, wmesh, depth, outward, device)
+    pts = dense_points(layer, mesh.triangles, DENSE_STEP * spacing)
+    return poisson_cull(pts, CULL_RADIUS * spacing, device).astype(np.float32)
+
+
+# -- the escape test ---------------------------------------------------------------------------
+@wp.struct
+class MeshTally:
+    """What the step tally needs to tell whether a particle left the water's side of each closed mesh.
+
+    Per mesh ``k``: ``ids[k]`` (a ``wp.Mesh``), ``container[k]`` (1: the water belongs inside,
+    0: an obstacle, the water belongs outside), ``depth[k]`` (the layer offset [m]: a particle
+    counts as escaped once it is more than this far on the wrong side), a grid of cells
+    (``lo[k]`` [m], ``cell[k]`` [m], ``dims[k]``, labels from ``start[k]`` in ``labels``) and
+    ``band[k]``, the query radius for cells near the surface [m].
+    """
+
+    ids: wp.array(dtype=wp.uint64)
+    container: wp.array(dtype=wp.int32)
+    depth: wp.array(dtype=float)
+    band: wp.array(dtype=float)
+    lo: wp.array(dtype=wp.vec3)
+    cell: wp.array(dtype=float)
+    dims: wp.array(dtype=wp.vec3i)
+    start: wp.array(dtype=wp.int32)
+    labels: wp.array(dtype=wp.int8)
+
+
+@wp.func
+def mesh_escaped(x: wp.vec3, mt: MeshTally) -> bool:
+    """True when ``x`` is deeper than the layer inside an obstacle mesh or outside the container mesh."""
+    out = bool(False)
+    for k in range(mt.ids.shape[0]):
+        rel = (x - mt.lo[k]) / mt.cell[k]
+        n = mt.dims[k]
+        i = int(wp.floor(rel[0]))
+        j = int(wp.floor(rel[1]))
+        l = int(wp.floor(rel[2]))
+        label = int(LABEL_OUTSIDE)
+        if i >= 0 and j >= 0 and l >= 0 and i < n[0] and j < n[1] and l < n[2]:
+            label = int(mt.labels[mt.start[k] + (i * n[1] + j) * n[2] + l])
+        inside = label == LABEL_INSIDE
+        deep = label != LABEL_NEAR
+        if not deep:
+            q = wp.mesh_query_point_sign_normal(mt.ids[k], x, mt.band[k])
+            if q.result:
+                deep = wp.length(x - wp.mesh_eval_position(mt.ids[k], q.face, q.u, q.v)) > mt.depth[k]
+                inside = q.sign < 0.0
+        if deep and inside != (mt.container[k] == 1):
+            out = True
+    return out
+
+
+@wp.kernel
+def _label_cells(mesh: wp.uint64, lo: wp.vec3, cell: float, dims: wp.vec3i, near: float, labels: wp.array(dtype=wp.int8)):
+    t = wp.tid()
+    l = t % dims[2]
+    j = (t // dims[2]) % dims[1]
+    i = t // (dims[1] * dims[2])
+    c = lo + cell * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(l) + 0.5)
+    label = int(LABEL_OUTSIDE)
+    q = wp.mesh_query_point_sign_normal(mesh, c, float(FAR))
+    if q.result:
+        if wp.length(c - wp.mesh_eval_position(mesh, q.face, q.u, q.v)) <= near:
+            label = LABEL_NEAR
+        elif q.sign < 0.0:
+            label = LABEL_INSIDE
+    labels[t] = wp.int8(label)
+
+
+def label_grid(mesh: TriMesh, wmesh: wp.Mesh, spacing: float, depth: float, device):
+    """(lo, cell, dims, labels, band) of a mesh's escape grid: cells of one spacing over its box grown by depth + 2 cells."""
+    cell = float(spacing)
+    lo = np.asarray(mesh.lo) - (depth + 2 * cell)
+    dims = np.ceil((np.asarray(mesh.hi) + depth + 2 * cell - lo) / cell).astype(int)
+    r_cell = 0.5 * math.sqrt(3.0) * cell
+    labels = wp.zeros(int(dims.prod()), dtype=wp.int8, device=device)
+    wp.launch(_label_cells, dim=int(dims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()), r_cell + depth],
+              outputs=[labels], device=device)
+    return lo, cell, dims, labels.numpy(), 2.0 * r_cell + depth + 1e-3 * cell
+
+
+def mesh_tally(entries, device) -> MeshTally:
+    """A :class:`MeshTally` of ``entries``: ``(wmesh, container, depth, label_grid(...))`` tuples (may be empty)."""
+    mt = MeshTally()
+    mt.ids = wp.array([e[0].id for e in entries], dtype=wp.uint64, device=device)
+    mt.container = wp.array([int(e[1]) for e in entries], dtype=wp.int32, device=device)
+    mt.depth = wp.array([float(e[2]) for e in entries], dtype=float, device=device)
+    grids = [e[3] for e in entries]
+    mt.lo = wp.array([g[0].tolist() for g in grids], dtype=wp.vec3, device=device) if grids else wp.zeros(0, dtype=wp.vec3, device=device)
+    mt.cell = wp.array([g[1] for g in grids], dtype=float, device=device)
+    mt.dims = wp.array([g[2].tolist() for g in grids], dtype=wp.vec3i, device=device) if grids else wp.zeros(0, dtype=wp.vec3i, device=device)
+    starts = np.cumsum([0] + [len(g[3]) for g in grids])[:-1]
+    mt.start = wp.array(starts.astype(np.int32), dtype=wp.int32, device=device)
+    labels = np.concatenate([g[3] for g in grids]) if grids else np.zeros(1, dtype=np.int8)
+    mt.labels = wp.array(labels, dtype=wp.int8, device=device)
+    mt.band = wp.array([g[4] for g in grids], dtype=float, device=device)
+    return mt
+
+
+# -- everything a scene's meshes add to a model --------------------------------------------------
+class MeshBoundary:
+    """Boundary particles, fluid filtering and fills, and the escape data of a scene's meshes.
+
+    Args:
+        obstacles: obstacle meshes (closed or open sheets); the water stays outside.
+        container: a closed mesh the water stays inside, or ``None`` (a box tank).
+        fluids: closed meshes filled with water.
+        spacing: s [m].
+    """
+
+    def __init__(self, obstacles, container: TriMesh | None, fluids, spacing: float, device):
+        self.spacing = s = float(spacing)
+        self.device = device
+        self.depth = wall_layer_offset(s)
+        self.container = container
+        self.obstacles = tuple(obstacles)
+        self.fluids = tuple(fluids)
+        self._wp = {}  # id(mesh) -> wp.Mesh, alive as long as the model
+        samples, entries = [], []
+        for mesh, inside in [(m, False) for m in self.obstacles] + ([(container, True)] if container is not None else []):
+            wm = self._mesh(mesh)
+            samples.append(sample_mesh_layer(mesh, wm, s, inside, device))
+            if mesh.closed:
+                entries.append((wm, inside, self.depth, label_grid(mesh, wm, s, self.depth, device)))
+        self.boundary_points = np.concatenate(samples).astype(np.float32) if samples else np.zeros((0, 3), np.float32)
+        self.tally = mesh_tally(entries, device)
+
+    def _mesh(self, mesh: TriMesh) -> wp.Mesh:
+        if id(mesh) not in self._wp:
+            self._wp[id(mesh)] = wp_mesh(mesh, self.device)
+        return self._wp[id(mesh)]
+
+    def outer_box(self, lo, hi) -> tuple[tuple, tuple]:
+        """``(lo, hi)`` grown to hold every mesh and boundary sample, by a spacing more [m]."""
+        pts = [np.asarray([lo, hi], dtype=np.float64), self.boundary_points.astype(np.float64)]
+        pts += [m.points for m in self.obstacles + ((self.container,) if self.container is not None else ())]
+        allp = np.concatenate(pts)
+        return tuple(allp.min(axis=0) - self.spacing), tuple(allp.max(axis=0) + self.spacing)
+
+    def fluid(self, block_points: np.ndarray) -> np.ndarray:
+        """Fluid particles: ``block_points`` plus the fills of the fluid meshes, less those outside the
+        container or within s/2 of (or inside) an obstacle; overlapping fills keep the earlier particle."""
+        s = self.spacing
+        parts = [np.asarray(block_points, dtype=np.float64).reshape(-1, 3)]
+        for mesh in self.fluids:
+            lo, hi = np.asarray(mesh.lo), np.asarray(mesh.hi)
+            axes = [lo[d] + (np.arange(int(np.floor((hi[d] - lo[d]) / s + 1e-6))) + 0.5) * s for d in range(3)]
+            grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            parts.append(grid[signed_distances(self._mesh(mesh), grid, True, self.device) <= -0.5 * s * (1 - 1e-6)])
+        x = np.concatenate(parts)
+        keep = np.ones(len(x), dtype=bool)
+        if self.container is not None:
+            keep &= signed_distances(self._mesh(self.container), x, True, self.device) <= -0.5 * s * (1 - 1e-6)
+        for mesh in self.obstacles:
+            keep &= signed_distances(self._mesh(mesh), x, mesh.closed, self.device) >= 0.5 * s * (1 - 1e-6)
+        x = x[keep]
+        if self.fluids:
+            x = poisson_cull(x, 0.5 * s, self.device)
+        if len(x) == 0:
+            raise InputError("fluid: no fluid particle is left inside the container and outside the obstacle meshes")
+        return x.astype(np.float32)
