@@ -38,6 +38,8 @@ sample per s^2 on a face (measured: 2,150 on a unit cube at s = 0.05 m, the box 
 DENSE_STEP = 0.25
 """Step of the dense sampling that the dart throwing thins, in spacings."""
 FAR = 1.0e6
+CELL = 1.0
+"""Cell size of the escape grid in spacings."""
 LABEL_OUTSIDE, LABEL_INSIDE, LABEL_NEAR = 0, 1, 2
 
 
@@ -267,7 +269,7 @@ def _label_cells(mesh: wp.uint64, lo: wp.vec3, cell: float, dims: wp.vec3i, near
 
 def label_grid(mesh: TriMesh, wmesh: wp.Mesh, spacing: float, depth: float, device):
     """(lo, cell, dims, labels, band) of a mesh's escape grid: cells of one spacing over its box grown by depth + 2 cells."""
-    cell = float(spacing)
+    cell = float(spacing) * CELL
     lo = np.asarray(mesh.lo) - (depth + 2 * cell)
     dims = np.ceil((np.asarray(mesh.hi) + depth + 2 * cell - lo) / cell).astype(int)
     r_cell = 0.5 * math.sqrt(3.0) * cell
@@ -336,15 +338,16 @@ class MeshBoundary:
         return tuple(allp.min(axis=0) - self.spacing), tuple(allp.max(axis=0) + self.spacing)
 
     def fluid(self, block_points: np.ndarray) -> np.ndarray:
-        """Fluid particles: ``block_points`` plus the fills of the fluid meshes, less those outside the
-        container or within s/2 of (or inside) an obstacle; overlapping fills keep the earlier particle."""
+        """Fluid particles: ``block_points`` plus the fills of the fluid meshes (lattice points inside, so the
+        particles' mass matches the mesh's volume), less those less than s/2 inside the container or
+        within s/2 of (or inside) an obstacle; overlapping fills keep the earlier particle."""
         s = self.spacing
         parts = [np.asarray(block_points, dtype=np.float64).reshape(-1, 3)]
         for mesh in self.fluids:
             lo, hi = np.asarray(mesh.lo), np.asarray(mesh.hi)
             axes = [lo[d] + (np.arange(int(np.floor((hi[d] - lo[d]) / s + 1e-6))) + 0.5) * s for d in range(3)]
             grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-            parts.append(grid[signed_distances(self._mesh(mesh), grid, True, self.device) <= -0.5 * s * (1 - 1e-6)])
+            parts.append(grid[signed_distances(self._mesh(mesh), grid, True, self.device) < 0.0])
         x = np.concatenate(parts)
         keep = np.ones(len(x), dtype=bool)
         if self.container is not None:

@@ -1,7 +1,7 @@
 """Triangle meshes for scene geometry: reading, placing, checking (plain numpy, no Warp).
 
 A scene takes a mesh from a file (``.obj``, ``.stl`` ASCII or binary, ``.usd``/``.usda``/
-``.usdc``: the first ``UsdGeom.Mesh``, or ``file.usd:/Prim/Path`` for one prim, with its
+``.usdc``: the first ``UsdGeom.Mesh`` with faces, or ``file.usd:/Prim/Path`` for one prim, with its
 world transform and the stage's ``metersPerUnit`` applied) or from a ``(points, triangles)``
 pair of arrays, then scales, rotates and translates it (:func:`place`). Everything that can
 be wrong with a mesh raises :class:`~warp_pcisph.errors.InputError` naming the field.
@@ -96,7 +96,8 @@ def read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def read_usd(path: Path, prim_path: str | None, field: str) -> tuple[np.ndarray, np.ndarray]:
-    """One ``UsdGeom.Mesh`` of a USD file (the first one, or the prim at ``prim_path``) in world space [m]."""
+    """One ``UsdGeom.Mesh`` of a USD file (the first one with faces, or the prim at ``prim_path``) in world
+    space, scaled to metres by the stage's ``metersPerUnit`` (USD's fallback, when unauthored, is centimetres)."""
     try:
         from pxr import Usd, UsdGeom  # noqa: PLC0415
     except ImportError:  # pragma: no cover - usd-core is a dependency
@@ -111,9 +112,9 @@ def read_usd(path: Path, prim_path: str | None, field: str) -> tuple[np.ndarray,
         if not prim.IsA(UsdGeom.Mesh):
             raise InputError(f"{field}: prim {prim_path!r} in '{path}' is a {prim.GetTypeName() or 'typeless prim'}, not a Mesh")
     else:
-        prim = next((p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)), None)
+        prim = next((p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and UsdGeom.Mesh(p).GetFaceVertexCountsAttr().Get()), None)
         if prim is None:
-            raise InputError(f"{field}: '{path}' holds no UsdGeom.Mesh")
+            raise InputError(f"{field}: '{path}' holds no UsdGeom.Mesh with faces")
     mesh = UsdGeom.Mesh(prim)
     pts = np.asarray(mesh.GetPointsAttr().Get() or [], dtype=np.float64).reshape(-1, 3)
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)

@@ -125,8 +125,9 @@ class Scene:
     def add_fluid_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
         """Water filling the inside of a closed triangle mesh, on a lattice of the spacing (3D only).
 
-        Arguments as :meth:`add_obstacle_mesh`. Particle centres lie on lo + (k + 1/2) s of the
-        mesh's bounding box, at least s/2 inside the mesh; where fills overlap, the earlier keeps its particles.
+        Arguments as :meth:`add_obstacle_mesh`. Particle centres are the points of the lattice
+        lo + (k + 1/2) s of the mesh's bounding box that lie inside the mesh (so the water's mass
+        is ρ0 times the mesh's volume, up to the lattice); where fills overlap, the earlier keeps its particles.
         """
         self.fluid_meshes.append(place_mesh(self, f"fluid_meshes[{len(self.fluid_meshes)}]", source, translate, rotate_deg, scale, name, closed=True))
         return self

@@ -1,0 +1,289 @@
+"""Triangle-mesh geometry (issue 12, static part): reading, placing, refusing bad meshes,
+boundary sampling, fills, the escape test, and runs with numbers against the box geometry."""
+
+import struct
+
+import numpy as np
+import pytest
+
+import warp_pcisph as wps
+from warp_pcisph import mesh_boundary as MB
+from warp_pcisph import meshes
+from warp_pcisph.boundary import obstacle_layer_box, sample_box_surface, wall_layer_offset
+from warp_pcisph.frame import Box
+from warp_pcisph.mesh_shapes import box_mesh, cylinder_mesh, sphere_mesh, write_obj
+
+
+def _write_stl(path, pts, tris, binary):
+    tri = pts[tris]
+    if binary:
+        data = b"\0" * 80 + struct.pack("<I", len(tri))
+        for t in tri:
+            data += struct.pack("<12fH", 0, 0, 0, *t.reshape(-1), 0)
+        path.write_bytes(data)
+    else:
+        rows = ["solid s"] + [f"facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x} {y} {z}\n" for x, y, z in t) + "endloop\nendfacet" for t in tri]
+        path.write_text("\n".join(rows + ["endsolid s"]))
+
+
+def _write_usd(path, pts, tris, translate):
+    from pxr import Gf, Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)  # unauthored, USD means centimetres
+    UsdGeom.Xform.Define(stage, "/Root").AddTranslateOp().Set(Gf.Vec3d(*translate))
+    UsdGeom.Mesh.Define(stage, "/Root/Other")  # an empty mesh that the prim path skips
+    m = UsdGeom.Mesh.Define(stage, "/Root/Box")
+    m.CreatePointsAttr([Gf.Vec3f(*map(float, p)) for p in pts])
+    m.CreateFaceVertexCountsAttr([3] * len(tris))
+    m.CreateFaceVertexIndicesAttr([int(i) for i in tris.reshape(-1)])
+    stage.Save()
+
+
+def test_every_reader_gives_the_same_closed_box(tmp_path):
+    pts, tris = box_mesh((0, 0, 0), (1, 2, 3))
+    write_obj(tmp_path / "b.obj", pts, tris)
+    _write_stl(tmp_path / "a.stl", pts, tris, binary=False)
+    _write_stl(tmp_path / "b.stl", pts, tris, binary=True)
+    _write_usd(tmp_path / "b.usda", pts, tris, (10, 0, 0))
+    sources = [(pts, tris), tmp_path / "b.obj", str(tmp_path / "a.stl"), tmp_path / "b.stl", f"{tmp_path / 'b.usda'}:/Root/Box"]
+    for src in sources:
+        m = meshes.place("m", src, translate=(-10, 0, 0) if "usda" in str(src) else (0, 0, 0))
+        assert m.closed and m.volume() == pytest.approx(6.0, rel=1e-6), src
+        np.testing.assert_allclose([m.lo, m.hi], [(0, 0, 0), (1, 2, 3)], atol=1e-6)
+    # inward-facing triangles are turned outward
+    assert meshes.place("m", (pts, tris[:, ::-1])).volume() == pytest.approx(6.0)
+
+
+def test_placement_scales_then_rotates_then_translates():
+    m = meshes.place("m", box_mesh((0, 0, 0), (1, 1, 1)), translate=(1, 0, 0), rotate_deg=(0, 90, 0), scale=2.0)
+    np.testing.assert_allclose([m.lo, m.hi], [(1, 0, -2), (3, 2, 0)], atol=1e-9)
+    assert m.volume() == pytest.approx(8.0)
+
+
+def _open_box():
+    pts, tris = box_mesh((0.1, 0.1, 0.1), (0.3, 0.3, 0.3))
+    return pts, tris[1:]
+
+
+def _scene(dim=3):
+    s = wps.Scene(spacing=0.05, dim=dim)
+    s.set_tank((0, 0, 0), (1, 1, 1))
+    s.add_fluid_block((0, 0, 0), (0.5, 0.5, 0.5))
+    return s
+
+
+BAD = [
+    (lambda s: s.add_obstacle_mesh("nope.obj"), "obstacle_meshes[0]: file 'nope.obj' does not exist"),
+    (lambda s: s.add_obstacle_mesh("shape.ply"), "obstacle_meshes[0]: 'shape.ply' is not a mesh file"),
+    (lambda s: s.add_obstacle_mesh((np.array([[0, 0, 0], [np.nan, 0, 0], [0, 1, 0]]), [[0, 1, 2]])), "obstacle_meshes[0]: vertex 1 is not finite"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), scale=0.0), "obstacle_meshes[0].scale: every factor must be > 0"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), scale=(1, float("inf"), 1)), "obstacle_meshes[0].scale[1]: must be finite"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), translate=(0, 0)), "obstacle_meshes[0].translate: expected 3 numbers"),
+    (lambda s: s.set_container_mesh(_open_box()), "container_mesh: mesh 'mesh' is not closed (3 edges not shared by exactly two triangles"),
+    (lambda s: s.add_fluid_mesh(_open_box()), "fluid_meshes[0]: mesh 'mesh' is not closed"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0.8, 0.8, 0.8), (1.2, 0.9, 0.9))).validate(), "obstacle_meshes[0]: mesh 'mesh' with bounds [(0.8, 0.8, 0.8), (1.2, 0.9, 0.9)] is not inside the tank"),
+    (lambda s: s.set_container_mesh(box_mesh((0, 0, 0), (1, 1, 1))).validate(), "container_mesh: the scene has both a tank and a container mesh"),
+    (lambda s: s.add_obstacle_mesh((np.zeros((3, 3)), [[0, 1, 2]])), "obstacle_meshes[0]: the mesh has zero area"),
+    (lambda s: s.add_obstacle_mesh((np.eye(3), [[0, 1, 3]])), "obstacle_meshes[0]: a triangle refers to vertex 3, but the mesh has 3 vertices"),
+]
+
+
+@pytest.mark.parametrize("call, message", BAD, ids=[m.split(":")[1][:30] for _, m in BAD])
+def test_bad_mesh_names_the_field(call, message):
+    with pytest.raises(wps.InputError) as err:
+        call(_scene())
+    assert message in str(err.value)
+
+
+def test_usd_prim_path_and_2d_are_checked(tmp_path):
+    pts, tris = box_mesh((0, 0, 0), (1, 1, 1))
+    _write_usd(tmp_path / "b.usd", pts, tris, (0, 0, 0))
+    with pytest.raises(wps.InputError, match=r"obstacle_meshes\[0\]: prim '/Root/Nope' does not exist in"):
+        _scene().add_obstacle_mesh(f"{tmp_path / 'b.usd'}:/Root/Nope")
+    with pytest.raises(wps.InputError, match="container_mesh: meshes are 3D only, but this scene has dim = 2"):
+        wps.Scene(dim=2).set_container_mesh(box_mesh((0, 0, 0), (1, 1, 1)))
+    assert meshes.place("m", tmp_path / "b.usd").closed  # no prim path: the first mesh with faces (/Root/Box)
+
+
+def test_box_mesh_samples_like_the_box_walls(device):
+    s = 0.05
+    m = meshes.place("m", box_mesh((0, 0, 0), (1, 1, 1)))
+    pts = MB.sample_mesh_layer(m, MB.wp_mesh(m, "cpu"), s, False, "cpu")
+    layer = obstacle_layer_box(Box((0, 0, 0), (1, 1, 1)), s)
+    ref = sample_box_surface(layer.lo, layer.hi, s)
+    # measured: 2,150 mesh samples against 2,168 on the lattice, on the same offset box
+    assert abs(len(pts) - len(ref)) < 0.03 * len(ref)
+    np.testing.assert_allclose([pts.min(axis=0), pts.max(axis=0)], [layer.lo, layer.hi], atol=1e-5)
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + 9 * np.eye(len(pts))
+    assert d.min() >= MB.CULL_RADIUS * s * (1 - 1e-5) and d.min(axis=1).max() < 1.2 * s
+
+
+def test_thin_plate_is_sampled_in_its_mid_plane(device):
+    s = 0.02
+    m = meshes.place("m", box_mesh((0, 0.2, 0), (0.3, 0.21, 0.3)))
+    pts = MB.sample_mesh_layer(m, MB.wp_mesh(m, "cpu"), s, False, "cpu")
+    np.testing.assert_allclose(pts[:, 1], 0.205, atol=1e-5)  # 0.5 cm into a 1 cm plate, not 1.2 cm
+    assert wall_layer_offset(s) > 0.01
+
+
+def test_fluid_mesh_fills_a_sphere(device):
+    s = 0.04
+    sc = wps.Scene(spacing=s)
+    sc.set_tank((0, 0, 0), (1, 1, 1))
+    sc.add_fluid_mesh(sphere_mesh((0.5, 0.5, 0.5), 0.3, rings=24))
+    sim = sc.build(threads=1)
+    x = sim.model.initial_positions
+    r = np.linalg.norm(x - 0.5, axis=1)
+    assert r.max() < 0.3
+    # lattice points inside: the water's volume is the sphere's (measured: N s^3 / V = 0.995)
+    assert abs(len(x) * s**3 / (4 / 3 * np.pi * 0.3**3) - 1) < 0.02
+
+
+def test_escape_test_understands_meshes(device):
+    sc = wps.Scene(spacing=0.04)
+    sc.set_container_mesh(cylinder_mesh((0.2, 0, 0.2), 0.2, 0.5))
+    sc.add_fluid_block((0, 0, 0), (0.4, 0.2, 0.4))
+    sc.add_obstacle_mesh(sphere_mesh((0.2, 0.3, 0.2), 0.08))
+    sim = sc.build(threads=1)
+    assert sim.solver.tally(sim.state)[2] == 0
+    x = sim.state.x.numpy()
+    # inside the sphere; outside the cylinder but inside its bounding box; just outside the sphere (not escaped)
+    x[:3] = [(0.2, 0.3, 0.2), (0.01, 0.1, 0.01), (0.2, 0.3, 0.2 + 0.08 + 0.005)]
+    sim.state.x.assign(x)
+    assert sim.solver.tally(sim.state)[2] == 2
+
+
+def test_usd_export_writes_the_meshes(tmp_path, device):
+    from pxr import Usd, UsdGeom
+
+    from warp_pcisph.export.usd import UsdExporter
+
+    sc = wps.Scene(name="m", spacing=0.05)
+    sc.set_container_mesh(cylinder_mesh((0.2, 0, 0.2), 0.2, 0.5, segments=32), name="glass")
+    sc.add_fluid_block((0, 0, 0), (0.4, 0.2, 0.4))
+    sc.add_obstacle_mesh(sphere_mesh((0.2, 0.3, 0.2), 0.08, rings=8))
+    sim = sc.build(threads=1)
+    with UsdExporter(tmp_path / "m.usd", sim.geometry) as ex:
+        ex.write_frame(sim.frame_data())
+    stage = Usd.Stage.Open(str(tmp_path / "m.usd"))
+    glass = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Container"))
+    ball = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Obstacles/Mesh_00"))
+    assert len(glass.GetPointsAttr().Get()) == 66 and len(glass.GetFaceVertexCountsAttr().Get()) == 128
+    assert glass.GetPrim().GetCustomDataByKey("name") == "glass"
+    assert len(ball.GetFaceVertexIndicesAttr().Get()) == 3 * len(sc.obstacle_meshes[0].triangles)
+    assert not stage.GetPrimAtPath("/World/Tank/Walls").IsValid()  # the container replaces the tank walls
+
+
+# -- runs with numbers -----------------------------------------------------------------------------
+def _front(mesh: bool):
+    sc = wps.load_scene("obstacle")
+    sc.spacing, sc.duration, sc.fps = 0.05, 0.3, 10
+    if mesh:
+        box = sc.obstacles.pop()
+        sc.add_obstacle_mesh(box_mesh(box.lo, box.hi))
+    sim = sc.build(threads=1)
+    recs = []
+    sim.add_step_callback(recs.append)
+    sim.run()
+    x = sim.positions()
+    return x[:, 0].max(), x.mean(axis=0), max(r.escaped for r in recs)
+
+
+def test_box_as_mesh_behaves_like_the_box_obstacle(device):
+    (f_box, mean_box, esc_box), (f_mesh, mean_mesh, esc_mesh) = _front(False), _front(True)
+    # measured at t = 0.3 s: front 1.2957 m (box) and 1.2924 m (mesh), 0.07 spacings apart
+    assert abs(f_mesh - f_box) < 0.05
+    assert np.abs(mean_mesh - mean_box).max() < 0.01
+    assert esc_box == esc_mesh == 0
+
+
+def _at_rest(container: bool):
+    """A pool at rest for 2 s at s = 0.04 m: (sim, mean speed and largest 99th percentile over the
+    frames of the last 0.5 s, most escaped, hydrostatic ratio of the 3 lowest layers away from the walls)."""
+    s = 0.04
+    sc = wps.load_scene("hydrostatic_cylinder" if container else "hydrostatic_tank")
+    sc.spacing, sc.duration, sc.fps = s, 2.0, 30
+    sim = sc.build(threads=1)
+    recs, late = [], []
+    sim.add_step_callback(recs.append)
+    sim.add_frame_callback(lambda f: late.append(f) if f.time >= 1.5 else None)
+    sim.run()
+    speed = np.mean([np.linalg.norm(f.velocities, axis=1).mean() for f in late])
+    p99 = max(np.percentile(np.linalg.norm(f.velocities, axis=1), 99) for f in late)
+    x = np.mean([f.positions for f in late], axis=0)  # PCISPH's pressure swings from step to step: average
+    p = np.mean([f.pressure for f in late], axis=0)
+    if container:  # the clipped lattice slumps into the gap at the curved wall: depth from the volume
+        inner, depth = np.hypot(x[:, 0] - 0.2, x[:, 2] - 0.2) < 0.2 - 2 * s, len(x) * s**3 / (np.pi * 0.2**2)
+    else:
+        inner, depth = np.minimum.reduce([x[:, 0], 0.4 - x[:, 0], x[:, 2], 0.4 - x[:, 2]]) > 2 * s, 0.28
+    ratios = []
+    for lo, hi in ((0.0, s), (s, 2 * s), (2 * s, 3 * s)):
+        layer = inner & (x[:, 1] >= lo) & (x[:, 1] < hi)
+        ratios.append(p[layer].mean() / (1000.0 * 9.81 * (depth - x[layer, 1])).mean())
+    return sim, speed, p99, max(r.escaped for r in recs), late, np.array(ratios)
+
+
+def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(device):
+    _, box_speed, box_p99, box_esc, _, box_ratios = _at_rest(False)
+    sim, speed, p99, esc, late, ratios = _at_rest(True)
+    # measured (mean speed over the 16 frames of the last 0.5 s of 2 s): box tank 0.0086 m/s,
+    # cylinder 0.0103 m/s; fastest 1 %: 0.035 / 0.044 m/s (sqrt(g H) = 1.4 m/s)
+    assert speed < 2.0 * box_speed and speed < 0.02
+    assert p99 < 0.06 and box_p99 < 0.06
+    assert esc == box_esc == 0
+    x = np.concatenate([f.positions for f in late] + [sim.positions()])
+    assert np.hypot(x[:, 0] - 0.2, x[:, 2] - 0.2).max() < 0.2 and x[:, 1].min() > 0.0  # nothing outside the mesh
+    # p / (ρ0 g depth) of the floor layer and the two above: measured box 1.088, 1.023, 1.035;
+    # cylinder 1.118, 1.011, 1.054
+    assert np.abs(ratios - 1).max() < 0.15 and np.abs(ratios - box_ratios).max() < 0.08, (ratios, box_ratios)
+
+
+def test_no_particle_passes_a_thin_plate(device):
+    # a 1 cm plate across the whole tank at 2 cm spacing, hit by water falling 9 cm (1.3 m/s)
+    sc = wps.Scene(name="plate", spacing=0.02, duration=0.6, fps=20)
+    sc.set_tank((0, 0, 0), (0.3, 0.6, 0.3))
+    sc.add_obstacle_mesh(box_mesh((0, 0.2, 0), (0.3, 0.21, 0.3)))
+    sc.add_fluid_block((0, 0.3, 0), (0.3, 0.5, 0.3))
+    sim = sc.build(threads=1)
+    lowest = []
+    sim.add_frame_callback(lambda f: lowest.append(f.positions[:, 1].min()))
+    recs = []
+    sim.add_step_callback(recs.append)
+    sim.run()
+    # measured: the lowest particle centre stays at 0.2188 m (the plate's top is 0.21 m)
+    assert min(lowest) > 0.21 and max(r.max_speed for r in recs) > 1.2
+    assert max(r.escaped for r in recs) == 0
+
+
+# -- command line ----------------------------------------------------------------------------------
+HEAD = "from warp_pcisph import Scene\nfrom warp_pcisph.mesh_shapes import box_mesh\ndef make_scene():\n    s = Scene(spacing=0.05)\n"
+BAD_SCRIPTS = [
+    ("    s.set_container_mesh((box_mesh((0,0,0),(1,1,1))[0], box_mesh((0,0,0),(1,1,1))[1][2:]))\n",
+     "container_mesh: mesh 'mesh' is not closed"),
+    ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh('no_such.obj')\n", "obstacle_meshes[0]: file 'no_such.obj' does not exist"),
+    ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh(box_mesh((0.5,0,0),(1.5,0.2,0.2)), name='beam')\n",
+     "obstacle_meshes[0]: mesh 'beam' with bounds [(0.5, 0, 0), (1.5, 0.2, 0.2)] is not inside the tank"),
+    ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh(box_mesh((0,0,0),(1,1,1)), scale=(1,0,1))\n", "obstacle_meshes[0].scale: every factor must be > 0"),
+]
+
+
+@pytest.mark.parametrize("body, fragment", BAD_SCRIPTS, ids=["open", "missing", "outside", "scale"])
+def test_bad_mesh_script_exits_2_with_one_line(tmp_path, body, fragment):
+    from test_cli import _one_line_error, cli
+
+    (tmp_path / "bad.py").write_text(HEAD + body + "    s.add_fluid_block((0,0,0),(0.3,0.3,0.3))\n    return s\n")
+    proc = cli("run", str(tmp_path / "bad.py"), "--no-out", cwd=tmp_path)
+    _one_line_error(proc, 2, fragment)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.py"]
+
+
+def test_mesh_scene_runs_from_the_command_line(tmp_path):
+    from pxr import Usd
+
+    from test_cli import cli
+
+    proc = cli("run", "mesh_obstacle", "--spacing", "0.08", "--duration", "0.1", "--threads", "1", "--quiet", "--out", "m.usd", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    stage = Usd.Stage.Open(str(tmp_path / "m.usd"))
+    assert stage.GetPrimAtPath("/World/Obstacles/Mesh_00").GetCustomDataByKey("name") == "wedge"
