@@ -46,7 +46,8 @@ def test_every_reader_gives_the_same_closed_box(tmp_path):
     _write_stl(tmp_path / "a.stl", pts, tris, binary=False)
     _write_stl(tmp_path / "b.stl", pts, tris, binary=True)
     _write_usd(tmp_path / "b.usda", pts, tris, (10, 0, 0))
-    sources = [(pts, tris), tmp_path / "b.obj", str(tmp_path / "a.stl"), tmp_path / "b.stl", f"{tmp_path / 'b.usda'}:/Root/Box"]
+    split = (pts[tris].reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3))  # every triangle its own corners
+    sources = [(pts, tris), split, tmp_path / "b.obj", str(tmp_path / "a.stl"), tmp_path / "b.stl", f"{tmp_path / 'b.usda'}:/Root/Box"]
     for src in sources:
         m = meshes.place("m", src, translate=(-10, 0, 0) if "usda" in str(src) else (0, 0, 0))
         assert m.closed and m.volume() == pytest.approx(6.0, rel=1e-6), src
@@ -255,6 +256,23 @@ def test_no_particle_passes_a_thin_plate(device):
     assert min(lowest) > 0.21 and max(r.max_speed for r in recs) > 1.2
     assert max(r.escaped for r in recs) == 0
 
+
+
+def test_a_surge_does_not_cross_a_slanted_thin_wall(device):
+    # a quasi-2D dam break slams into a 1 cm wall leaning 14 degrees, from floor to ceiling, at 2 cm spacing
+    sc = wps.Scene(name="wall", spacing=0.02, duration=0.8, fps=20)
+    sc.set_tank((0, 0, 0), (0.6, 0.4, 0.1))
+    sc.add_fluid_block((0, 0, 0), (0.2, 0.3, 0.1))
+    p, t = box_mesh((0, 0, 0), (1, 1, 1))
+    sc.add_obstacle_mesh((np.stack([0.3 + 0.01 * p[:, 0] + 0.1 * p[:, 1], 0.4 * p[:, 1], 0.1 * p[:, 2]], axis=1), t))
+    sim = sc.build(threads=1)
+    past, recs = [], []
+    sim.add_step_callback(recs.append)
+    sim.add_step_callback(lambda r: past.append((sim.positions()[:, 0] - (0.31 + 0.25 * sim.positions()[:, 1])).max()))
+    sim.run()
+    # measured: the surge hits at up to 3.4 m/s; no centre gets closer than 1.38 cm to the far face
+    assert max(r.max_speed for r in recs) > 2.5
+    assert max(past) < 0.0 and max(r.escaped for r in recs) == 0
 
 # -- command line ----------------------------------------------------------------------------------
 HEAD = "from warp_pcisph import Scene\nfrom warp_pcisph.mesh_shapes import box_mesh\ndef make_scene():\n    s = Scene(spacing=0.05)\n"

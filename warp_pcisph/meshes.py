@@ -8,8 +8,8 @@ be wrong with a mesh raises :class:`~warp_pcisph.errors.InputError` naming the f
 
 The readers are small on purpose: OBJ and STL need a few dozen lines, less than a
 dependency (``trimesh``/``meshio``) would cost; USD goes through usd-core, which the
-exporter needs anyway. Polygons are fan-triangulated; STL's unshared corners are welded by
-exact coordinate equality.
+exporter needs anyway. Polygons are fan-triangulated; vertices with identical coordinates are
+welded (STL never shares corners; other files split vertices at normal or UV seams).
 """
 
 from __future__ import annotations
@@ -116,15 +116,16 @@ def read_usd(path: Path, prim_path: str | None, field: str) -> tuple[np.ndarray,
         if prim is None:
             raise InputError(f"{field}: '{path}' holds no UsdGeom.Mesh with faces")
     mesh = UsdGeom.Mesh(prim)
-    pts = np.asarray(mesh.GetPointsAttr().Get() or [], dtype=np.float64).reshape(-1, 3)
-    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
-    idx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64)
+    when = Usd.TimeCode.EarliestTime()  # the default value, or the first time sample of an animated mesh
+    pts = np.asarray(mesh.GetPointsAttr().Get(when) or [], dtype=np.float64).reshape(-1, 3)
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(when) or [], dtype=np.int64)
+    idx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(when) or [], dtype=np.int64)
     tris = []
     start = 0
     for c in counts:  # fan triangulation
         tris.extend((idx[start], idx[start + k], idx[start + k + 1]) for k in range(1, int(c) - 1))
         start += int(c)
-    xf = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default()), dtype=np.float64)
+    xf = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(when), dtype=np.float64)
     world = np.c_[pts, np.ones(len(pts))] @ xf  # USD matrices act on row vectors
     scale = float(UsdGeom.GetStageMetersPerUnit(stage))
     return world[:, :3] * scale, np.asarray(tris, dtype=np.int64).reshape(-1, 3)
@@ -227,6 +228,8 @@ def place(field: str, source, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0
         raise InputError(f"{field}: vertex {k} is not finite: {tuple(float(v) for v in pts[k])}")
     if tris.min() < 0 or tris.max() >= len(pts):
         raise InputError(f"{field}: a triangle refers to vertex {int(tris.max() if tris.max() >= len(pts) else tris.min())}, but the mesh has {len(pts)} vertices")
+    pts, inverse = np.unique(pts, axis=0, return_inverse=True)  # weld copies of a vertex (split normals, UV seams)
+    tris = inverse.reshape(-1)[tris]
     pts = (pts * sv) @ rotation_matrix(r).T + t
     area = 0.5 * np.linalg.norm(np.cross(pts[tris[:, 1]] - pts[tris[:, 0]], pts[tris[:, 2]] - pts[tris[:, 0]]), axis=1)
     if not area.sum() > 0:
