@@ -120,6 +120,23 @@ def test_box_mesh_samples_like_the_box_walls(device):
     assert d.min() >= MB.CULL_RADIUS * s * (1 - 1e-5) and d.min(axis=1).max() < 1.2 * s
 
 
+
+@pytest.mark.parametrize("mesh", [False, True])
+def test_mesh_walls_start_the_fluid_at_rest_density(device, mesh):
+    """The wall offset was derived for a lattice layer; the blue-noise layer of a box container mesh
+    (ψ_b evening it out) gives the first fluid layer the same density: measured 0.9983 ρ0 (box tank 0.9999)."""
+    s = 0.04
+    sc = wps.Scene(spacing=s)
+    if mesh:
+        sc.set_container_mesh(box_mesh((0, 0, 0), (0.4, 0.5, 0.4)))
+    else:
+        sc.set_tank((0, 0, 0), (0.4, 0.5, 0.4))
+    sc.add_fluid_block((0, 0, 0), (0.4, 0.28, 0.4))
+    sim = sc.build(threads=1)
+    x, rho = sim.model.initial_positions, sim.density()
+    inner = np.minimum.reduce([x[:, 0], 0.4 - x[:, 0], x[:, 2], 0.4 - x[:, 2]]) > 2 * s
+    assert abs(rho[inner & (np.abs(x[:, 1] - 0.5 * s) < 1e-4)].mean() / 1000.0 - 1) < 0.005
+
 def test_thin_plate_is_sampled_in_its_mid_plane(device):
     s = 0.02
     m = meshes.place("m", box_mesh((0, 0.2, 0), (0.3, 0.21, 0.3)))
