@@ -158,6 +158,22 @@ def test_fluid_mesh_fills_a_sphere(device):
     assert abs(len(x) * s**3 / (4 / 3 * np.pi * 0.3**3) - 1) < 0.02
 
 
+
+def test_escape_grid_blocks_agree_with_every_cell_asked(device):
+    import warp as wp
+
+    m = meshes.place("m", sphere_mesh((0, 0, 0), 0.2, rings=12))
+    wm = MB.wp_mesh(m, "cpu")
+    s, depth = 0.01, wall_layer_offset(0.01)
+    lo, cell, dims, labels, _ = MB.label_grid(m, wm, s, depth, "cpu")
+    bdims = (dims + MB.BLOCK - 1) // MB.BLOCK
+    near = wp.full(int(bdims.prod()), MB.LABEL_NEAR, dtype=wp.int8)
+    brute = wp.zeros(int(dims.prod()), dtype=wp.int8)
+    wp.launch(MB._label_cells, dim=int(dims.prod()), inputs=[wm.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()),
+              0.5 * np.sqrt(3) * cell + depth, near, wp.vec3i(*bdims.tolist())], outputs=[brute])
+    np.testing.assert_array_equal(labels, brute.numpy())
+    assert set(np.unique(labels)) == {MB.LABEL_OUTSIDE, MB.LABEL_INSIDE, MB.LABEL_NEAR}
+
 def test_escape_test_understands_meshes(device):
     sc = wps.Scene(spacing=0.04)
     sc.set_container_mesh(cylinder_mesh((0.2, 0, 0.2), 0.2, 0.5))

@@ -18,7 +18,9 @@ meshes: :func:`warp_pcisph.meshes.place` checks it). The escape tally runs every
 every particle, and a closest-point query with an unbounded radius costs ~5 µs, so each
 closed mesh gets a grid of cells of one spacing labelled once at build time: deep inside,
 deep outside (both certain for any point of the cell), or near the surface, where the
-kernel asks the mesh with a radius of a few spacings (~0.35 µs).
+kernel asks the mesh with a radius of a few spacings (~0.35 µs). The labels come from blocks
+of 8^3 cells first, so the build's unbounded queries grow with the surface, not the volume
+(a 2,048-triangle sphere at s = 5 mm: 636k cells in 0.49 s instead of 2.7 s).
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ DENSE_STEP = 0.25
 FAR = 1.0e6
 CELL = 1.0
 """Cell size of the escape grid in spacings."""
+BLOCK = 8
+"""Cells per block edge of the escape grid's first, coarse labelling."""
 LABEL_OUTSIDE, LABEL_INSIDE, LABEL_NEAR = 0, 1, 2
 
 
@@ -250,13 +254,9 @@ def mesh_escaped(x: wp.vec3, mt: MeshTally) -> bool:
     return out
 
 
-@wp.kernel
-def _label_cells(mesh: wp.uint64, lo: wp.vec3, cell: float, dims: wp.vec3i, near: float, labels: wp.array(dtype=wp.int8)):
-    t = wp.tid()
-    l = t % dims[2]
-    j = (t // dims[2]) % dims[1]
-    i = t // (dims[1] * dims[2])
-    c = lo + cell * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(l) + 0.5)
+@wp.func
+def _classify(mesh: wp.uint64, c: wp.vec3, near: float) -> int:
+    """LABEL_NEAR within ``near`` [m] of the surface, else which side ``c`` is on (no face at all: outside)."""
     label = int(LABEL_OUTSIDE)
     q = wp.mesh_query_point_sign_normal(mesh, c, float(FAR))
     if q.result:
@@ -264,18 +264,49 @@ def _label_cells(mesh: wp.uint64, lo: wp.vec3, cell: float, dims: wp.vec3i, near
             label = LABEL_NEAR
         elif q.sign < 0.0:
             label = LABEL_INSIDE
+    return label
+
+
+@wp.kernel
+def _label_blocks(mesh: wp.uint64, lo: wp.vec3, size: float, dims: wp.vec3i, reach: float, labels: wp.array(dtype=wp.int8)):
+    # a block of BLOCK^3 cells whose centre is farther than reach from the surface lies wholly on one side
+    t = wp.tid()
+    l = t % dims[2]
+    j = (t // dims[2]) % dims[1]
+    i = t // (dims[1] * dims[2])
+    labels[t] = wp.int8(_classify(mesh, lo + size * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(l) + 0.5), reach))
+
+
+@wp.kernel
+def _label_cells(mesh: wp.uint64, lo: wp.vec3, cell: float, dims: wp.vec3i, near: float, blocks: wp.array(dtype=wp.int8),
+                 bdims: wp.vec3i, labels: wp.array(dtype=wp.int8)):
+    t = wp.tid()
+    l = t % dims[2]
+    j = (t // dims[2]) % dims[1]
+    i = t // (dims[1] * dims[2])
+    label = int(blocks[((i // BLOCK) * bdims[1] + j // BLOCK) * bdims[2] + l // BLOCK])
+    if label == LABEL_NEAR:  # only cells of blocks near the surface ask the mesh
+        label = _classify(mesh, lo + cell * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(l) + 0.5), near)
     labels[t] = wp.int8(label)
 
 
 def label_grid(mesh: TriMesh, wmesh: wp.Mesh, spacing: float, depth: float, device):
-    """(lo, cell, dims, labels, band) of a mesh's escape grid: cells of one spacing over its box grown by depth + 2 cells."""
+    """(lo, cell, dims, labels, band) of a mesh's escape grid: cells of ``CELL`` spacings over its box grown by
+    depth + 2 cells, labelled deep inside, deep outside or near (within half a cell diagonal + depth of the surface).
+
+    Cells are labelled by blocks of ``BLOCK``^3 first, so the unbounded queries scale with the surface, not the volume.
+    """
     cell = float(spacing) * CELL
     lo = np.asarray(mesh.lo) - (depth + 2 * cell)
     dims = np.ceil((np.asarray(mesh.hi) + depth + 2 * cell - lo) / cell).astype(int)
     r_cell = 0.5 * math.sqrt(3.0) * cell
+    bdims = (dims + BLOCK - 1) // BLOCK
+    blocks = wp.zeros(int(bdims.prod()), dtype=wp.int8, device=device)
+    wp.launch(_label_blocks, dim=int(bdims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell * BLOCK, wp.vec3i(*bdims.tolist()),
+              r_cell * BLOCK + depth + r_cell], outputs=[blocks], device=device)
     labels = wp.zeros(int(dims.prod()), dtype=wp.int8, device=device)
-    wp.launch(_label_cells, dim=int(dims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()), r_cell + depth],
-              outputs=[labels], device=device)
+    wp.launch(_label_cells, dim=int(dims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()), r_cell + depth,
+              blocks, wp.vec3i(*bdims.tolist())], outputs=[labels], device=device)
     return lo, cell, dims, labels.numpy(), 2.0 * r_cell + depth + 1e-3 * cell
 
 
