@@ -273,22 +273,27 @@ def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(device):
     assert np.abs(ratios - 1).max() < 0.15 and np.abs(ratios - box_ratios).max() < 0.08, (ratios, box_ratios)
 
 
-def test_no_particle_passes_a_thin_plate(device):
-    # a 1 cm plate across the whole tank at 2 cm spacing, hit by water falling 9 cm (1.3 m/s)
+SHEET = (np.array([[0, 0.2, 0], [0.3, 0.2, 0], [0.3, 0.2, 0.3], [0, 0.2, 0.3]]), [[0, 1, 2], [0, 2, 3]])
+
+
+@pytest.mark.parametrize("plate, top", [(box_mesh((0, 0.2, 0), (0.3, 0.21, 0.3)), 0.21), (SHEET, 0.2)], ids=["plate", "open_sheet"])
+def test_no_particle_passes_a_thin_plate(device, plate, top):
+    # a 1 cm plate (or an open sheet, sampled on itself) across the whole tank at 2 cm spacing,
+    # hit by water falling 9 cm (1.3 m/s)
     sc = wps.Scene(name="plate", spacing=0.02, duration=0.6, fps=20)
     sc.set_tank((0, 0, 0), (0.3, 0.6, 0.3))
-    sc.add_obstacle_mesh(box_mesh((0, 0.2, 0), (0.3, 0.21, 0.3)))
+    sc.add_obstacle_mesh(plate)
     sc.add_fluid_block((0, 0.3, 0), (0.3, 0.5, 0.3))
+    assert sc.obstacle_meshes[0].closed == (top > 0.2)
     sim = sc.build(threads=1)
     lowest = []
     sim.add_frame_callback(lambda f: lowest.append(f.positions[:, 1].min()))
     recs = []
     sim.add_step_callback(recs.append)
     sim.run()
-    # measured: the lowest particle centre stays at 0.2188 m (the plate's top is 0.21 m)
-    assert min(lowest) > 0.21 and max(r.max_speed for r in recs) > 1.2
+    # measured: the lowest particle centre stays at 0.2188 m above the plate (top 0.21 m), 0.2098 m above the sheet
+    assert min(lowest) > top and max(r.max_speed for r in recs) > 1.2
     assert max(r.escaped for r in recs) == 0
-
 
 
 def test_a_surge_does_not_cross_a_slanted_thin_wall(device):
