@@ -13,6 +13,7 @@ Quick use::
 
 from .errors import InputError, SimulationDiverged, WarpPcisphError
 from .frame import Box, Frame, SceneGeometry
+from .meshes import TriMesh
 from .scene import Scene, builtin_scenes, load_scene
 from .simulation import Simulation
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
@@ -42,6 +43,7 @@ __all__ = [
     "StepRecord",
     "StepStats",
     "TimeStepConfig",
+    "TriMesh",
     "WCSPHConfig",
     "WarpPcisphError",
     "builtin_scenes",

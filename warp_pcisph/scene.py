@@ -35,7 +35,8 @@ from .timestep import TimeStepConfig
 
 @dataclass
 class Scene:
-    """A fluid scene: a closed box tank, fluid blocks, box obstacles, material and solver.
+    """A fluid scene: a closed box tank (or a container mesh), fluid blocks and meshes, box and
+    mesh obstacles, material and solver.
 
     All lengths in metres, times in seconds, y up.
     """
