@@ -50,7 +50,7 @@ def test_every_reader_gives_the_same_closed_box(tmp_path):
     sources = [(pts, tris), split, tmp_path / "b.obj", str(tmp_path / "a.stl"), tmp_path / "b.stl", f"{tmp_path / 'b.usda'}:/Root/Box"]
     for src in sources:
         m = meshes.place("m", src, translate=(-10, 0, 0) if "usda" in str(src) else (0, 0, 0))
-        assert m.closed and m.volume() == pytest.approx(6.0, rel=1e-6), src
+        assert m.closed and m.volume() == pytest.approx(6.0, rel=1e-6) and m.area() == pytest.approx(22.0), src
         np.testing.assert_allclose([m.lo, m.hi], [(0, 0, 0), (1, 2, 3)], atol=1e-6)
     # inward-facing triangles are turned outward
     assert meshes.place("m", (pts, tris[:, ::-1])).volume() == pytest.approx(6.0)

@@ -55,8 +55,13 @@ class TriMesh:
     def hi(self) -> tuple[float, float, float]:
         return tuple(float(v) for v in self.points.max(axis=0))  # type: ignore[return-value]
 
+    def area(self) -> float:
+        """Surface area [m^2] (about area / s^2 boundary particles at spacing s)."""
+        a, b, c = (self.points[self.triangles[:, k]] for k in range(3))
+        return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+
     def volume(self) -> float:
-        """Signed enclosed volume [m^3] (> 0 for an outward-facing closed mesh)."""
+        """Signed enclosed volume [m^3] (> 0 for an outward-facing closed mesh; a fill holds about volume / s^3 particles)."""
         a, b, c = (self.points[self.triangles[:, k]] for k in range(3))
         return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
