@@ -23,6 +23,7 @@ _LAZY = {
     "METHODS": "solvers", "SolverPCISPH": "solvers", "SolverWCSPH": "solvers",
     "RunSummary": "stats", "StepRecord": "stats", "StepStats": "stats",
     "TimeStepConfig": "timestep",
+    "TriMesh": "meshes",
 }
 
 
@@ -62,6 +63,7 @@ __all__ = [
     "StepRecord",
     "StepStats",
     "TimeStepConfig",
+    "TriMesh",
     "WCSPHConfig",
     "WarpPcisphError",
     "builtin_scenes",

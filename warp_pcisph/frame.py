@@ -32,11 +32,16 @@ class SceneGeometry:
 
     Attributes:
         name: scene name.
+        dim: 3, or 2 for a 2D run (every z is 0; boxes have lo.z = hi.z = 0).
         tank: the tank's inner box [m]; fluid lives inside it.
         obstacles: solid boxes inside the tank [m].
         particle_radius: half the particle spacing [m].
         boundary_positions: boundary particle centres [m], shape (boundary_count, 3), float32.
         fps: frames per second of the run [1/s].
+        obstacle_meshes: placed obstacle meshes (:class:`~warp_pcisph.meshes.TriMesh`: ``name``,
+            ``points`` [m], ``triangles``).
+        container_mesh: the mesh that holds the water instead of the tank's walls, or ``None``
+            (then ``tank`` is its bounding box).
     """
 
     name: str
@@ -45,6 +50,9 @@ class SceneGeometry:
     particle_radius: float
     boundary_positions: np.ndarray
     fps: float
+    dim: int = 3
+    obstacle_meshes: tuple = ()
+    container_mesh: object = None
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from . import inputs
 from .errors import InputError
 from .boundary import fill_count, obstacle_layer_box, surface_sample_count, tank_layer_box
 from .frame import Box, Vec3
+from .meshes import TriMesh, check_scene_meshes, place_mesh
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
 from .simulation import Simulation
 from .timestep import TimeStepConfig
@@ -35,13 +36,18 @@ from .timestep import TimeStepConfig
 
 @dataclass
 class Scene:
-    """A fluid scene: a closed box tank, fluid blocks, box obstacles, material and solver.
+    """A fluid scene: a closed box tank (or a container mesh), fluid blocks and meshes, box and
+    mesh obstacles, material and solver.
 
     All lengths in metres, times in seconds, y up.
     """
 
     name: str = "scene"
     """Scene name (output file names derive from it)."""
+    dim: int = 3
+    """3, or 2 for a 2D scene: boxes, gravity and points take (x, y) (or (x, y, 0)); particles
+    lie in the z = 0 plane, mass ρ0 s² per metre of depth, the 2D cubic spline. Set it in the
+    constructor, before adding geometry: ``Scene(dim=2, ...)``."""
     description: str = ""
     """One line shown by ``warp-pcisph scenes``."""
     spacing: float = 0.02
@@ -79,22 +85,69 @@ class Scene:
     tank: Box | None = None
     fluid_blocks: list[Box] = field(default_factory=list)
     obstacles: list[Box] = field(default_factory=list)
+    obstacle_meshes: list[TriMesh] = field(default_factory=list)
+    container_mesh: TriMesh | None = None
+    fluid_meshes: list[TriMesh] = field(default_factory=list)
 
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """The closed box tank's inner walls [m]. Boundary particles line all six walls."""
-        self.tank = Box(inputs.vec3("tank.lo", lo), inputs.vec3("tank.hi", hi))
+        """The closed box tank's inner walls [m] (2D: a rectangle). Boundary particles line every wall."""
+        self.tank = self._box_arg("tank", lo, hi)
         return self
 
     def add_fluid_block(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """A box of water [m], filled on a cubic lattice of the spacing."""
-        self.fluid_blocks.append(Box(inputs.vec3("fluid_block.lo", lo), inputs.vec3("fluid_block.hi", hi)))
+        """A box (2D: rectangle) of water [m], filled on a cubic (square) lattice of the spacing."""
+        self.fluid_blocks.append(self._box_arg("fluid_block", lo, hi))
         return self
 
     def add_obstacle_box(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """A static solid box inside the tank [m]."""
-        self.obstacles.append(Box(inputs.vec3("obstacle.lo", lo), inputs.vec3("obstacle.hi", hi)))
+        """A static solid box (2D: rectangle) inside the tank [m]."""
+        self.obstacles.append(self._box_arg("obstacle", lo, hi))
         return self
+
+    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+        """A static solid triangle mesh the water flows around (3D only).
+
+        Args:
+            source: a ``.obj``, ``.stl`` or USD file (``.usd``/``.usda``/``.usdc``: its first
+                ``UsdGeom.Mesh``, or ``"file.usd:/Prim/Path"``, in world space and metres), or a
+                ``(points [m], triangles)`` pair of arrays. A closed mesh gets an inside (a
+                particle in it counts as escaped); an open one is a sheet sampled on its surface.
+            translate: offset [m], applied last.
+            rotate_deg: rotations about x, then y, then z [degrees], applied after ``scale``.
+            scale: a factor [1] or three per-axis factors, each > 0, applied first (about the origin).
+            name: a label (default: the file's stem).
+        """
+        self.obstacle_meshes.append(place_mesh(self, f"obstacle_meshes[{len(self.obstacle_meshes)}]", source, translate, rotate_deg, scale, name))
+        return self
+
+    def set_container_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+        """A closed triangle mesh that holds the water inside it, instead of :meth:`set_tank` (3D only).
+
+        Arguments as :meth:`add_obstacle_mesh`; the mesh must be closed (watertight). Fluid
+        blocks and fluid meshes are clipped to its inside (particle centres at least s/2 in).
+        """
+        self.container_mesh = place_mesh(self, "container_mesh", source, translate, rotate_deg, scale, name, closed=True)
+        return self
+
+    def add_fluid_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+        """Water filling the inside of a closed triangle mesh, on a lattice of the spacing (3D only).
+
+        Arguments as :meth:`add_obstacle_mesh`. Particle centres are the points of the lattice
+        lo + (k + 1/2) s of the mesh's bounding box that lie inside the mesh (so the water's mass
+        is ρ0 times the mesh's volume, up to the lattice); where fills overlap, the earlier keeps its particles.
+        """
+        self.fluid_meshes.append(place_mesh(self, f"fluid_meshes[{len(self.fluid_meshes)}]", source, translate, rotate_deg, scale, name, closed=True))
+        return self
+
+    def _box_arg(self, name: str, lo, hi) -> Box:
+        d = self._dim()
+        return Box(inputs.point(f"{name}.lo", lo, d), inputs.point(f"{name}.hi", hi, d))
+
+    def _dim(self) -> int:
+        if isinstance(self.dim, bool) or self.dim not in (2, 3):
+            raise InputError(f"dim: expected 2 or 3, got {self.dim!r}")
+        return self.dim
 
     # -- derived ------------------------------------------------------------------------
     @property
@@ -161,41 +214,47 @@ class Scene:
                              f"which need ~{_gib(est['bytes'])} of memory; {_gib(avail)} is available")
 
     def _validate_material(self) -> None:
+        self._dim()
         inputs.positive("spacing", self.spacing)
         inputs.positive("rest_density", self.rest_density)
         inputs.finite("viscosity", self.viscosity)
         if self.viscosity < 0:
             raise InputError(f"viscosity: must be >= 0, got {self.viscosity!r}")
-        inputs.vec3("gravity", self.gravity)
+        self.gravity = inputs.point("gravity", self.gravity, self.dim)
 
     def _validate_geometry(self) -> None:
-        if self.tank is None:
-            raise InputError("tank: not set (call scene.set_tank(lo, hi))")
-        _box("tank", self.tank)
-        if min(self.tank.size) < 2 * self.spacing:
-            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {self.tank.size}")
-        if not isinstance(self.fluid_blocks, list) or not self.fluid_blocks:
-            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi))")
+        check_scene_meshes(self)
+        if self.tank is None and self.container_mesh is None:
+            raise InputError("tank: not set (call scene.set_tank(lo, hi) or scene.set_container_mesh(source))")
+        if self.tank is not None and self.container_mesh is not None:
+            raise InputError("container_mesh: the scene has both a tank and a container mesh (set one of them)")
+        d = self.dim
+        tank = self.tank if self.container_mesh is None else Box(self.container_mesh.lo, self.container_mesh.hi)
+        _box("tank", tank, d)
+        if min(tank.size[:d]) < 2 * self.spacing:
+            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {tank.size[:d]}")
+        if not isinstance(self.fluid_blocks, list) or not (self.fluid_blocks or self.fluid_meshes):
+            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi) or scene.add_fluid_mesh(source))")
         if not isinstance(self.obstacles, list):
             raise InputError(f"obstacles: expected a list of boxes (use scene.add_obstacle_box), got {self.obstacles!r}")
         eps = 1e-9
         for k, b in enumerate(self.fluid_blocks):
             name = f"fluid_blocks[{k}]"
-            _box(name, b)
-            if not _inside(b, self.tank, eps):
-                raise InputError(f"{name}: {_fmt(b)} is not inside the tank {_fmt(self.tank)}")
-            if min(b.size) < self.spacing * (1 - 1e-6):
-                raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), got size {b.size}")
+            _box(name, b, d)
+            if not _inside(b, tank, eps, d):
+                raise InputError(f"{name}: {_fmt(b)} is not inside the tank {_fmt(tank)}")
+            if min(b.size[:d]) < self.spacing * (1 - 1e-6):
+                raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), got size {b.size[:d]}")
             for m, other in enumerate(self.fluid_blocks[:k]):
-                if _overlap(b, other, eps):
+                if _overlap(b, other, eps, d):
                     raise InputError(f"{name}: {_fmt(b)} overlaps fluid_blocks[{m}] {_fmt(other)}")
         for k, ob in enumerate(self.obstacles):
             name = f"obstacles[{k}]"
-            _box(name, ob)
-            if not _inside(ob, self.tank, eps):
-                raise InputError(f"{name}: {_fmt(ob)} is not inside the tank {_fmt(self.tank)}")
+            _box(name, ob, d)
+            if not _inside(ob, tank, eps, d):
+                raise InputError(f"{name}: {_fmt(ob)} is not inside the tank {_fmt(tank)}")
             for m, b in enumerate(self.fluid_blocks):
-                if _overlap(ob, b, eps):
+                if _overlap(ob, b, eps, d):
                     raise InputError(f"{name}: {_fmt(ob)} overlaps fluid_blocks[{m}] {_fmt(b)}")
 
     def build(self, device: str | None = "cpu", threads: int | None = None):
@@ -249,22 +308,24 @@ def _gib(n: int) -> str:
 
 
 # -- validation helpers -------------------------------------------------------------------
-def _box(name: str, b: Box) -> None:
+def _box(name: str, b: Box, dim: int = 3) -> None:
     if not isinstance(b, Box):
         raise InputError(f"{name}: expected a Box (use the scene's set_/add_ methods), got {b!r}")
-    inputs.vec3(f"{name}.lo", b.lo)
-    inputs.vec3(f"{name}.hi", b.hi)
-    for d in range(3):
+    inputs.point(f"{name}.lo", b.lo, dim)
+    inputs.point(f"{name}.hi", b.hi, dim)
+    if len(b.lo) != 3 or len(b.hi) != 3:
+        raise InputError(f"{name}: expected a Box of 3-component corners (use the scene's set_/add_ methods), got {_fmt(b)}")
+    for d in range(dim):
         if not b.hi[d] > b.lo[d]:
             raise InputError(f"{name}: hi must exceed lo on every axis, got {_fmt(b)}")
 
 
-def _inside(inner: Box, outer: Box, eps: float) -> bool:
-    return all(inner.lo[d] >= outer.lo[d] - eps and inner.hi[d] <= outer.hi[d] + eps for d in range(3))
+def _inside(inner: Box, outer: Box, eps: float, dim: int = 3) -> bool:
+    return all(inner.lo[d] >= outer.lo[d] - eps and inner.hi[d] <= outer.hi[d] + eps for d in range(dim))
 
 
-def _overlap(a: Box, b: Box, eps: float) -> bool:
-    return all(min(a.hi[d], b.hi[d]) - max(a.lo[d], b.lo[d]) > eps for d in range(3))
+def _overlap(a: Box, b: Box, eps: float, dim: int = 3) -> bool:
+    return all(min(a.hi[d], b.hi[d]) - max(a.lo[d], b.lo[d]) > eps for d in range(dim))
 
 
 def _fmt(b: Box) -> str:

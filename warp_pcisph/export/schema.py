@@ -18,6 +18,7 @@ LOOKS_PATH = "/World/Looks"
 BOUNDARY_PATH = "/World/Boundary"
 TANK_PATH = "/World/Tank"
 OBSTACLES_PATH = "/World/Obstacles"
+CONTAINER_PATH = "/World/Container"
 
 SUFFIXES = (".usd", ".usdc", ".usda")
 """Extensions of a root file: ``.usd``/``.usdc`` binary crate, ``.usda`` text."""

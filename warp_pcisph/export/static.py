@@ -6,7 +6,7 @@ import numpy as np
 
 from ..frame import Box, SceneGeometry
 from .colormap import srgb_to_linear
-from .schema import LOOKS_PATH, OBSTACLES_PATH, TANK_PATH, pxr
+from .schema import CONTAINER_PATH, LOOKS_PATH, OBSTACLES_PATH, TANK_PATH, pxr
 
 # displayColor values are linear; the designs were picked as sRGB
 WALL_COLOR = tuple(map(float, srgb_to_linear((0.8, 0.8, 0.82))))
@@ -18,6 +18,14 @@ WATER_COLOR = tuple(map(float, srgb_to_linear((0.45, 0.7, 0.95))))
 WATER_OPACITY = 0.6
 # the walls a renderer sees: floor, back (-z) and both ends (-x, +x); front (+z) and top stay open
 WALL_FACES = ("-y", "-x", "+x", "-z")
+
+
+def display_box(box: Box, geometry: SceneGeometry) -> Box:
+    """The box as drawn: in 2D the flat box gets a depth of one particle diameter (z = ±radius)."""
+    if geometry.dim == 3:
+        return box
+    r = float(geometry.particle_radius)
+    return Box((box.lo[0], box.lo[1], -r), (box.hi[0], box.hi[1], r))
 
 
 def vec3f_list(pts):
@@ -86,11 +94,13 @@ def bind_material(prim, material) -> None:
     UsdShade.MaterialBindingAPI.Apply(prim.GetPrim()).Bind(material)
 
 
-def define_tank(stage, tank: Box) -> None:
+def define_tank(stage, geometry: SceneGeometry) -> None:
     """The floor, the back wall (-z) and both end walls (-x, +x) as a visible, inward-facing
     mesh with a translucent material that leaves the front and the top open for a camera;
-    the whole tank (5 faces, open top) as a guide-purpose mesh for viewers that show guides."""
+    the whole tank (5 faces, open top) as a guide-purpose mesh for viewers that show guides.
+    In 2D the tank is drawn one particle diameter deep (:func:`display_box`)."""
     Gf, _, _, UsdGeom, Vt = pxr()
+    tank = display_box(geometry.tank, geometry)
     tank_xf = UsdGeom.Xform.Define(stage, TANK_PATH)
     walls = define_box_mesh(stage, TANK_PATH + "/Walls", tank, WALL_FACES, True, WALL_COLOR)
     walls.CreateDisplayOpacityAttr().Set(Vt.FloatArray([WALL_OPACITY]))
@@ -99,16 +109,49 @@ def define_tank(stage, tank: Box) -> None:
     outline.CreatePurposeAttr().Set(UsdGeom.Tokens.guide)
     tank_xf.GetPrim().SetCustomDataByKey("box", {"lo": Gf.Vec3d(*tank.lo), "hi": Gf.Vec3d(*tank.hi)})
 
-def define_obstacles(stage, obstacles) -> None:
+
+
+def define_obstacles(stage, geometry: SceneGeometry) -> None:
     """Closed, outward-facing, opaque boxes with a material."""
     _, _, _, UsdGeom, Vt = pxr()
     UsdGeom.Xform.Define(stage, OBSTACLES_PATH)
-    material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6) if obstacles else None
+    obstacles = [display_box(b, geometry) for b in geometry.obstacles]
+    material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6) if obstacles or geometry.obstacle_meshes else None
     for i, box in enumerate(obstacles):
         m = define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, OBSTACLE_COLOR)
         m.CreateDisplayOpacityAttr().Set(Vt.FloatArray([1.0]))
         bind_material(m, material)
 
+
+def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = None):
+    """A placed :class:`~warp_pcisph.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in customData)."""
+    _, _, _, UsdGeom, Vt = pxr()
+    prim = UsdGeom.Mesh.Define(stage, path)
+    pts = np.ascontiguousarray(mesh.points, dtype=np.float32)
+    prim.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts))
+    prim.CreateFaceVertexCountsAttr().Set(Vt.IntArray([3] * len(mesh.triangles)))
+    prim.CreateFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(mesh.triangles, dtype=np.int32).reshape(-1)))
+    prim.CreateExtentAttr().Set(vec3f_list([pts.min(axis=0), pts.max(axis=0)]))
+    prim.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
+    prim.CreateDisplayColorAttr().Set(vec3f_list([color]))
+    if opacity is not None:
+        prim.CreateDisplayOpacityAttr().Set(Vt.FloatArray([opacity]))
+        prim.CreateDoubleSidedAttr().Set(True)
+    prim.GetPrim().SetCustomDataByKey("name", str(mesh.name))
+    prim.GetPrim().SetCustomDataByKey("source", str(mesh.source))
+    return prim
+
+
+def define_meshes(stage, geometry: SceneGeometry) -> None:
+    """Obstacle meshes under ``/World/Obstacles/Mesh_NN`` and the container mesh at ``/World/Container``,
+    with the materials of the box obstacles and walls."""
+    if geometry.obstacle_meshes:
+        material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6)
+        for i, mesh in enumerate(geometry.obstacle_meshes):
+            bind_material(define_triangle_mesh(stage, f"{OBSTACLES_PATH}/Mesh_{i:02d}", mesh, OBSTACLE_COLOR, opacity=1.0), material)
+    if geometry.container_mesh is not None:
+        prim = define_triangle_mesh(stage, CONTAINER_PATH, geometry.container_mesh, WALL_COLOR, opacity=WALL_OPACITY)
+        bind_material(prim, define_material(stage, "Wall", WALL_COLOR, opacity=WALL_OPACITY))
 
 
 def boundary_layer(geometry: SceneGeometry, points: bool):

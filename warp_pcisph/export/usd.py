@@ -40,7 +40,7 @@ from .files import NAME_RESERVE, check_output_path
 from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FLUID_POINTS_PATH, FRAME_TEMPLATE
 from .schema import MANIFEST_NAME, SURFACE_PATH, WORLD_PATH, frame_file_name, frames_dir_for, pxr
 from .static import WATER_COLOR, WATER_OPACITY, bind_material, boundary_layer, define_material, define_obstacles
-from .static import define_tank, vec3f_list
+from .static import define_meshes, define_tank, vec3f_list
 
 __all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS", "NAME_RESERVE"]
 
@@ -224,8 +224,10 @@ class UsdExporter:
         layer = Sdf.Layer.CreateAnonymous(".usdc" if self._binary_root else ".usda")
         stage = Usd.Stage.Open(layer)
         self._define_stage(stage, layer)
-        define_tank(stage, self.geometry.tank)
-        define_obstacles(stage, self.geometry.obstacles)
+        if self.geometry.container_mesh is None:  # a container mesh replaces the tank's walls
+            define_tank(stage, self.geometry)
+        define_obstacles(stage, self.geometry)
+        define_meshes(stage, self.geometry)
         self._define_fluid(stage)
         if self.points_twin:
             self._define_twin(stage)
@@ -252,6 +254,7 @@ class UsdExporter:
         layer.customLayerData = {
             "generator": "warp-pcisph",
             "scene": str(self.geometry.name),
+            "dimension": int(self.geometry.dim),
             "particleRadius": float(self.geometry.particle_radius),
             "layout": "value clips: one crate layer per frame in " + self._rel_dir,
         }
