@@ -151,3 +151,13 @@ def test_cli_runs_a_2d_scene_and_info_says_2d(tmp_path):
     info = cli("info", "dam_break_2d.usd")
     assert info.returncode == 0 and "2D (particles in the z = 0 plane)" in info.stdout
     assert "3 frames" in info.stdout
+
+
+def test_2d_particle_estimate_matches_the_built_scene():
+    for name in ("dam_break_2d", "hydrostatic_tank_2d"):
+        sc = wps.load_scene(name)
+        sc.spacing = 0.02
+        sc.validate()
+        est = sc.estimate()
+        model = sc.build(threads=1).model
+        assert (est["fluid"], est["boundary"]) == (model.fluid_count, model.boundary_count)

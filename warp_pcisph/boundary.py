@@ -68,19 +68,20 @@ def _axis_count(a: float, b: float, spacing: float) -> int:
     return 1 if n <= 0 else n + 1
 
 
-def surface_sample_count(box: Box, spacing: float) -> int:
-    """How many points :func:`sample_box_surface` returns for ``box``, computed without sampling."""
-    n = [_axis_count(float(box.lo[d]), float(box.hi[d]), spacing) for d in range(3)]
-    inner = 1
+def surface_sample_count(box: Box, spacing: float, dim: int = 3) -> int:
+    """How many points :func:`sample_box_surface` (2D: :func:`sample_rect_outline`) returns for ``box``, computed without sampling."""
+    n = [_axis_count(float(box.lo[d]), float(box.hi[d]), spacing) for d in range(dim)]
+    inner = total = 1
     for k in n:
         inner *= max(k - 2, 0)
-    return n[0] * n[1] * n[2] - inner
+        total *= k
+    return total - inner
 
 
-def fill_count(box: Box, spacing: float) -> int:
+def fill_count(box: Box, spacing: float, dim: int = 3) -> int:
     """How many particles :func:`fill_box` puts in ``box``, computed without filling it."""
     total = 1
-    for d in range(3):
+    for d in range(dim):
         q = (box.hi[d] - box.lo[d]) / spacing + 1e-6
         total *= int(np.floor(q)) if np.isfinite(q) else 1 << 62
     return total

@@ -165,9 +165,10 @@ class Scene:
         Returns ``{"fluid": n, "boundary": m, "bytes": b}``; call after :meth:`validate`'s geometry checks.
         """
         s = float(self.spacing)
-        fluid = sum(fill_count(b, s) for b in self.fluid_blocks)
-        boundary = surface_sample_count(tank_layer_box(self.tank, s), s)
-        boundary += sum(surface_sample_count(obstacle_layer_box(ob, s), s) for ob in self.obstacles)
+        d = self.dim
+        fluid = sum(fill_count(b, s, d) for b in self.fluid_blocks)
+        boundary = surface_sample_count(tank_layer_box(self.tank, s, d), s, d)
+        boundary += sum(surface_sample_count(obstacle_layer_box(ob, s, d), s, d) for ob in self.obstacles)
         return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY}
 
     def check_configs(self) -> None:
