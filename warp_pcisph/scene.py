@@ -163,12 +163,18 @@ class Scene:
         """Particle counts and memory of the built scene, from the geometry alone (nothing is allocated).
 
         Returns ``{"fluid": n, "boundary": m, "bytes": b}``; call after :meth:`validate`'s geometry checks.
+        Exact for boxes; for meshes an approximation (measured within 50 % for a fill clipped by a
+        container, within 20 % for mesh walls), enough to refuse a scene that cannot fit.
         """
         s = float(self.spacing)
         d = self.dim
         fluid = sum(fill_count(b, s, d) for b in self.fluid_blocks)
-        boundary = surface_sample_count(tank_layer_box(self.tank, s, d), s, d)
+        boundary = surface_sample_count(tank_layer_box(self.tank, s, d), s, d) if self.tank is not None else 0
         boundary += sum(surface_sample_count(obstacle_layer_box(ob, s, d), s, d) for ob in self.obstacles)
+        # meshes: a lattice fill of the volume, surface samples of about one per s^2 (blue noise at 0.765 s gives ~0.9)
+        fluid += sum(int(math.ceil(m.volume() / s**3)) for m in self.fluid_meshes)
+        shells = [*self.obstacle_meshes, *([self.container_mesh] if self.container_mesh is not None else [])]
+        boundary += sum(int(math.ceil(m.area() / s**2)) for m in shells)
         return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY}
 
     def check_configs(self) -> None:
