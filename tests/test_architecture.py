@@ -17,6 +17,7 @@ LAYERS = [
     {"solvers"},
     {"simulation"},
     {"scene"},
+    {"scene_scripts"},
 ]
 # Above the core: export, validation, bench, cli and the package's __init__ may import any core module.
 MAX_FILE_LINES = 400

@@ -18,7 +18,7 @@ from .version import __version__
 # its signal handlers before Warp and its native libraries load.
 _LAZY = {
     "Box": "frame", "Frame": "frame", "SceneGeometry": "frame",
-    "Scene": "scene", "builtin_scenes": "scene", "load_scene": "scene",
+    "Scene": "scene", "builtin_scenes": "scene_scripts", "load_scene": "scene_scripts",
     "Simulation": "simulation",
     "METHODS": "solvers", "SolverPCISPH": "solvers", "SolverWCSPH": "solvers",
     "RunSummary": "stats", "StepRecord": "stats", "StepStats": "stats",

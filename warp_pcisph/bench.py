@@ -63,7 +63,7 @@ def _peak_rss_mib() -> float:
 
 # -- one case, in a child process ------------------------------------------------------------
 def _dam_break_scene(spacing: float, duration: float, method: str, stiffness: float):
-    from .scene import load_scene
+    from .scene_scripts import load_scene
 
     sc = load_scene("dam_break")
     sc.spacing = spacing

@@ -58,7 +58,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_scenes(args) -> int:
-    from ..scene import builtin_scenes
+    from ..scene_scripts import builtin_scenes
 
     names = builtin_scenes()
     width = max(len(n) for n in names)

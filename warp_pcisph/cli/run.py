@@ -43,7 +43,7 @@ class Outputs:
 
 
 def _scene_from_args(args):
-    from ..scene import load_scene
+    from ..scene_scripts import load_scene
 
     scene = load_scene(args.scene or "dam_break")
     scene.check_configs()  # the overrides below write into them
@@ -180,7 +180,7 @@ def _resume(args) -> int:
     try:
         meta = sim.checkpoint_meta
         if args.scene is not None:
-            from ..scene import load_scene
+            from ..scene_scripts import load_scene
 
             if checkpoint.fingerprint(load_scene(args.scene)) != meta["fingerprint"]:
                 raise InputError(f"scene: {args.scene!r} is not the scene checkpoint '{args.resume}' was written from")
