@@ -19,13 +19,21 @@ Cases (``warp-pcisph validate [CASE ...] [--quick] [--spacing M] [--out-dir DIR]
 ``conservation``
     Particle count, escaped particles, total mass; the kinetic energy of the tank at rest
     must decay.
+``spheric2``
+    SPHERIC Benchmark Test 2 (Kleefsman et al. 2005): the built-in scene ``spheric2`` (a
+    0.55 m column breaking against a box) at the library's defaults, its water heights
+    H1-H4 and box pressures P1-P8 read at 5 ms frames like the experiment's probes and
+    compared with the measurements (heights' MAE, P1's first impact peak and its time,
+    P1's smoothness as total variation relative to the measured curve). Full: 0.02 m,
+    1.5 s; ``--quick``: 0.05 m, 0.6 s with looser tolerances.
 
 Runs are shared: ``incompressibility`` and ``conservation`` reuse the dam break and
 hydrostatic runs of the other cases. ``run_validation`` writes ``report.json``,
 ``report.md`` and PNG plots (when matplotlib is installed) to ``--out-dir``.
 
 Modules: :mod:`.cases` (scenes, runs and what they record), :mod:`.reference` (published
-data), :mod:`.metrics` (each case's metrics against its tolerances), :mod:`.report`
+data), :mod:`.metrics` (each case's metrics against its tolerances), :mod:`.spheric2` and
+:mod:`.spheric2_metrics` (SPHERIC Test 2: geometry, probes, run; its metrics), :mod:`.report`
 (table, Markdown, plots), :mod:`.driver` (the case registry and ``run_validation``).
 
 Tolerances and what they catch are listed in ``docs/validation.md``; every metric has a
@@ -38,14 +46,18 @@ from .cases import (  # noqa: F401 - the scenes' constants are part of the packa
     QUICK_SPACING, REFERENCE_SERIES, RHO0, VISCOSITY, RunData, dam_break_scene, hydrostatic_scene, run_dam_break,
     run_hydrostatic, surge_front,
 )
-from .driver import CASE_LIST, CASES, RUNS, Case, add_arguments, run_validation
+from .driver import CASE_LIST, CASES, RUNS, Case, RunOptions, add_arguments, run_validation
 from .metrics import TOL, Metric, compression_metrics, conservation_metrics, front_change, front_errors, hydrostatic_metrics, surge_metrics
-from .reference import load_martin_moyce, reference_path
+from .reference import kleefsman_path, load_kleefsman, load_martin_moyce, reference_path
 from .report import metrics_table, write_plots, write_report
+from .spheric2 import HEIGHT_PROBES, PRESSURE_SENSORS, read_probes, run_spheric2, sensor_pressure, spheric2_scene, water_height
+from .spheric2_metrics import TOL_FULL as SPHERIC2_TOL_FULL, TOL_QUICK as SPHERIC2_TOL_QUICK, spheric2_metrics, total_variation
 
 __all__ = [
-    "CASES", "CASE_LIST", "RUNS", "TOL", "Case", "Metric", "RunData", "add_arguments", "compression_metrics",
-    "conservation_metrics", "dam_break_scene", "front_change", "front_errors", "hydrostatic_metrics",
-    "hydrostatic_scene", "load_martin_moyce", "metrics_table", "reference_path", "run_dam_break",
-    "run_hydrostatic", "run_validation", "surge_front", "surge_metrics", "write_plots", "write_report",
+    "CASES", "CASE_LIST", "HEIGHT_PROBES", "PRESSURE_SENSORS", "RUNS", "SPHERIC2_TOL_FULL", "SPHERIC2_TOL_QUICK", "TOL",
+    "Case", "Metric", "RunData", "RunOptions", "add_arguments", "compression_metrics", "conservation_metrics",
+    "dam_break_scene", "front_change", "front_errors", "hydrostatic_metrics", "hydrostatic_scene", "kleefsman_path",
+    "load_kleefsman", "load_martin_moyce", "metrics_table", "read_probes", "reference_path", "run_dam_break",
+    "run_hydrostatic", "run_spheric2", "run_validation", "sensor_pressure", "spheric2_metrics", "spheric2_scene",
+    "surge_front", "surge_metrics", "total_variation", "water_height", "write_plots", "write_report",
 ]

@@ -5,6 +5,7 @@ A case is a :class:`Case`: the runs it reads (keys of :data:`RUNS`) and a functi
 turns them into metrics. Runs are shared: ``incompressibility`` and ``conservation`` read
 the dam break and tank runs of the other cases. Adding a case means adding one
 :class:`Case` to :data:`CASE_LIST` (and its runs to :data:`RUNS` if they are new).
+A run gets the :class:`RunOptions` of the invocation (spacings, quick, device, threads).
 """
 
 from __future__ import annotations
@@ -17,19 +18,47 @@ from typing import Callable
 
 from .. import inputs
 from ..errors import InputError, SimulationDiverged
+from . import spheric2
 from .cases import DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD_DEPTH, QUICK_SPACING, VISCOSITY, RunData, run_dam_break, run_hydrostatic
 from .metrics import TOL, Metric, compression_metrics, conservation_metrics, hydrostatic_metrics, surge_metrics
-from .reference import load_martin_moyce
+from .reference import load_kleefsman, load_martin_moyce
 from .report import metrics_table, write_plots, write_report
+from .spheric2_metrics import spheric2_metrics
 
-RunFn = Callable[[float, str, "int | None"], RunData]
-"""(spacing M [m], device, threads) -> the run."""
+SPHERIC2_MAX_SPACING = 0.08
+"""Largest ``--spheric2-spacing`` [m]: the 0.161 m box must be at least 2 spacings high."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What the runs of one ``validate`` invocation share.
+
+    ``spacing`` is M [m] (the tank; the surge-front dam break at 2M, M, M/2),
+    ``spheric2_spacing`` the SPHERIC Test 2 spacing [m]; ``quick`` selects the short runs.
+    """
+
+    spacing: float
+    spheric2_spacing: float
+    quick: bool = False
+    device: str = "cpu"
+    threads: int | None = None
+
+
+RunFn = Callable[[RunOptions], RunData]
+
+
+def _spheric2_run(o: RunOptions) -> RunData:
+    duration = spheric2.QUICK_DURATION if o.quick else spheric2.FULL_DURATION
+    return spheric2.run_spheric2(o.spheric2_spacing, duration, o.device, o.threads)
+
 
 RUNS: dict[str, RunFn] = {
-    **{f"dam_{label}": (lambda k: lambda s, dev, thr: run_dam_break(s * k, dev, thr))(k) for label, k in DAM_LEVELS},
-    "hydrostatic": lambda s, dev, thr: run_hydrostatic(s, dev, thr),
+    **{f"dam_{label}": (lambda k: lambda o: run_dam_break(o.spacing * k, o.device, o.threads))(k) for label, k in DAM_LEVELS},
+    "hydrostatic": lambda o: run_hydrostatic(o.spacing, o.device, o.threads),
+    "spheric2": _spheric2_run,
 }
-"""Every simulation a case can read, by key; ``dam_coarse``/``dam_medium``/``dam_fine`` run at 2M, M, M/2."""
+"""Every simulation a case can read, by key; ``dam_coarse``/``dam_medium``/``dam_fine`` run at 2M, M, M/2,
+``spheric2`` at ``--spheric2-spacing`` (0.02 m, 1.5 s; --quick 0.05 m, 0.6 s)."""
 
 
 @dataclass(frozen=True)
@@ -37,7 +66,7 @@ class Case:
     """A validation case: the runs it needs and how it turns them into metrics.
 
     ``evaluate(runs, context)`` gets the runs by key and ``context`` (``{"reference":
-    Martin & Moyce data}``) and returns ``(metrics, data for the report)``.
+    Martin & Moyce data, "quick": bool}``) and returns ``(metrics, data for the report)``.
     """
 
     name: str
@@ -67,11 +96,18 @@ def _conservation(runs, ctx):
     return conservation_metrics([(_label(dam), dam), (_label(hyd), hyd)], hyd)
 
 
+def _spheric2(runs, ctx):
+    metrics, data = spheric2_metrics(runs["spheric2"], load_kleefsman(), quick=ctx["quick"])
+    m, data["compression"] = compression_metrics(runs["spheric2"], f"spheric2 s={runs['spheric2'].spacing:g}")
+    return metrics + [Metric("spheric2", x.name, x.value, x.tol, x.op, x.unit, x.note) for x in m], data
+
+
 CASE_LIST: tuple[Case, ...] = (
     Case("surge_front", tuple(f"dam_{label}" for label, _ in DAM_LEVELS), _surge),
     Case("hydrostatic", ("hydrostatic",), lambda runs, ctx: hydrostatic_metrics(runs["hydrostatic"])),
     Case("incompressibility", ("dam_fine", "hydrostatic"), _incompressibility),
     Case("conservation", ("dam_fine", "hydrostatic"), _conservation),
+    Case("spheric2", ("spheric2",), _spheric2),
 )
 CASES = tuple(c.name for c in CASE_LIST)
 
@@ -94,10 +130,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"(default {FULL_SPACING:g}, with --quick {QUICK_SPACING:g})")
     parser.add_argument("--out-dir", default="validation_out", metavar="DIR",
                         help="where report.json, report.md and the plots go (default: validation_out)")
+    parser.add_argument("--spheric2-spacing", type=float, metavar="S",
+                        help=f"particle spacing [m] of the SPHERIC Test 2 run (default {spheric2.FULL_SPACING:g}, "
+                             f"with --quick {spheric2.QUICK_SPACING:g})")
     parser.add_argument("--quick", action="store_true", help="coarse, fast version (about a minute on 2 cores)")
+    parser.add_argument("--device", default="cpu", help="Warp device (default: cpu)")
+    parser.add_argument("--threads", type=inputs.positive_int_arg, help="CPU worker threads (default: all cores)")
 
 
-def _check_args(args) -> tuple[list[str], float, Path]:
+def _spacing_arg(name: str, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number, got {value!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise InputError(f"{name}: must be a finite number > 0, got {value!r}")
+    return value
+
+
+def _check_args(args) -> tuple[list[str], RunOptions, Path]:
     cases = list(getattr(args, "cases", None) or CASES)
     for c in cases:
         if c not in CASES:
@@ -107,12 +158,11 @@ def _check_args(args) -> tuple[list[str], float, Path]:
     spacing = getattr(args, "spacing", None)
     if spacing is None:
         spacing = QUICK_SPACING if quick else FULL_SPACING
-    try:
-        spacing = float(spacing)
-    except (TypeError, ValueError):
-        raise InputError(f"--spacing: expected a number, got {spacing!r}") from None
-    if not spacing > 0 or spacing == float("inf"):
-        raise InputError(f"--spacing: must be a finite number > 0, got {spacing!r}")
+    spacing = _spacing_arg("--spacing", spacing)
+    s2 = getattr(args, "spheric2_spacing", None)
+    s2 = _spacing_arg("--spheric2-spacing", (spheric2.QUICK_SPACING if quick else spheric2.FULL_SPACING) if s2 is None else s2)
+    if s2 > SPHERIC2_MAX_SPACING:
+        raise InputError(f"--spheric2-spacing: must be <= {SPHERIC2_MAX_SPACING:g} m (the box at least 2 spacings high), got {s2!r}")
     # at least 4 particles across the dam column in its coarsest run, and across the pool
     coarsest = max(k for label, k in DAM_LEVELS if label == "fine" or "surge_front" in cases)
     largest = min(DAM_A / 4 / coarsest, HYD_DEPTH / 4)
@@ -120,18 +170,19 @@ def _check_args(args) -> tuple[list[str], float, Path]:
         raise InputError(f"--spacing: must be <= {largest:g} m (at least 4 particles across the dam column "
                          f"at {coarsest:g} M and across the pool), got {spacing!r}")
     out = inputs.writable_dir("--out-dir", getattr(args, "out_dir", None) or "validation_out")
-    return cases, spacing, out
+    opts = RunOptions(spacing, s2, quick, getattr(args, "device", None) or "cpu", getattr(args, "threads", None))
+    return cases, opts, out
 
 
 # -- the driver -------------------------------------------------------------------------------
-def _run_all(keys, spacing: float, device: str, threads, metrics: list[Metric]) -> dict[str, RunData]:
+def _run_all(keys, opts: RunOptions, metrics: list[Metric]) -> dict[str, RunData]:
     """Run each needed simulation once; a diverged run becomes a failing metric and is left out."""
     runs: dict[str, RunData] = {}
     for key in RUNS:
         if key not in keys:
             continue
         try:
-            runs[key] = RUNS[key](spacing, device, threads)
+            runs[key] = RUNS[key](opts)
         except SimulationDiverged as exc:
             print(f"  {key}: {exc}")
             metrics.append(Metric("run", f"{key} completed (diverged: {exc})", 0.0, 1.0, ">="))
@@ -143,18 +194,18 @@ def run_validation(args) -> int:
 
     Returns 0 when every metric passes, 1 otherwise. Raises :class:`InputError` for bad input.
     """
-    cases, spacing, out = _check_args(args)
-    device = getattr(args, "device", None) or "cpu"
-    threads = getattr(args, "threads", None)
-    quick = bool(getattr(args, "quick", False))
+    cases, opts, out = _check_args(args)
+    spacing, quick = opts.spacing, opts.quick
     out.mkdir(exist_ok=True)
     t_start = time.perf_counter()
-    ctx = {"reference": load_martin_moyce()}
+    ctx = {"reference": load_martin_moyce(), "quick": quick}
     selected = [c for c in CASE_LIST if c.name in cases]
-    print(f"validation ({'quick' if quick else 'full'}), spacing {spacing:g} m, cases: {', '.join(cases)}")
+    s2 = f", spheric2 spacing {opts.spheric2_spacing:g} m" if "spheric2" in cases else ""
+    print(f"validation ({'quick' if quick else 'full'}), spacing {spacing:g} m{s2}, cases: {', '.join(cases)}")
     metrics: list[Metric] = []
-    runs = _run_all({k for c in selected for k in c.runs}, spacing, device, threads, metrics)
-    report: dict = {"quick": quick, "spacing": spacing, "eta": ETA, "viscosity": VISCOSITY, "cases": {}, "tolerances": TOL}
+    runs = _run_all({k for c in selected for k in c.runs}, opts, metrics)
+    report: dict = {"quick": quick, "spacing": spacing, "spheric2_spacing": opts.spheric2_spacing, "eta": ETA,
+                    "viscosity": VISCOSITY, "cases": {}, "tolerances": TOL}
     for case in selected:
         if all(k in runs for k in case.runs):  # a case whose run diverged has its failing metric already
             m, d = case.evaluate(runs, ctx)

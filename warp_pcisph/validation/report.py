@@ -94,7 +94,31 @@ def write_plots(out_dir: Path, report: dict, ref: dict[str, np.ndarray], dpi: in
         ax.grid(alpha=0.3)
         fig.tight_layout()
         written.append(_save(fig, out_dir / "validation_kinetic_energy.png", dpi, plt))
+    if "spheric2" in cases:
+        written.append(_spheric2_plot(cases["spheric2"], out_dir / "validation_spheric2.png", dpi, plt))
     return written
+
+
+def _spheric2_plot(d: dict, path: Path, dpi: int, plt) -> str:
+    """Every SPHERIC Test 2 probe against the measurement: H1-H4 [m], P1-P8 [kPa]."""
+    t = np.array(d["t"])
+    fig, axes = plt.subplots(3, 4, figsize=(13, 7.5), sharex=True)
+    names = ["H1", "H2", "H3", "H4", "P1", "P2", "P3", "P4", "P5", "P6", "P7", "P8"]
+    for ax, name in zip(axes.ravel(), names):
+        scale = 1.0 if name[0] == "H" else 1e-3
+        ax.plot(t, np.array(d["exp"][name]) * scale, "k-", lw=1.0, label="Kleefsman et al. 2005 (5 ms mean)")
+        ax.plot(t, np.array(d["sim"][name]) * scale, "-", color="C3", lw=1.0, label=f"PCISPH s = {d['spacing']:g} m")
+        ax.set_title(f"{name}: MAE {d['mae'][name] * (1e2 if name[0] == 'H' else 1e-3):.2f} {'cm' if name[0] == 'H' else 'kPa'}",
+                     fontsize=9)
+        ax.set_ylabel("height [m]" if name[0] == "H" else "pressure [kPa]", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"SPHERIC Test 2 (dam break against a box), frames every 5 ms, nu = {d['viscosity']:g} m^2/s")
+    fig.tight_layout()
+    return _save(fig, path, dpi, plt)
 
 
 def _save(fig, path: Path, dpi: int, plt) -> str:
@@ -139,6 +163,8 @@ def write_report(out: Path, report: dict, metrics: list[Metric]) -> None:
           table, "", note]
     if "surge_front" in report["cases"]:
         md += _surge_section(report["cases"]["surge_front"])
+    if "spheric2" in report["cases"]:
+        md += _spheric2_section(report["cases"]["spheric2"])
     md += [f"![{p}]({p})" for p in report["plots"]]
     (out / "report.md").write_text("\n".join(md) + "\n")
 
@@ -157,3 +183,14 @@ def _surge_section(d: dict) -> list[str]:
                f"{conv['observed_order']:.2f}); estimated remaining discretisation error of the fine front "
                f"{conv['fine_error_estimate']:.4f} in Z/a.", ""]
     return md
+
+
+def _spheric2_section(d: dict) -> list[str]:
+    mae = d["mae"]
+    heights = ", ".join(f"{k} {mae[k] * 100:.2f} cm" for k in ("H1", "H2", "H3", "H4"))
+    pressures = ", ".join(f"{k} {mae[k] / 1e3:.2f} kPa" for k in mae if k.startswith("P"))
+    return ["## SPHERIC Test 2 (Kleefsman et al. 2005)", "",
+            f"Spacing {d['spacing']:g} m ({d['fluid_particles']} water particles), {d['duration']:g} s, "
+            f"{d['steps']} steps, nu = {d['viscosity']:g} m^2/s, largest particle speed {d['max_speed']:.2f} m/s, "
+            f"{'quick' if d['quick'] else 'full'} tolerances {d['tolerances']}.", "",
+            f"Mean absolute error over the run: {heights}; {pressures}.", ""]
