@@ -15,11 +15,12 @@ def make_scene() -> Scene:
     a 0.161 x 0.161 x 0.403 m box on the floor at x = 0.6635-0.8245, z = 0.2985-0.7015.
 
     x runs from the wall behind the box to the wall behind the water, y up. The default
-    spacing 0.04 m (12,000 water particles) runs the first second in a few minutes on 2
-    cores; the validation's full run uses 0.02 m (84,000). Frames every 5 ms, the rate the
-    validation samples the probes at.
+    spacing 0.025 m (43,000 water particles) runs the 2 s in a few minutes on 2 cores and
+    divides the column's height and depth exactly (a block holds floor(L / s) particles
+    per axis: at 0.04 m the column would be 0.52 m high, at 0.02 m 0.54 m). The validation
+    runs this scene at 0.02 m (``--quick``: 0.05 m) with a frame every 5 ms.
     """
-    scene = Scene(name="spheric2", spacing=0.04, duration=2.0, fps=200.0)
+    scene = Scene(name="spheric2", spacing=0.025, duration=2.0, fps=50.0)
     scene.set_tank((0.0, 0.0, 0.0), (3.22, 1.0, 1.0))
     scene.add_fluid_block((1.992, 0.0, 0.0), (3.22, 0.55, 1.0))
     scene.add_obstacle_box((0.6635, 0.0, 0.2985), (0.8245, 0.161, 0.7015))

@@ -41,10 +41,14 @@ def _by_name(metrics, prefix):
     return found
 
 
+QUICK_CASES = [c for c in V.CASES if c != "spheric2"]
+"""spheric2 has its own quick test (tests/test_spheric2.py)."""
+
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory, device):
     out = tmp_path_factory.mktemp("validation") / "out"
-    args = argparse.Namespace(cases=[], spacing=None, out_dir=str(out), quick=True)
+    args = argparse.Namespace(cases=QUICK_CASES, spacing=None, out_dir=str(out), quick=True)
     rc = V.run_validation(args)
     report = json.loads((out / "report.json").read_text())
     return rc, report, out
@@ -56,7 +60,7 @@ def test_quick_validation_passes(quick):
     failed = [m for m in report["metrics"] if not m["passed"]]
     assert rc == 0, failed
     assert report["passed"] and not failed
-    assert set(report["cases"]) == set(V.CASES)
+    assert set(report["cases"]) == set(QUICK_CASES)
     assert (out / "report.md").is_file()
     try:
         import matplotlib  # noqa: F401  (the optional 'plot' extra)

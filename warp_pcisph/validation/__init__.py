@@ -51,13 +51,13 @@ from .metrics import TOL, Metric, compression_metrics, conservation_metrics, fro
 from .reference import kleefsman_path, load_kleefsman, load_martin_moyce, reference_path
 from .report import metrics_table, write_plots, write_report
 from .spheric2 import HEIGHT_PROBES, PRESSURE_SENSORS, read_probes, run_spheric2, sensor_pressure, spheric2_scene, water_height
-from .spheric2_metrics import TOL_FULL as SPHERIC2_TOL_FULL, TOL_QUICK as SPHERIC2_TOL_QUICK, spheric2_metrics, total_variation
+from .spheric2_metrics import TOL_FULL as SPHERIC2_TOL_FULL, TOL_QUICK as SPHERIC2_TOL_QUICK, total_variation
 
 __all__ = [
     "CASES", "CASE_LIST", "HEIGHT_PROBES", "PRESSURE_SENSORS", "RUNS", "SPHERIC2_TOL_FULL", "SPHERIC2_TOL_QUICK", "TOL",
     "Case", "Metric", "RunData", "RunOptions", "add_arguments", "compression_metrics", "conservation_metrics",
     "dam_break_scene", "front_change", "front_errors", "hydrostatic_metrics", "hydrostatic_scene", "kleefsman_path",
     "load_kleefsman", "load_martin_moyce", "metrics_table", "read_probes", "reference_path", "run_dam_break",
-    "run_hydrostatic", "run_spheric2", "run_validation", "sensor_pressure", "spheric2_metrics", "spheric2_scene",
+    "run_hydrostatic", "run_spheric2", "run_validation", "sensor_pressure", "spheric2_scene",
     "surge_front", "surge_metrics", "total_variation", "water_height", "write_plots", "write_report",
 ]

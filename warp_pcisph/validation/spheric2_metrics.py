@@ -70,8 +70,10 @@ def _window(t: np.ndarray, t_max: float) -> np.ndarray:
 
 
 def impact_peak(t: np.ndarray, p: np.ndarray, window: float = IMPACT_WINDOW) -> tuple[float, float]:
-    """(largest p [Pa], its time [s]) over t <= window."""
-    m = _window(t, window)
+    """(largest p [Pa], its time [s]) over t <= window (NaN samples skipped)."""
+    m = _window(t, window) & np.isfinite(p)
+    if not m.any():
+        return float("nan"), float("nan")
     k = int(np.argmax(p[m]))
     return float(p[m][k]), float(t[m][k])
 
