@@ -93,6 +93,15 @@ def test_pressure_sensor_reads_hydrostatic_pressure_on_a_wall():
     floor = S.sensor_pressure(x, p, (0.2, 0.0, 0.2), (0, 1, 0), s, RHO0, (0, -G, 0))
     assert floor == pytest.approx(RHO0 * G * depth, rel=0.01)  # carried down the hydrostatic gradient
     assert S.sensor_pressure(x, p, (0.0, 0.5, 0.2), (1, 0, 0), s, RHO0, (0, -G, 0)) == 0.0  # dry
+    # near the floor the support is cut twice: normalised by the corner's wet fraction, not by 1/2
+    pool = ((0, 0, 0), (0.4, 1.0, 0.4))
+    for s_ in (0.02, 0.05):
+        xl = _lattice((0, 0, 0), (0.4, depth, 0.4), s_)
+        pl = RHO0 * G * (depth - xl[:, 1])
+        wet = S.wet_fraction((0.0, 0.021, 0.2), (1, 0, 0), s_, tank=pool, solids=())
+        assert wet < 0.5
+        got = S.sensor_pressure(xl, pl, (0.0, 0.021, 0.2), (1, 0, 0), s_, RHO0, (0, -G, 0), wet)
+        assert got == pytest.approx(RHO0 * G * (depth - 0.021), rel=0.02), s_
     # fluid behind the face does not count
     behind = S.sensor_pressure(x, p, (0.3, 0.1, 0.2), (-1, 0, 0), s, RHO0, (0, -G, 0))
     assert behind == pytest.approx(RHO0 * G * (depth - 0.1), rel=0.01)

@@ -14,9 +14,10 @@ particles, the way the experiment measured:
   in the water (spray above a gap does not count);
 - a **pressure sensor** is a point on a face of the box. :func:`sensor_pressure` takes
   the Shepard (kernel-weighted) average of the fluid pressure in front of the face, each
-  particle's pressure carried to the sensor hydrostatically, normalised by the fluid
-  fraction of a wetted wall point so that the missing neighbours behind the wall do not
-  lower the reading.
+  particle's pressure carried to the sensor hydrostatically; it is normalised by the
+  larger of the sensor's fluid fraction and the fraction it would have fully wetted
+  (:func:`wet_fraction`, from the walls around it), so that the missing neighbours behind
+  the walls do not lower the reading.
 
 Positions are in the project's frame (README of the data): x from the wall behind the box
 (x = 0) to the wall behind the water (x = 3.22 m), y up, z across the tank. Probes are
@@ -123,20 +124,44 @@ def water_height(positions: np.ndarray, x: float, z: float, spacing: float, floo
     return float((0.5 * (phi[1:] + phi[:-1]) * np.diff(ys)).sum())
 
 
+def wet_fraction(point, normal, spacing: float, tank=TANK, solids=(BOX,), fine: int = 8) -> float:
+    """Fluid fraction [1] at ``point`` if water filled every place it can reach around it.
+
+    That is the integral of W(|x - x_s|, h = 2 s) over the part of the support that lies
+    inside the tank, outside the ``solids`` and in front of the face ((x - x_s) . n >= 0),
+    by the midpoint rule on cells of side s / ``fine``. It is 1/2 on a flat wall and less
+    where another wall cuts the support (P1, 0.021 m above the floor: 0.48 at s = 0.02 m, 0.37 at 0.05 m).
+    """
+    h = 2.0 * spacing
+    c = spacing / fine
+    k = (np.arange(-int(round(h / c)), int(round(h / c))) + 0.5) * c
+    gx, gy, gz = np.meshgrid(k, k, k, indexing="ij")
+    x = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1) + np.asarray(point, dtype=np.float64)
+    keep = (x - np.asarray(point, dtype=np.float64)) @ np.asarray(normal, dtype=np.float64) >= 0.0
+    keep &= ((x > np.asarray(tank[0])) & (x < np.asarray(tank[1]))).all(axis=1)
+    for lo, hi in solids:
+        keep &= ~((x > np.asarray(lo)) & (x < np.asarray(hi))).all(axis=1)
+    r = np.sqrt(((x[keep] - np.asarray(point, dtype=np.float64)) ** 2).sum(axis=1))
+    return float(c**3 * cubic_w_np(r, h).sum())
+
+
 def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, spacing: float,
-                    rest_density: float, gravity) -> float:
+                    rest_density: float, gravity, wet: float = PHI_WET) -> float:
     """Gauge pressure [Pa] at ``point`` on a solid face with outward ``normal``.
 
-    p_s = sum_j V_j W_sj (p_j + rho0 g . (x_s - x_j)) / max(phi_s, PHI_WET), over the fluid
+    p_s = sum_j V_j W_sj (p_j + rho0 g . (x_s - x_j)) / max(phi_s, wet), over the fluid
     particles j within the support h = 2 s of the sensor and in front of the face
     ((x_j - x_s) . n >= 0), V_j = s^3 and phi_s = sum_j V_j W_sj the fluid fraction at the
     sensor. Each particle's pressure is carried to the sensor with the hydrostatic
-    gradient (Adami et al. 2012, J. Comput. Phys. 231, eq. 27, for a wall at rest). The
-    normalisation is Shepard's, corrected for the wall: at a point on a wall, fluid can only
-    fill the half of the support in front of it, where phi is PHI_WET = 1/2, so a wetted
-    sensor divides by its own phi (a Shepard average), and a sensor that is partly dry
-    (phi < 1/2) reads proportionally less, like a sensor only partly covered; a dry one
-    reads 0.
+    gradient (Adami et al. 2012, J. Comput. Phys. 231, eq. 27, for a wall at rest).
+
+    The normalisation is Shepard's, corrected for the walls: at a sensor, fluid can only
+    fill the part of the support that the walls leave open, whose fluid fraction is
+    ``wet`` (:func:`wet_fraction`; 1/2 on a flat wall, the default). A wetted sensor
+    (phi_s >= wet) therefore divides by its own phi_s, a plain Shepard average whose
+    missing neighbours behind the walls do not lower the reading; a sensor that is partly
+    dry (phi_s < wet) reads proportionally less, like a sensor only partly covered; a dry
+    one reads 0.
     """
     p = np.asarray(positions, dtype=np.float64)
     xs = np.asarray(point, dtype=np.float64)
@@ -146,15 +171,19 @@ def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, 
         return 0.0
     carried = np.asarray(pressure, dtype=np.float64)[idx] + rest_density * ((xs - p[idx]) @ np.asarray(gravity, dtype=np.float64))
     vw = spacing**3 * w
-    return float((vw * carried).sum() / max(float(vw.sum()), PHI_WET))
+    return float((vw * carried).sum() / max(float(vw.sum()), wet))
 
 
-def read_probes(frame, spacing: float, rest_density: float, gravity) -> dict[str, float]:
-    """Every height probe [m] and pressure sensor [Pa] of one :class:`~warp_pcisph.frame.Frame`."""
+def read_probes(frame, spacing: float, rest_density: float, gravity, wet: dict | None = None) -> dict[str, float]:
+    """Every height probe [m] and pressure sensor [Pa] of one :class:`~warp_pcisph.frame.Frame`.
+
+    ``wet`` maps sensors to their :func:`wet_fraction` (computed here when not given).
+    """
+    wet = wet or {name: wet_fraction(point, normal, spacing) for name, (point, normal) in PRESSURE_SENSORS.items()}
     x = frame.positions.astype(np.float64)
     out = {name: water_height(x, px, PROBE_Z, spacing) for name, px in HEIGHT_PROBES.items()}
     for name, (point, normal) in PRESSURE_SENSORS.items():
-        out[name] = sensor_pressure(x, frame.pressure, point, normal, spacing, rest_density, gravity)
+        out[name] = sensor_pressure(x, frame.pressure, point, normal, spacing, rest_density, gravity, wet[name])
     return out
 
 
@@ -185,11 +214,12 @@ def run_spheric2(spacing: float, duration: float, device: str = "cpu", threads: 
     probes: dict[str, list] = {"t": [], **{k: [] for k in (*HEIGHT_PROBES, *PRESSURE_SENSORS)}}
     record_frame = _frame_recorder(run, spacing, front=False)
     rho0, g = sim.model.rest_density, sim.model.gravity
+    wet = {name: wet_fraction(point, normal, spacing) for name, (point, normal) in PRESSURE_SENSORS.items()}
 
     def on_frame(f):
         record_frame(f)
         probes["t"].append(float(f.time))
-        for k, v in read_probes(f, spacing, rho0, g).items():
+        for k, v in read_probes(f, spacing, rho0, g, wet).items():
             probes[k].append(v)
 
     sim.add_step_callback(run.records.append)
@@ -201,6 +231,7 @@ def run_spheric2(spacing: float, duration: float, device: str = "cpu", threads: 
         run.wall_s = time.perf_counter() - t0
         sim.close()
     run.extra["probes"] = probes
+    run.extra["wet_fraction"] = wet
     run.extra["summary"] = asdict(summary)
     run.extra["viscosity"] = sim.model.viscosity
     log(f"  spheric2 s = {spacing:g} m: {summary.line()}")
