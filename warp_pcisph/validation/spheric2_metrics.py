@@ -109,7 +109,7 @@ def spheric2_metrics(run, ref: dict, quick: bool = False):
         x = HEIGHT_PROBES[k]
         metrics.append(Metric("spheric2", f"{k} (x={x:g} m) MAE over 0-{min(HEIGHT_WINDOW, t_end):g} s, {label}", mae[k],
                               tol["height_mae"] if k in ("H1", "H2") else float("inf"), unit="m",
-                              note="water height, 5 ms frames against the 5 ms-averaged measurement"))
+                              note="water height at 5 ms frames vs 5 ms means of the data"))
     for k in PRESSURE_SENSORS:
         mae[k] = float(np.nanmean(np.abs(sim[k] - exp[k])))
     metrics += _p1_metrics(t, sim["P1"], exp["P1"], ref, tol, label)
@@ -122,7 +122,7 @@ def spheric2_metrics(run, ref: dict, quick: bool = False):
     data = {"spacing": run.spacing, "fluid_particles": run.fluid_count, "duration": t_end, "quick": quick,
             "viscosity": run.extra.get("viscosity"), "tolerances": tol, "mae": mae, "t": t.tolist(),
             "sim": {k: v.tolist() for k, v in sim.items()}, "exp": {k: v.tolist() for k, v in exp.items()},
-            "steps": len(run.records), "wall_s": run.wall_s,
+            "steps": len(run.records), "wall_s": run.wall_s, "wet_fraction": run.extra.get("wet_fraction"),
             "max_speed": max((r.max_speed for r in run.records), default=0.0)}
     return metrics, data
 
