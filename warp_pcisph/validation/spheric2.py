@@ -153,7 +153,7 @@ def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, 
     particles j within the support h = 2 s of the sensor and in front of the face
     ((x_j - x_s) . n >= 0), V_j = s^3 and phi_s = sum_j V_j W_sj the fluid fraction at the
     sensor. Each particle's pressure is carried to the sensor with the hydrostatic
-    gradient (Adami et al. 2012, J. Comput. Phys. 231, eq. 27, for a wall at rest).
+    gradient (the wall-pressure extrapolation of Adami et al. 2012, J. Comput. Phys. 231, for a wall at rest).
 
     The normalisation is Shepard's, corrected for the walls: at a sensor, fluid can only
     fill the part of the support that the walls leave open, whose fluid fraction is
@@ -169,7 +169,8 @@ def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, 
     idx, w = _kernel_weights(p, xs, spacing, front)
     if idx.size == 0:
         return 0.0
-    carried = np.asarray(pressure, dtype=np.float64)[idx] + rest_density * ((xs - p[idx]) @ np.asarray(gravity, dtype=np.float64))
+    g = np.asarray(gravity, dtype=np.float64)
+    carried = np.asarray(pressure, dtype=np.float64)[idx] + rest_density * ((xs - p[idx]) @ g)
     vw = spacing**3 * w
     return float((vw * carried).sum() / max(float(vw.sum()), wet))
 
