@@ -71,7 +71,7 @@ def test_height_probe_reads_a_flat_layer(depth):
     s = 0.02
     x = _lattice((0, 0, 0), (0.4, depth, 0.4), s)
     for px, pz in ((0.2, 0.2), (0.21, 0.2), (0.213, 0.207)):  # on, between and off lattice columns
-        assert S.water_height(x, px, pz, s) == pytest.approx(depth, abs=0.002 * s / 0.02 + 1e-4)
+        assert S.water_height(x, px, pz, s) == pytest.approx(depth, abs=1e-4)
 
 
 def test_height_probe_ignores_spray_and_reads_zero_when_dry():
