@@ -193,7 +193,7 @@ def spheric2_scene(spacing: float, duration: float):
 
     Nothing else is changed: material, solver and time step are the library's defaults.
     """
-    from ..scene import load_scene
+    from ..scene_scripts import load_scene
 
     sc = load_scene("spheric2")
     sc.spacing = float(spacing)
