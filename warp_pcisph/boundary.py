@@ -14,18 +14,57 @@ one spacing from the layer has 6.4 % too much density and a tank at rest would s
 compressed at every wall. :func:`wall_layer_offset` finds the distance d0 (1.098 s for the
 cubic spline with h = 2 s) at which a fluid particle facing a flat wall has exactly the rest
 density, and the layer is put d0 - s/2 behind the wall surface (outside the tank, inside an
-obstacle), so that fluid filling a box up to its walls starts at rest.
+obstacle), so that fluid filling a box up to its walls starts at rest. Where two or three
+walls of the tank meet, the layers overlap and a fluid particle in the edge or corner
+started 0.26 % / 0.82 % over-dense; :func:`tank_corner_factors` scales the volumes of the
+edge and corner boundary particles so that it starts at rest too.
+
+How the boundary pushes: :class:`BoundaryConfig` (``Scene.boundary``) chooses the pressure
+a boundary particle carries, the fluid particle's own (``"mirror"``, Akinci et al. 2012) or
+its hydrostatic extrapolation p_b = p_i + ρ0 g·(x_b − x_i) (``"hydrostatic"``, after
+Adami, Hu & Adams 2012), used in :func:`~warp_pcisph.solvers.kernels.compute_pressure_accel`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import warp as wp
 
+from . import inputs
+from .errors import InputError
 from .frame import Box
 from .sph_kernels import cubic_grad_w_np, cubic_w, cubic_w_np
+
+
+BOUNDARY_PRESSURES = ("hydrostatic", "mirror")
+
+
+@dataclass
+class BoundaryConfig:
+    """How walls and obstacles act on the fluid (``Scene.boundary``)."""
+
+    pressure: str = "hydrostatic"
+    """Pressure of a boundary particle b seen from fluid particle i. ``"hydrostatic"``:
+    p_b = max(p_i + ρ0 g·(x_b − x_i), 0), the fluid's pressure extrapolated to b with the
+    hydrostatic gradient (Adami, Hu & Adams 2012; Band et al. 2018). ``"mirror"``: p_b = p_i
+    (Akinci et al. 2012). With the mirror a wall carries no pressure gradient, so the layer
+    of fluid along a vertical wall gets 86.5 % of the support it needs against gravity (a
+    lattice sum, docs/validation.md) and a tank at rest turns over in a slow convection cell
+    (sinking along the walls); the floor layer gets 51 % and its pressure rises to make up."""
+    corner_volumes: bool = True
+    """Scale the volumes of the tank's edge and corner boundary particles so that fluid
+    filling the tank's edges and corners starts at the rest density
+    (:func:`tank_corner_factors`); False keeps Akinci's volumes there (corner particles start
+    0.82 % over-dense, which a PCISPH step removes in one step: a kick growing as 1/Δt)."""
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the first bad field (prefixed ``boundary.``)."""
+        inputs.choice("boundary.pressure", self.pressure, BOUNDARY_PRESSURES)
+        if not isinstance(self.corner_volumes, bool):
+            raise InputError(f"boundary.corner_volumes: expected True or False, got {self.corner_volumes!r}")
 
 
 def _axis_samples(a: float, b: float, spacing: float) -> np.ndarray:
@@ -129,11 +168,19 @@ def obstacle_layer_box(obstacle: Box, spacing: float) -> Box:
 
 
 def sample_boundaries(tank: Box, obstacles, spacing: float) -> np.ndarray:
-    """All boundary particles of a closed box tank and its box obstacles, shape (m, 3), float32 [m]."""
-    parts = [sample_box_surface(*_lohi(tank_layer_box(tank, spacing)), spacing)]
+    """All boundary particles of a closed box tank and its box obstacles, shape (m, 3), float32 [m].
+
+    The tank's particles come first (:func:`sample_tank`).
+    """
+    parts = [sample_tank(tank, spacing)]
     for ob in obstacles:
         parts.append(sample_box_surface(*_lohi(obstacle_layer_box(ob, spacing)), spacing))
     return np.concatenate(parts, axis=0)
+
+
+def sample_tank(tank: Box, spacing: float) -> np.ndarray:
+    """The boundary particles of the tank's six walls, shape (m, 3), float32 [m]."""
+    return sample_box_surface(*_lohi(tank_layer_box(tank, spacing)), spacing)
 
 
 def _lohi(box: Box):
@@ -182,3 +229,64 @@ def boundary_volumes(xb: wp.array, grid_dims: tuple[int, int, int], h: float, de
         grid.build(xb, h)
         wp.launch(compute_boundary_volume, dim=xb.shape[0], inputs=[grid.id, xb, h], outputs=[psi], device=device)
     return psi
+
+
+def _bisect_factor(density, rest_density: float) -> float:
+    """The factor f in [0, 1] with density(f) = rest_density (density grows with f); 1 if already <= rest."""
+    if density(1.0) <= rest_density:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if density(mid) > rest_density:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+def tank_corner_factors(tank: Box, spacing: float, xb: np.ndarray, psi: np.ndarray, rest_density: float) -> np.ndarray:
+    """Factors on the volumes ψ_b of the tank's boundary particles ``xb`` [1], shape (len(xb),).
+
+    A boundary particle lies on a face, an edge (two coordinates on the layer box's
+    extremes) or a corner (three) of the layer box. For each edge direction, the factor on
+    that edge's particles is solved (bisection) so that a fluid particle of the filled
+    lattice at the middle of the edge, s/2 from both walls, has the rest density; then the
+    corners' factor for the corner particle at s/2 from three walls. Faces keep 1 (the
+    layer offset already makes them exact). Densities are numpy sums with the cubic spline.
+    """
+    s = float(spacing)
+    h = 2.0 * s
+    layer = tank_layer_box(tank, s)
+    xb = np.asarray(xb, dtype=np.float64)
+    lo_l, hi_l = np.asarray(layer.lo), np.asarray(layer.hi)
+    ext = (np.abs(xb - lo_l) < 1e-4 * s) | (np.abs(xb - hi_l) < 1e-4 * s)
+    kinds = ext.sum(axis=1)
+    factors = np.ones(len(xb))
+    lo = np.asarray(tank.lo, dtype=np.float64)
+    hi = np.asarray(tank.hi, dtype=np.float64)
+    mass = rest_density * s**3
+
+    def density_at(x, f):
+        axes = []  # the tank's fluid lattice lo + (k + 1/2) s, within h of x
+        for a in range(3):
+            n = int(np.floor((hi[a] - lo[a]) / s + 1e-6))
+            k = np.arange(max(0, int((x[a] - h - lo[a]) / s) - 1), min(n, int((x[a] + h - lo[a]) / s) + 2))
+            axes.append(lo[a] + (k + 0.5) * s)
+        fluid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        rf = np.linalg.norm(fluid - x, axis=1)
+        rb = np.linalg.norm(xb - x, axis=1)
+        return mass * cubic_w_np(rf, h).sum() + rest_density * (psi * f * cubic_w_np(rb, h)).sum()
+
+    for d in range(3):  # edges parallel to axis d
+        sel = (kinds == 2) & ~ext[:, d]
+        if not sel.any():
+            continue
+        probe = lo + 0.5 * s
+        probe[d] = 0.5 * (lo[d] + hi[d])
+        factors[sel] = _bisect_factor(lambda f: density_at(probe, np.where(sel, f, factors)), rest_density)
+    corner = kinds == 3
+    if corner.any():
+        probe = lo + 0.5 * s
+        factors[corner] = _bisect_factor(lambda f: density_at(probe, np.where(corner, f, factors)), rest_density)
+    return factors

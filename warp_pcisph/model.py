@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .boundary import boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, tank_layer_box, wall_pressure_gain
+from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, sample_tank, tank_corner_factors, tank_layer_box,
+                       wall_pressure_gain)
 from .frame import Box, SceneGeometry
 
 
@@ -35,11 +36,16 @@ class Model:
         rest_density: ρ0 [kg/m^3].
         gravity: [m/s^2], as a tuple; ``gravity_wp`` the same as a ``wp.vec3``.
         viscosity: kinematic viscosity ν [m^2/s].
+        artificial_viscosity: α of the artificial viscosity [1].
         tank, obstacles: the scene's boxes [m].
         fluid_count / boundary_count: particle counts.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
         boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
-        boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,).
+        boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,), with the
+            tank's edges and corners scaled by :func:`~warp_pcisph.boundary.tank_corner_factors`
+            when ``Scene.boundary.corner_volumes``.
+        boundary_pressure: ``Scene.boundary.pressure`` (``"hydrostatic"`` or ``"mirror"``).
+        initial_height: extent of the initial fluid along -gravity, plus one spacing [m].
         wall_gain: κ, the factor on the boundary pressure term (see
             :func:`~warp_pcisph.boundary.wall_pressure_gain`) [1].
         escape_lo / escape_hi: a fluid particle outside this box (through the tank's
@@ -59,6 +65,7 @@ class Model:
         self.gravity = tuple(float(g) for g in scene.gravity)
         self.gravity_wp = wp.vec3(*self.gravity)
         self.viscosity = float(scene.viscosity)
+        self.artificial_viscosity = float(scene.artificial_viscosity)
         self.tank: Box = scene.tank
         self.obstacles: tuple[Box, ...] = tuple(scene.obstacles)
 
@@ -81,7 +88,17 @@ class Model:
 
         self.boundary_x = _vec3_array(bx, device)
         self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device)
+        if scene.boundary.corner_volumes and self.boundary_count:
+            n_tank = len(sample_tank(self.tank, s))
+            psi = self.boundary_psi.numpy().astype(np.float64)
+            psi[:n_tank] *= tank_corner_factors(self.tank, s, bx[:n_tank], psi[:n_tank], self.rest_density)
+            self.boundary_psi.assign(psi.astype(np.float32))
+        self.boundary_pressure = str(scene.boundary.pressure)
         self.wall_gain = wall_pressure_gain()
+        g = np.asarray(self.gravity, dtype=np.float64)
+        up = -g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else np.array([0.0, 1.0, 0.0])
+        heights = fluid.astype(np.float64) @ up
+        self.initial_height = float(heights.max() - heights.min()) + s
 
     @property
     def particle_radius(self) -> float:

@@ -113,17 +113,20 @@ def reorder_by_cell(
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     ids: wp.array(dtype=wp.int32),
+    p: wp.array(dtype=wp.float32),
     # outputs
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
     ids_out: wp.array(dtype=wp.int32),
+    p_out: wp.array(dtype=wp.float32),
 ):
-    """Gather particles into the hash grid's cell order, carrying the stable id."""
+    """Gather particles into the hash grid's cell order, carrying the stable id and the last pressure (a warm start reads it)."""
     i = wp.tid() + offset
     src = wp.hash_grid_point_id(grid, i)
     x_out[i] = x[src]
     v_out[i] = v[src]
     ids_out[i] = ids[src]
+    p_out[i] = p[src]
 
 
 class NeighborSearch:
@@ -168,15 +171,17 @@ class NeighborSearch:
         self._x2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
         self._v2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
         self._ids2 = wp.zeros(n, dtype=wp.int32, device=self.device)
+        self._p2 = wp.zeros(n, dtype=wp.float32, device=self.device)
 
     def reorder(self, state) -> None:
-        """Sort the state's particles by grid cell (x, v and ids move together)."""
+        """Sort the state's particles by grid cell (x, v, ids and p move together)."""
         n = state.particle_count
         self.sort_grid.build(state.x, self.model.h)
-        self.launcher.launch(reorder_by_cell, n, [self.sort_grid.id, state.x, state.v, state.ids, self._x2, self._v2, self._ids2])
+        self.launcher.launch(reorder_by_cell, n, [self.sort_grid.id, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
         state.x, self._x2 = self._x2, state.x
         state.v, self._v2 = self._v2, state.v
         state.ids, self._ids2 = self._ids2, state.ids
+        state.p, self._p2 = self._p2, state.p
         state.version += 1
 
     def update(self, state) -> bool:

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import inputs
+from .boundary import BoundaryConfig
 from .errors import InputError
 from .frame import Box, Vec3
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
@@ -47,11 +48,17 @@ class Scene:
     """Particle spacing s [m]; particle radius s/2, support radius h = 2 s, mass m = ρ0 s^3."""
     rest_density: float = 1000.0
     """ρ0 [kg/m^3]."""
-    viscosity: float = 0.01
-    """Kinematic viscosity ν of the Morris viscosity term [m^2/s].
-
-    The default 0.01 m^2/s (SPlisHSPlasH's "Standard" viscosity in its reference dam break)
-    is 10^4 x water's; docs/validation.md shows what it does to the surge front."""
+    viscosity: float = 1e-6
+    """Kinematic viscosity ν of the Morris viscosity term [m^2/s]; the default is water's
+    (20 °C). Until issue 10 it was 0.01 m^2/s (SPlisHSPlasH's "Standard" viscosity), 10^4 x
+    water's, a calibration of the surge front (docs/validation.md)."""
+    artificial_viscosity: float = 0.1
+    """α of Monaghan's artificial viscosity (Monaghan 1992), on approaching pairs only [1]:
+    Π_ij = −α c h (u_ij·x_ij) / ((|x_ij|² + 0.01 h²) ρ̄_ij), with c the method's speed of
+    sound (PCISPH: sqrt(2 |g| H0 / η), 10x the free-fall speed of the initial fluid height H0
+    at η = 1 %; WCSPH: sqrt(k)). It acts like a viscosity α c h / 10 that vanishes with the
+    spacing; 0 turns it off. Measured (docs/validation.md): without it the water at rest and
+    the dam break are unstable at water's ν."""
     gravity: Vec3 = (0.0, -9.81, 0.0)
     """[m/s^2]."""
     method: str = "pcisph"
@@ -61,6 +68,8 @@ class Scene:
     """Options of :class:`~warp_pcisph.solvers.SolverPCISPH`."""
     wcsph: SolverWCSPH.Config = field(default_factory=SolverWCSPH.Config)
     """Options of :class:`~warp_pcisph.solvers.SolverWCSPH`."""
+    boundary: BoundaryConfig = field(default_factory=BoundaryConfig)
+    """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.BoundaryConfig`)."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)
     """Time step rule (:class:`~warp_pcisph.timestep.TimeStepConfig`)."""
     duration: float = 1.0
@@ -124,6 +133,12 @@ class Scene:
         inputs.finite("viscosity", self.viscosity)
         if self.viscosity < 0:
             raise InputError(f"viscosity: must be >= 0, got {self.viscosity!r}")
+        inputs.finite("artificial_viscosity", self.artificial_viscosity)
+        if self.artificial_viscosity < 0:
+            raise InputError(f"artificial_viscosity: must be >= 0, got {self.artificial_viscosity!r}")
+        if not isinstance(self.boundary, BoundaryConfig):
+            raise InputError(f"boundary: expected a BoundaryConfig, got {self.boundary!r}")
+        self.boundary.validate()
         inputs.vec3("gravity", self.gravity)
 
     def _validate_geometry(self) -> None:

@@ -53,6 +53,7 @@ class Simulation:
             self.model = Model(scene, self.device)
             self.state = self.model.state()
             self.solver = METHODS[scene.method](self.model, self.launcher, scene.solver_config())
+            self.solver.bound_factor = float(scene.time.pressure_factor)
             self.solver.prepare(self.state)
             self._max_speed, self._fluid_height, escaped, _ = self.solver.tally(self.state)
         t = scene.time
@@ -92,14 +93,17 @@ class Simulation:
         return self.model.geometry(self.fps)
 
     def viscous_dt(self) -> float:
-        """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0)."""
-        return viscous_dt(self.scene.time, self.model.spacing, self.model.viscosity)
+        """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0).
+
+        ν includes the artificial viscosity's equivalent α c h / 10 (``solver.effective_viscosity``).
+        """
+        return viscous_dt(self.scene.time, self.model.spacing, self.solver.effective_viscosity())
 
     def _target_dt(self) -> float:
         cfg = self.scene.time
         if cfg.dt is not None:
             return float(cfg.dt)
-        dt = adaptive_dt(cfg, spacing=self.model.spacing, viscosity=self.model.viscosity,
+        dt = adaptive_dt(cfg, spacing=self.model.spacing, viscosity=self.solver.effective_viscosity(),
                          signal_speed=self.solver.signal_speed(self._max_speed), solver_bound=self.solver.max_dt(self._fluid_height))
         if dt < cfg.dt_min:
             raise SimulationDiverged(f"CFL step {dt:.3g} s is below time.dt_min {cfg.dt_min:g} s (speed {self._max_speed:.3g} m/s)", self.step_count, self.time)

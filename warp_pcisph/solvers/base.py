@@ -46,8 +46,24 @@ class SolverBase:
         g = np.asarray(model.gravity, dtype=np.float64)
         self.gravity_norm = float(np.linalg.norm(g))
         self._up = wp.vec3(*(-g / self.gravity_norm)) if self.gravity_norm > 0 else wp.vec3(0.0, 1.0, 0.0)
+        hydrostatic = model.boundary_pressure == "hydrostatic"
+        self.wall_gravity = model.gravity_wp if hydrostatic else wp.vec3(0.0, 0.0, 0.0)
+        self.rest_density_force = 0
+        self.alpha_ch = 0.0
+        self.fluid_height = 0.0
+        self.bound_factor = 1.0
+        """``time.pressure_factor``, set by the simulation: the adaptive step is this times :meth:`max_dt`."""
         self._lo = wp.vec3(*model.escape_lo)
         self._hi = wp.vec3(*model.escape_hi)
+
+    def _set_sound_speed(self, c: float) -> None:
+        """The speed of sound c [m/s] of the artificial viscosity: α c h (``Scene.artificial_viscosity``)."""
+        self.sound_speed = float(c)
+        self.alpha_ch = self.model.artificial_viscosity * self.sound_speed * self.model.h
+
+    def effective_viscosity(self) -> float:
+        """ν plus the artificial viscosity's equivalent α c h / 10 (Monaghan 2005, 3D) [m²/s], for the viscous step bound."""
+        return self.model.viscosity + 0.1 * self.alpha_ch
 
     # -- pieces --------------------------------------------------------------------------
     def prepare(self, state, reorder: bool = False) -> None:
@@ -65,7 +81,7 @@ class SolverBase:
         self.launcher.launch(
             K.compute_nonpressure_accel,
             state.particle_count,
-            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
+            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass, m.h, dt, self.a_nonp, self.x_pred],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
@@ -73,7 +89,8 @@ class SolverBase:
         self.launcher.launch(
             K.compute_pressure_accel,
             state.particle_count,
-            [state.x, state.v, rho, p, self.a_nonp, self.neighbors.lists, m.mass, m.rest_density, m.wall_gain, dt, self.a_p, self.x_pred],
+            [state.x, state.v, rho, p, self.a_nonp, self.neighbors.lists, m.mass, m.rest_density, self.rest_density_force,
+             m.wall_gain, self.wall_gravity, dt, self.a_p, self.x_pred],
         )
 
     def _read_errors(self) -> tuple[float, float]:
@@ -106,6 +123,7 @@ class SolverBase:
     def _read_tally(self) -> tuple[float, float, int, int]:
         t = self.tally_partial.numpy()
         height = max(0.0, float(t[:, K.TALLY_TOP].max()) + float(t[:, K.TALLY_NEG_BOTTOM].max()))
+        self.fluid_height = height
         return float(t[:, K.TALLY_VMAX].max()), height, int(round(t[:, K.TALLY_ESCAPED].sum())), int(round(t[:, K.TALLY_NONFINITE].sum()))
 
     # -- the step ------------------------------------------------------------------------

@@ -57,6 +57,7 @@ def compute_nonpressure_accel(
     nl: NeighborLists,
     gravity: wp.vec3,
     nu: float,
+    alpha_ch: float,
     mass: float,
     h: float,
     dt: float,
@@ -64,24 +65,35 @@ def compute_nonpressure_accel(
     a_nonp: wp.array(dtype=wp.vec3),
     x_pred: wp.array(dtype=wp.vec3),
 ):
-    """Gravity plus viscosity a_i = 2 nu sum_j (m/rho_j) u_ij (x_ij . grad W_ij) / (|x_ij|^2 + 0.01 h^2).
+    """Gravity, viscosity and artificial viscosity; then x* = x + dt (v + dt a) (the first PCISPH iterate).
 
-    Also predicts x* = x + dt (v + dt a) with zero pressure (the first PCISPH iterate).
-    The viscosity term follows J. P. Morris et al., J. Comput. Phys. 136 (1997).
+    Viscosity (J. P. Morris et al., J. Comput. Phys. 136, 1997):
+    a_i = 2 nu sum_j (m/rho_j) u_ij (x_ij . grad W_ij) / (|x_ij|^2 + 0.01 h^2).
+    Artificial viscosity (J. J. Monaghan, Annu. Rev. Astron. Astrophys. 30, 1992), only for
+    approaching pairs (u_ij . x_ij < 0): a_i = -sum_j m Pi_ij grad W_ij with
+    Pi_ij = -alpha c h (u_ij . x_ij) / ((|x_ij|^2 + 0.01 h^2) (rho_i + rho_j)/2);
+    ``alpha_ch`` = alpha c h [m^2/s].
     """
     i = wp.tid() + offset
     xi = x[i]
     vi = v[i]
+    ri = rho[i]
     eps = 0.01 * h * h
     av = wp.vec3(0.0, 0.0, 0.0)
+    aa = wp.vec3(0.0, 0.0, 0.0)
     slots = nl.fluid_slots
     for k in range(nl.fluid_count[i]):
         j = nl.fluid[i * slots + k]
         d = xi - x[j]
         r2 = wp.dot(d, d)
+        u = vi - v[j]
+        g = nl.fluid_grad[i * slots + k]
         # x_ij . grad W_ij = r^2 g_ij
-        av += (vi - v[j]) * (r2 * nl.fluid_grad[i * slots + k] / (rho[j] * (r2 + eps)))
-    a = gravity + av * (2.0 * nu * mass)
+        av += u * (r2 * g / (rho[j] * (r2 + eps)))
+        ux = wp.dot(u, d)
+        if ux < 0.0:
+            aa += d * (g * ux / ((r2 + eps) * 0.5 * (ri + rho[j])))
+    a = gravity + av * (2.0 * nu * mass) + aa * (alpha_ch * mass)
     a_nonp[i] = a
     x_pred[i] = xi + dt * (vi + dt * a)
 
@@ -98,16 +110,21 @@ def compute_pressure_accel(
     nl: NeighborLists,
     mass: float,
     rho0: float,
+    rest_density_force: int,
     wall_gain: float,
+    wall_gravity: wp.vec3,
     dt: float,
     # outputs
     a_p: wp.array(dtype=wp.vec3),
     x_pred: wp.array(dtype=wp.vec3),
 ):
-    """a_i = -sum_j m (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij - κ sum_b rho0 psi_b (p_i/rho_i^2) grad W_ib.
+    """a_i = -sum_j m (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij - κ sum_b rho0 psi_b ((p_i + p_b)/2) / rho_i^2 grad W_ib.
 
-    The boundary term mirrors the fluid particle's pressure onto the boundary particle
-    (Akinci et al. 2012, eq. 10), scaled by κ = ``wall_gain`` so that a flat wall balances
+    With ``rest_density_force`` != 0 every rho in the denominators is rho0 (SPlisHSPlasH's
+    PCISPH, and what PCISPH's δ assumes). The boundary particle's pressure is
+    p_b = max(p_i - rho0 wall_gravity . (x_i - x_b), 0): the fluid's pressure extrapolated
+    hydrostatically (Adami et al. 2012) for ``wall_gravity`` = g, mirrored (p_b = p_i, Akinci
+    et al. 2012, eq. 10) for ``wall_gravity`` = 0. κ = ``wall_gain`` makes a flat wall balance
     uniform pressure (:func:`warp_pcisph.boundary.wall_pressure_gain`).
     Then predicts x* = x + dt (v + dt (a_nonp + a_p)).
     Gradients are evaluated at the positions at the start of the step.
@@ -115,20 +132,27 @@ def compute_pressure_accel(
     i = wp.tid() + offset
     xi = x[i]
     ri = rho[i]
-    pi = p[i] / (ri * ri)
+    if rest_density_force != 0:
+        ri = rho0
+    inv_ri2 = 1.0 / (ri * ri)
+    pp = p[i]
+    pi = pp * inv_ri2
     a = wp.vec3(0.0, 0.0, 0.0)
     slots = nl.fluid_slots
     for k in range(nl.fluid_count[i]):
         j = nl.fluid[i * slots + k]
         rj = rho[j]
+        if rest_density_force != 0:
+            rj = rho0
         a -= (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass * (pi + p[j] / (rj * rj)))
-    if pi > 0.0:
-        ab = wp.vec3(0.0, 0.0, 0.0)
-        bslots = nl.boundary_slots
-        for k in range(nl.boundary_count[i]):
-            b = nl.boundary[i * bslots + k]
-            ab += (xi - nl.boundary_x[b]) * (nl.boundary_grad[i * bslots + k] * nl.boundary_psi[b])
-        a -= ab * (wall_gain * rho0 * pi)
+    ab = wp.vec3(0.0, 0.0, 0.0)
+    bslots = nl.boundary_slots
+    for k in range(nl.boundary_count[i]):
+        b = nl.boundary[i * bslots + k]
+        d = xi - nl.boundary_x[b]
+        pb = wp.max(pp - rho0 * wp.dot(wall_gravity, d), 0.0)
+        ab += d * (nl.boundary_grad[i * bslots + k] * nl.boundary_psi[b] * (0.5 * (pp + pb)))
+    a -= ab * (wall_gain * rho0 * inv_ri2)
     a_p[i] = a
     x_pred[i] = xi + dt * (v[i] + dt * (a_nonp[i] + a))
 

@@ -6,6 +6,21 @@ non-pressure forces, p = 0 and F_p = 0; then repeat { predict v*, x*; predict ρ
 p += δ (ρ* - ρ0), clamped to p >= 0; recompute F_p } while the compression exceeds η or
 fewer than ``min_iterations`` ran, up to ``max_iterations``. Then v and x are integrated.
 
+Departures from the paper, each an option of :class:`SolverPCISPH.Config` (the measured
+reasons are in docs/validation.md, "Physics"):
+
+- ``delta = "particle"``: each particle's δ_i = min(δ, 1/(2 A_ii)), A_ii its own diagonal
+  of the iteration (boundary included). The paper's prototype δ is 1/(2 A_ii) of a particle
+  in a full lattice; next to walls and in sparse neighbourhoods δ A_ii reached 2.1-2.3 and the
+  Jacobi update oscillated with period 2 (what a relaxation halving used to damp).
+- ``stiffness_cap``: the part of a density error within η is corrected with at most the δ
+  of the adaptive step's depth bound, so that a shorter step does not make PCISPH stiffer
+  (δ grows as 1/Δt²): errors the tolerance allows are no longer projected away in one step
+  as a velocity kick that grew as 1/Δt. Errors above η get the paper's full δ.
+- ``force_density = "rest"``: ρ0 instead of ρ_i² in the pressure force (as SPlisHSPlasH's
+  PCISPH and as δ assumes).
+- ``warm_start``: start from a fraction of the previous step's pressure instead of 0.
+
 Implementation notes: the prediction x* = x + Δt (v + Δt a) is fused into the kernel
 that computes the acceleration it follows from, so an iteration is two kernels
 (:func:`update_pressure_pcisph`, :func:`~warp_pcisph.solvers.kernels.compute_pressure_accel`)
@@ -13,7 +28,6 @@ over the step's neighbour list and one small host read of the per-chunk error re
 As in SPlisHSPlasH (``SimulationDataPCISPH::init``), the method owns its precomputation:
 the scaling factor δ of a prototype particle (:func:`pcisph_delta_dt2`).
 """
-
 from __future__ import annotations
 
 import math
@@ -31,6 +45,8 @@ from . import kernels as K
 from .base import SolverBase
 
 ERROR_NORMS = ("max", "mean")
+DELTAS = ("particle", "prototype")
+FORCE_DENSITIES = ("rest", "particle")
 
 
 def prototype_neighbors(spacing: float, h: float) -> np.ndarray:
@@ -67,21 +83,76 @@ def update_pressure_pcisph(
     rho0: float,
     h: float,
     delta: float,
+    delta_within: float,
+    knee: float,
+    scale: wp.array(dtype=wp.float32),
     p_in: wp.array(dtype=wp.float32),
     # outputs
     rho_pred: wp.array(dtype=wp.float32),
     p: wp.array(dtype=wp.float32),
     partial: wp.array2d(dtype=wp.float32),
 ):
-    """PCISPH correction: rho* at x*, p = p_in + delta (rho* - rho0) clamped >= 0; reduces the compression."""
+    """PCISPH correction: rho* at x*, p = p_in + scale_i δ(rho* - rho0) clamped >= 0; reduces the compression.
+
+    δ(e) = ``delta_within`` e for the error e up to ``knee`` [kg/m^3] and ``delta`` beyond it
+    (the paper: ``delta_within`` = ``delta``); ``scale`` holds δ_i / δ (:func:`pcisph_diagonal`).
+    """
     i = wp.tid() + offset
     r = K.density_at(i, x_pred, nl, mass, rho0, h)
     rho_pred[i] = r
     err = r - rho0
-    p[i] = wp.max(p_in[i] + delta * err, 0.0)
+    dp = delta_within * wp.min(err, knee) + delta * wp.max(err - knee, 0.0)
+    p[i] = wp.max(p_in[i] + scale[i] * dp, 0.0)
     c = wp.max(err / rho0, 0.0)
     wp.atomic_max(partial, chunk, K.ERR_MAX, c)
     wp.atomic_add(partial, chunk, K.ERR_SUM, c)
+
+
+@wp.kernel
+def pcisph_diagonal(
+    offset: int,
+    chunk: int,
+    x: wp.array(dtype=wp.vec3),
+    nl: NeighborLists,
+    mass: float,
+    rho0: float,
+    wall_gain: float,
+    delta_dt2: float,
+    # outputs
+    scale: wp.array(dtype=wp.float32),
+):
+    """scale_i = min(1, 1 / (2 δΔt² A_ii / Δt²)): particle i's δ_i / δ [1].
+
+    A_ii = -∂ρ*_i/∂p_i = (Δt²/ρ0²) (D_i · G_i + Σ_j m² |∇W_ij|²), with D_i = Σ_j m ∇W_ij +
+    Σ_b ρ0 ψ_b ∇W_ib (how x_i moves ρ_i) and G_i = Σ_j m ∇W_ij + κ Σ_b ρ0 ψ_b ∇W_ib (how p_i
+    moves x_i). For the prototype particle D = G = 0 and δ A_ii = 1/2, which the cap keeps.
+    """
+    i = wp.tid() + offset
+    xi = x[i]
+    slots = nl.fluid_slots
+    sf = wp.vec3(0.0, 0.0, 0.0)
+    s2 = float(0.0)
+    for k in range(nl.fluid_count[i]):
+        j = nl.fluid[i * slots + k]
+        g = (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass)
+        sf += g
+        s2 += wp.dot(g, g)
+    sb = wp.vec3(0.0, 0.0, 0.0)
+    bslots = nl.boundary_slots
+    for k in range(nl.boundary_count[i]):
+        b = nl.boundary[i * bslots + k]
+        sb += (xi - nl.boundary_x[b]) * (nl.boundary_grad[i * bslots + k] * nl.boundary_psi[b] * rho0)
+    a = 2.0 * delta_dt2 * (wp.dot(sf + sb, sf + wall_gain * sb) + s2) / (rho0 * rho0)
+    scale[i] = 1.0 / wp.max(a, 1.0)
+
+
+@wp.kernel
+def scale_pressure(offset: int, chunk: int, p_prev: wp.array(dtype=wp.float32), w: float,
+                   # outputs
+                   p: wp.array(dtype=wp.float32)):
+    """Warm start: p = w p_prev."""
+    i = wp.tid() + offset
+    p[i] = w * p_prev[i]
 
 
 class SolverPCISPH(SolverBase):
@@ -110,9 +181,22 @@ class SolverPCISPH(SolverBase):
         """Iterations run even when the error is already below η."""
         max_iterations: int = 100
         """Iteration cap; a step that reaches it is counted and reported as unconverged."""
-        min_relaxation: float = 0.25
-        """When the error grows from one iteration to the next, the update p += δ ρ_err is
-        halved for the rest of the step, down to this factor [1]. 1 disables it (the paper's loop)."""
+        delta: str = "particle"
+        """``"particle"``: δ_i = min(δ, 1/(2 A_ii)) per particle (:func:`pcisph_diagonal`);
+        ``"prototype"``: the paper's one δ for every particle."""
+        stiffness_cap: bool = True
+        """Correct the part of the density error within η with at most the δ of the depth
+        bound's step (``time.pressure_factor`` × :meth:`max_dt`); False: the paper's δ ∝ 1/Δt²
+        for every error, so a shorter step projects the same sub-η error away faster (a tank
+        at rest at Δt = 1e-5 s was kicked to 100 m/s)."""
+        force_density: str = "rest"
+        """Density in the pressure force's p/ρ²: ``"rest"`` ρ0 (SPlisHSPlasH's PCISPH; what δ
+        assumes) or ``"particle"`` ρ_i (the start-of-step density; in a thin jet ρ_i ≈ 0.4-0.7 ρ0
+        made the force 2-6x what δ expects)."""
+        warm_start: float = 0.0
+        """Start each step from this fraction of the previous step's pressure (0: the paper's
+        p = 0) [1]. A one-mode model of the iteration (docs/validation.md) is unstable above
+        0.5 for deep (slowly converging) modes; measured: 0.6 already grew a bounce in the tank."""
 
         def validate(self) -> None:
             """Raise :class:`InputError` naming the first bad field (prefixed ``pcisph.``)."""
@@ -123,16 +207,36 @@ class SolverPCISPH(SolverBase):
             inputs.integer("pcisph.min_iterations", self.min_iterations, minimum=1)
             if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int) or self.max_iterations < self.min_iterations:
                 raise InputError(f"pcisph.max_iterations: must be an integer >= min_iterations, got {self.max_iterations!r}")
-            r = inputs.positive("pcisph.min_relaxation", self.min_relaxation)
-            if r > 1.0:
-                raise InputError(f"pcisph.min_relaxation: must be in (0, 1], got {self.min_relaxation!r}")
+            inputs.choice("pcisph.delta", self.delta, DELTAS)
+            inputs.choice("pcisph.force_density", self.force_density, FORCE_DENSITIES)
+            if not isinstance(self.stiffness_cap, bool):
+                raise InputError(f"pcisph.stiffness_cap: expected True or False, got {self.stiffness_cap!r}")
+            w = inputs.finite("pcisph.warm_start", self.warm_start)
+            if not 0.0 <= w < 1.0:
+                raise InputError(f"pcisph.warm_start: must be in [0, 1), got {self.warm_start!r}")
 
     def __init__(self, model, launcher: Launcher, config: "SolverPCISPH.Config | None" = None):
         super().__init__(model, launcher)
         self.config = config or SolverPCISPH.Config()
+        c = self.config
         self.delta_dt2 = pcisph_delta_dt2(model.spacing, model.h, model.mass, model.rest_density)
-        self._p_alt = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
-        self._p_best = wp.zeros(model.fluid_count, dtype=wp.float32, device=model.device)
+        n = model.fluid_count
+        self._p_alt = wp.zeros(n, dtype=wp.float32, device=model.device)
+        self._p_best = wp.zeros(n, dtype=wp.float32, device=model.device)
+        self._p_prev = wp.zeros(n, dtype=wp.float32, device=model.device)
+        self._prev_version = -1
+        self.delta_scale = wp.ones(n, dtype=wp.float32, device=model.device)
+        """δ_i / δ of every particle for the step's positions (1 with ``delta = "prototype"``)."""
+        self.rest_density_force = 1 if c.force_density == "rest" else 0
+        # speed of sound of the artificial viscosity: 10x the free-fall speed sqrt(2 g H0) at η = 1 %
+        self._set_sound_speed(math.sqrt(2.0 * self.gravity_norm * model.initial_height / c.eta))
+
+    def _after_density(self, state) -> None:
+        """Per-particle δ_i for the step's positions (once per step, after the neighbour lists)."""
+        if self.config.delta == "particle":
+            m = self.model
+            self.launcher.launch(pcisph_diagonal, state.particle_count,
+                                 [state.x, self.neighbors.lists, m.mass, m.rest_density, m.wall_gain, self.delta_dt2, self.delta_scale])
 
     def max_dt(self, fluid_height: float) -> float:
         """Largest step [s] at which a water column of ``fluid_height`` [m] stays within η.
@@ -143,38 +247,67 @@ class SolverPCISPH(SolverBase):
         c = |g| H Δt² / (k δΔt²). Requiring c <= η gives Δt <= sqrt(k η δΔt² / (|g| H)).
         Beyond it the iteration count grows with Δt² (and with the depth in particle
         layers), so larger steps only cost more; deep columns then stall at max_iterations
-        and blow up (docs/validation.md, "Time step").
+        and blow up (docs/validation.md, "Time step"). With a warm start w the first iterate
+        already holds w of the pressure, so only (1 - w) of it needs the compression: the bound
+        grows by 1/sqrt(1 - w).
         """
         g = self.gravity_norm
         if g <= 0.0 or fluid_height <= 0.0:
             return math.inf
         c = self.config
-        return math.sqrt(c.min_iterations * c.eta * self.delta_dt2 / (g * max(fluid_height, self.model.spacing)))
+        # a warm start w carries w of the pressure over, so only (1 - w) of it is rebuilt from compression
+        return math.sqrt(c.min_iterations * c.eta * self.delta_dt2 / ((1.0 - c.warm_start) * g * max(fluid_height, self.model.spacing)))
 
-    def _correct(self, state, delta: float, p_in, p_out) -> tuple[float, float]:
-        """One correction: ρ* at x*, p_out = p_in + δ (ρ* - ρ0); returns (max, mean) compression of p_in."""
+    def delta_within(self, delta: float) -> float:
+        """δ [m²/s²] for the part of the error within η: ``delta``, capped by ``stiffness_cap``.
+
+        The cap is δ at the depth bound's step, Δt_b = ``bound_factor`` × :meth:`max_dt` of the
+        current fluid height: δΔt²/Δt_b² = |g| H / (k η ``bound_factor``²).
+        """
+        if not self.config.stiffness_cap or self.gravity_norm <= 0.0:
+            return delta
+        c = self.config
+        cap = (1.0 - c.warm_start) * self.gravity_norm * max(self.fluid_height, self.model.spacing) / (c.min_iterations * c.eta * self.bound_factor**2)
+        return min(delta, cap)
+
+    def _correct(self, state, delta: float, delta_within: float, p_in, p_out) -> tuple[float, float]:
+        """One correction: ρ* at x*, p_out = p_in + δ_i (ρ* - ρ0); returns (max, mean) compression of p_in."""
         m = self.model
         self.err_partial.zero_()
         self.launcher.launch(
             update_pressure_pcisph,
             state.particle_count,
-            [self.x_pred, self.neighbors.lists, m.mass, m.rest_density, m.h, delta, p_in, self.rho_pred, p_out, self.err_partial],
+            [self.x_pred, self.neighbors.lists, m.mass, m.rest_density, m.h, delta, delta_within, self.config.eta * m.rest_density,
+             self.delta_scale, p_in, self.rho_pred, p_out, self.err_partial],
         )
         return self._read_errors()
+
+    def _start_pressure(self, state, dt: float) -> None:
+        """p at the first iteration: the paper's p = 0, or ``warm_start`` × the previous step's
+        pressure, which then acts in the first prediction x*."""
+        w = self.config.warm_start
+        if w <= 0.0:
+            state.p.zero_()
+            return
+        if self._prev_version != state.version:  # a new step (a halved retry reuses the same start)
+            wp.copy(self._p_prev, state.p)
+            self._prev_version = state.version
+        self.launcher.launch(scale_pressure, state.particle_count, [self._p_prev, w, state.p])
+        self._pressure_accel(state, state.rho, state.p, dt)
 
     def _pressure_solve(self, state, dt: float):
         c = self.config
         delta = self.delta_dt2 / (dt * dt)
+        delta_within = self.delta_within(delta)
         # the paper: p = 0, F_p = 0; x_pred already holds x + dt (v + dt a_nonp)
-        state.p.zero_()
+        self._start_pressure(state, dt)
         iterations = 0
-        relax = 1.0
-        prev = best = float("inf")
+        best = float("inf")
         best_errors = (0.0, 0.0)
         p_in, p_out = state.p, self._p_alt
         while True:
             # err measures p_in (through x*); the kernel writes the corrected p_out
-            err_max, err_mean = self._correct(state, relax * delta, p_in, p_out)
+            err_max, err_mean = self._correct(state, delta, delta_within, p_in, p_out)
             err = err_max if c.error == "max" else err_mean
             if err < best:
                 best, best_errors = err, (err_max, err_mean)
@@ -182,11 +315,6 @@ class SolverPCISPH(SolverBase):
             self._pressure_accel(state, self.rho_pred, p_out, dt)
             iterations += 1
             p_in, p_out = p_out, p_in
-            if err > prev and relax > c.min_relaxation:
-                # the error grew: δ overshoots somewhere (a sparse neighbourhood at the free
-                # surface or a wall), which shows as a period-2 oscillation; damp the update
-                relax = max(0.5 * relax, c.min_relaxation)
-            prev = err
             converged = iterations >= c.min_iterations and err <= c.eta
             if converged or iterations >= c.max_iterations:
                 break

@@ -68,7 +68,7 @@ class SolverWCSPH(SolverBase):
     def __init__(self, model, launcher: Launcher, config: "SolverWCSPH.Config | None" = None):
         super().__init__(model, launcher)
         self.config = config or SolverWCSPH.Config()
-        self.sound_speed = math.sqrt(self.config.stiffness)
+        self._set_sound_speed(math.sqrt(self.config.stiffness))
 
     def _after_density(self, state) -> None:
         """The Tait pressure of the new density, with the compression reductions."""

@@ -16,9 +16,10 @@ import numpy as np
 G = 9.81
 """Gravity used by every validation scene and its reference solutions [m/s^2]."""
 RHO0 = 1000.0
-VISCOSITY = 0.01
-"""Kinematic viscosity of the validation scenes [m^2/s] (SPlisHSPlasH's standard 0.01, set
-explicitly so that a change of the library default does not change the validation)."""
+VISCOSITY = 1e-6
+"""Kinematic viscosity of the validation scenes [m^2/s]: water's, the library default
+(``Scene.viscosity``; tests/test_validation.py checks that they agree). Until issue 10 it was
+0.01, a calibration of the surge front; the validation now runs the library's own model."""
 ETA = 0.01
 """PCISPH compression bound of the validation runs [1]."""
 # -- surge front set-up --------------------------------------------------------------------
