@@ -1,9 +1,38 @@
-"""Physical behaviour with numbers: a tank at rest stays at rest; dam breaks stay bounded."""
+"""Physical behaviour with numbers: a tank at rest stays at rest; dam breaks stay bounded.
+
+"Before" numbers come from the same scenes with the pre-issue-10 model switched back on
+(:func:`_paper_model`: mirrored boundary pressure, Akinci's volumes at the tank's edges, the
+prototype δ, no stiffness cap, ρ_i² in the pressure force, ν = 0.01, no artificial viscosity).
+"""
+
+import math
 
 import numpy as np
 import pytest
 
 import warp_pcisph as wps
+from warp_pcisph.boundary import _plane, _wall_offset_unit, wall_pressure_gain
+from warp_pcisph.sph_kernels import cubic_grad_w_np
+
+
+def _paper_model(sc):
+    """The model before issue 10 (the relaxation halving it also had is gone)."""
+    sc.boundary.pressure = "mirror"
+    sc.boundary.corner_volumes = False
+    sc.pcisph.delta = "prototype"
+    sc.pcisph.stiffness_cap = False
+    sc.pcisph.force_density = "particle"
+    sc.viscosity = 0.01
+    sc.artificial_viscosity = 0.0
+    return sc
+
+
+def _single_frame_pressure_l2(frame, depth, spacing):
+    """Relative L2 error of one frame's pressure against rho0 g (H - y), particles below the top 3 layers."""
+    y = frame.positions[:, 1]
+    sel = y < depth - 3 * spacing
+    ref = 1000.0 * 9.81 * (depth - y[sel])
+    return float(np.sqrt(((frame.pressure[sel] - ref) ** 2).sum() / (ref**2).sum()))
 
 
 @pytest.fixture(scope="module")
@@ -11,7 +40,7 @@ def hydrostatic():
     sc = wps.load_scene("hydrostatic_tank")
     sc.spacing = 0.04  # 10 x 7 x 10 particles, 0.28 m deep
     sc.duration = 2.0
-    sim = sc.build()
+    sim = sc.build(threads=1)
     recs = []
     sim.add_step_callback(recs.append)
     late_frames = []
@@ -24,12 +53,14 @@ def hydrostatic():
 def test_hydrostatic_tank_stays_at_rest(hydrostatic):
     sim, recs = hydrostatic
     speed = np.linalg.norm(sim.velocities(), axis=1)
-    # sqrt(g H) = 1.7 m/s is the speed scale of the pool. What is left after 2 s is a slow
-    # stir along the floor's edges and corners (measured: mean 0.8-1.2 cm/s, the fastest
-    # particle up to 14 cm/s, all at the bottom corners); a solver without working walls
-    # or pressure reaches metres per second here within a fraction of a second.
-    assert speed.mean() < 0.02
-    assert np.percentile(speed, 99) < 0.06
+    # sqrt(g H) = 1.7 m/s is the speed scale of the pool. What is left after 2 s is a slow,
+    # coherent creep of the particle arrangement (measured: mean 3.9 mm/s, median 2.6 mm/s,
+    # 99th percentile 16.8 mm/s, max 22 mm/s; with the paper's model 7.1 / 6.6 / 19.8 / 24 mm/s,
+    # its wall layer sinking); a solver without working walls or pressure reaches metres per
+    # second here within a fraction of a second.
+    assert speed.mean() < 0.006
+    assert np.median(speed) < 0.004
+    assert np.percentile(speed, 99) < 0.025
     assert all(r.escaped == 0 for r in recs)
     late = [r for r in recs if r.t > 1.0]
     assert all(r.converged for r in late)
@@ -43,10 +74,18 @@ def test_hydrostatic_tank_stays_at_rest(hydrostatic):
     assert abs(np.percentile(x[:, 1], 99) - top0) < sim.model.spacing
 
 
+def test_hydrostatic_single_frame_pressure(hydrostatic):
+    """One frame's pressure, particle by particle, against rho0 g (H - y): measured 7.4 % at the
+    last frame (13.1 % with the paper's model). Its layer means are within 1.5 %; what is left is
+    particle noise that follows each particle's compression (the lattice disorder of the creep)."""
+    sim, _ = hydrostatic
+    errors = [_single_frame_pressure_l2(f, 0.28, sim.model.spacing) for f in sim.late_frames]
+    assert max(errors) < 0.09, errors
+
+
 def test_hydrostatic_pressure_supports_the_water(hydrostatic):
     sim, _ = hydrostatic
-    # PCISPH re-solves p from 0 each step, so one step's pressure swings with its iteration
-    # count (3 or 4 iterations: about 0.95 or 1.25 of ρ0 g h); average the frames of the last 0.5 s
+    # PCISPH re-solves p from 0 each step; average the frames of the last 0.5 s for the layer means
     frames = sim.late_frames
     assert len(frames) == 16
     x = np.mean([f.positions for f in frames], axis=0)
@@ -58,9 +97,11 @@ def test_hydrostatic_pressure_supports_the_water(hydrostatic):
     for lo, hi in ((0.0, s), (s, 2 * s), (2 * s, 3 * s)):  # the floor layer and the two above it
         layer = inner & (x[:, 1] >= lo) & (x[:, 1] < hi)
         ratio = p[layer].mean() / (1000.0 * 9.81 * (depth - x[layer, 1])).mean()
-        # measured 1.06, 0.98, 1.00; with Akinci's boundary term unscaled (κ = 1) the floor layer
-        # carries 1.75x the hydrostatic pressure, and a wrong δ or gravity shifts them all
-        assert abs(ratio - 1.0) < 0.12, (lo, ratio)
+        # measured 0.985, 0.991, 0.994 (the paper's model, mirrored wall pressure: 1.086, 1.02,
+        # 1.034: its floor layer must make up for the support the wall's flat pressure lacks);
+        # with Akinci's boundary term unscaled (κ = 1) the floor layer carries 1.75x the
+        # hydrostatic pressure, and a wrong δ or gravity shifts them all
+        assert abs(ratio - 1.0) < 0.03, (lo, ratio)
 
 
 @pytest.mark.parametrize("method", ["pcisph", "wcsph"])
@@ -154,3 +195,101 @@ def test_viscous_time_step_bound_keeps_a_viscous_tank_at_rest(device):
     assert late < 0.02, late  # measured 0.005 m/s
     unstable = _viscous_tank(0.5)
     assert max(r.max_speed for r in unstable if r.t >= 0.1) > 1.0  # measured 8 m/s
+
+
+def _wall_layer_support(pressure: str, wall: str) -> float:
+    """Vertical pressure acceleration, in units of g, on the fluid layer next to a flat wall of the
+    lattice at rest under the hydrostatic pressure (s = 1, h = 2, rho0 = g = 1, depth 20 s):
+    1 means the wall holds that layer up exactly. Fluid on the lattice on one side of the wall,
+    boundary layer at the distance the code puts it, Akinci volumes, κ = wall_pressure_gain()."""
+    h, depth = 2.0, 20.0
+    k = np.arange(-4.0, 5.0)
+    d0 = _wall_offset_unit() + 0.5
+    if wall == "floor":
+        xi = np.array([0.0, 0.5, 0.0])
+        gx, gy, gz = np.meshgrid(k, np.arange(0.5, depth, 1.0), k, indexing="ij")
+        bx, bz = np.meshgrid(k, k, indexing="ij")
+        xb = np.stack([bx.ravel(), np.full(bx.size, 0.5 - d0), bz.ravel()], axis=1)
+    else:  # a vertical wall at x < 0, the particle 10 layers below the surface
+        xi = np.array([0.0, depth - 10.5, 0.0])
+        gx, gy, gz = np.meshgrid(np.arange(0.0, 5.0), xi[1] + k, k, indexing="ij")
+        by, bz = np.meshgrid(k, k, indexing="ij")
+        xb = np.stack([np.full(by.size, -d0), xi[1] + by.ravel(), bz.ravel()], axis=1)
+    xf = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+    xf = xf[np.linalg.norm(xf - xi, axis=1) > 1e-9]
+    p = lambda y: np.maximum(depth - y, 0.0)  # noqa: E731
+    pi = p(xi[1])
+    a = -((pi + p(xf[:, 1]))[:, None] * cubic_grad_w_np(xi - xf, h)).sum(axis=0)
+    pb = np.maximum(pi - (xb[:, 1] - xi[1]), 0.0) if pressure == "hydrostatic" else np.full(len(xb), pi)
+    psi = 1.0 / _plane(0.0)
+    a -= wall_pressure_gain() * (psi * 0.5 * (pi + pb)[:, None] * cubic_grad_w_np(xi - xb, h)).sum(axis=0)
+    return float(a[1])
+
+
+def test_hydrostatic_wall_pressure_holds_the_wall_layer_up():
+    """The lattice sums behind ``boundary.pressure``: a mirrored wall pressure (p_b = p_i) carries no
+    gradient, so the layer along a vertical wall gets 86.5 % of the support it needs and the floor
+    layer 51 % (the solver then raises their pressure, and the tank turns over); the hydrostatic
+    extrapolation p_b = p_i + rho0 g.(x_b - x_i) gives 100.1 % and 107 %."""
+    assert _wall_layer_support("mirror", "side") == pytest.approx(0.865, abs=0.005)
+    assert _wall_layer_support("mirror", "floor") == pytest.approx(0.51, abs=0.01)
+    assert _wall_layer_support("hydrostatic", "side") == pytest.approx(1.0, abs=0.005)
+    assert _wall_layer_support("hydrostatic", "floor") == pytest.approx(1.07, abs=0.01)
+
+
+def test_tank_edges_and_corners_start_at_rest(device):
+    """Corner volumes: the fluid in the tank's corners started 0.82 % over-dense (edges 0.26 %);
+    with the solved edge and corner factors no particle starts above rho0 by more than 0.01 %."""
+    sc = wps.load_scene("hydrostatic_tank")
+    sc.spacing = 0.05
+    assert sc.build(threads=1).density().max() <= 1000.0 * (1 + 1e-4)
+    sc.boundary.corner_volumes = False
+    assert sc.build(threads=1).density().max() == pytest.approx(1008.3, abs=0.2)
+
+
+def test_particle_delta_keeps_the_prototype_ratio(device):
+    """delta = "particle": δ_i / δ = min(1, 1 / (2 δ A_ii)), 1 inside the fluid (where the prototype
+    holds) and below 1 where walls or missing neighbours make A_ii larger."""
+    sc = wps.load_scene("hydrostatic_tank")
+    sc.spacing = 0.05
+    sim = sc.build(threads=1)
+    scale = sim._by_id(sim.solver.delta_scale.numpy())
+    x = sim.model.initial_positions
+    s = sim.model.spacing
+    side = np.minimum.reduce([x[:, 0], 0.4 - x[:, 0], x[:, 2], 0.4 - x[:, 2], x[:, 1], 0.3 - x[:, 1]])
+    assert (scale <= 1.0).all()
+    assert np.allclose(scale[side > 2 * s], 1.0, atol=2e-3)
+    assert scale.min() < 0.8  # measured 0.708 at the tank's edges
+    sc.pcisph.delta = "prototype"
+    assert (sc.build(threads=1).solver.delta_scale.numpy() == 1.0).all()
+
+
+@pytest.fixture(scope="module")
+def start_speeds():
+    """Largest speed [m/s] over the first 0.02 s of the built-in tank at s = 0.05 m, per fixed step."""
+    out = {}
+    for label, model in (("now", lambda sc: sc), ("paper", _paper_model)):
+        for dt in (1e-5, 1e-4, 1e-3, None):
+            if label == "paper" and dt not in (1e-5, None):
+                continue
+            sc = model(wps.load_scene("hydrostatic_tank"))
+            sc.spacing, sc.duration, sc.fps = 0.05, 0.02, 100.0
+            sc.time.dt = dt
+            sim = sc.build(threads=1)
+            recs = []
+            sim.add_step_callback(recs.append)
+            sim.run()
+            out[label, dt] = max(r.max_speed for r in recs)
+    return out
+
+
+def test_tank_start_does_not_depend_on_the_step(start_speeds):
+    """Measured max speeds, dt = 1e-5 / 1e-4 / 1e-3 s / adaptive: 0.149 / 0.148 / 0.135 / 0.108 m/s
+    (the paper's model: 103 m/s at 1e-5, 0.18 m/s adaptive: every sub-η density error was projected
+    away within one step, a kick growing as 1/Δt). What is left at every step is the start-up sag of
+    a solver that restarts from p = 0: the column compresses until its pressure holds it."""
+    now = [start_speeds["now", dt] for dt in (1e-5, 1e-4, 1e-3, None)]
+    assert max(now) < 0.2, now
+    assert max(now) / min(now) < 1.6, now
+    assert start_speeds["paper", 1e-5] > 50.0
+    assert start_speeds["paper", 1e-5] / start_speeds["paper", None] > 100.0

@@ -38,6 +38,9 @@ class SolverBase:
         self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
         self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
+        self.delta_scale = wp.ones(n, dtype=wp.float32, device=d)
+        """PCISPH's δ_i / δ per particle for the step's positions (all 1 unless ``diag_factor`` > 0)."""
+        self.diag_factor = 0.0
         self.err_partial = launcher.reduction_array(2)
         self.tally_partial = launcher.reduction_array(K.TALLY_COLUMNS)
         init = np.zeros(self.tally_partial.shape, dtype=np.float32)
@@ -81,7 +84,8 @@ class SolverBase:
         self.launcher.launch(
             K.compute_nonpressure_accel,
             state.particle_count,
-            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass, m.h, dt, self.a_nonp, self.x_pred],
+            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass, m.rest_density, m.h, dt,
+             self.diag_factor, m.wall_gain, self.a_nonp, self.x_pred, self.delta_scale],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:

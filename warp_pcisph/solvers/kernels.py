@@ -47,6 +47,22 @@ def density_at(i: int, x: wp.array(dtype=wp.vec3), nl: NeighborLists, mass: floa
     return mass * s + rho0 * sb
 
 
+@wp.func
+def diagonal_scale(i: int, xi: wp.vec3, sf: wp.vec3, s2: float, nl: NeighborLists, rho0: float, wall_gain: float, diag_factor: float):
+    """min(1, 1 / (2 δ A_ii)) from the fluid sums sf = Σ_j m ∇W_ij, s2 = Σ_j |m ∇W_ij|² and the boundary.
+
+    A_ii = -∂ρ*_i/∂p_i = (Δt²/ρ0²) (D_i · G_i + s2), D_i = sf + Σ_b ρ0 ψ_b ∇W_ib (how x_i moves
+    ρ_i), G_i = sf + κ Σ_b ρ0 ψ_b ∇W_ib (how p_i moves x_i); ``diag_factor`` = 2 δΔt².
+    """
+    sb = wp.vec3(0.0, 0.0, 0.0)
+    bslots = nl.boundary_slots
+    for k in range(nl.boundary_count[i]):
+        b = nl.boundary[i * bslots + k]
+        sb += (xi - nl.boundary_x[b]) * (nl.boundary_grad[i * bslots + k] * nl.boundary_psi[b] * rho0)
+    a = diag_factor * (wp.dot(sf + sb, sf + wall_gain * sb) + s2) / (rho0 * rho0)
+    return 1.0 / wp.max(a, 1.0)
+
+
 @wp.kernel
 def compute_nonpressure_accel(
     offset: int,
@@ -59,11 +75,15 @@ def compute_nonpressure_accel(
     nu: float,
     alpha_ch: float,
     mass: float,
+    rho0: float,
     h: float,
     dt: float,
+    diag_factor: float,
+    wall_gain: float,
     # outputs
     a_nonp: wp.array(dtype=wp.vec3),
     x_pred: wp.array(dtype=wp.vec3),
+    diag_scale: wp.array(dtype=wp.float32),
 ):
     """Gravity, viscosity and artificial viscosity; then x* = x + dt (v + dt a) (the first PCISPH iterate).
 
@@ -73,6 +93,9 @@ def compute_nonpressure_accel(
     approaching pairs (u_ij . x_ij < 0): a_i = -sum_j m Pi_ij grad W_ij with
     Pi_ij = -alpha c h (u_ij . x_ij) / ((|x_ij|^2 + 0.01 h^2) (rho_i + rho_j)/2);
     ``alpha_ch`` = alpha c h [m^2/s].
+
+    With ``diag_factor`` = 2 δΔt² > 0 it also writes PCISPH's per-particle scale
+    (:func:`~warp_pcisph.solvers.pcisph.diagonal_scale`) from the same loop over the lists.
     """
     i = wp.tid() + offset
     xi = x[i]
@@ -81,6 +104,8 @@ def compute_nonpressure_accel(
     eps = 0.01 * h * h
     av = wp.vec3(0.0, 0.0, 0.0)
     aa = wp.vec3(0.0, 0.0, 0.0)
+    sf = wp.vec3(0.0, 0.0, 0.0)
+    s2 = float(0.0)
     slots = nl.fluid_slots
     for k in range(nl.fluid_count[i]):
         j = nl.fluid[i * slots + k]
@@ -88,14 +113,21 @@ def compute_nonpressure_accel(
         r2 = wp.dot(d, d)
         u = vi - v[j]
         g = nl.fluid_grad[i * slots + k]
+        rj = rho[j]
+        q = g / (r2 + eps)
         # x_ij . grad W_ij = r^2 g_ij
-        av += u * (r2 * g / (rho[j] * (r2 + eps)))
+        av += u * (r2 * q / rj)
         ux = wp.dot(u, d)
         if ux < 0.0:
-            aa += d * (g * ux / ((r2 + eps) * 0.5 * (ri + rho[j])))
+            aa += d * (2.0 * q * ux / (ri + rj))
+        gw = d * (g * mass)
+        sf += gw
+        s2 += wp.dot(gw, gw)
     a = gravity + av * (2.0 * nu * mass) + aa * (alpha_ch * mass)
     a_nonp[i] = a
     x_pred[i] = xi + dt * (vi + dt * a)
+    if diag_factor > 0.0:
+        diag_scale[i] = diagonal_scale(i, xi, sf, s2, nl, rho0, wall_gain, diag_factor)
 
 
 @wp.kernel
@@ -141,10 +173,11 @@ def compute_pressure_accel(
     slots = nl.fluid_slots
     for k in range(nl.fluid_count[i]):
         j = nl.fluid[i * slots + k]
-        rj = rho[j]
-        if rest_density_force != 0:
-            rj = rho0
-        a -= (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass * (pi + p[j] / (rj * rj)))
+        pj = p[j] * inv_ri2
+        if rest_density_force == 0:
+            rj = rho[j]
+            pj = p[j] / (rj * rj)
+        a -= (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass * (pi + pj))
     ab = wp.vec3(0.0, 0.0, 0.0)
     bslots = nl.boundary_slots
     for k in range(nl.boundary_count[i]):

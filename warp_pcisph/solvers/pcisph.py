@@ -10,7 +10,8 @@ Departures from the paper, each an option of :class:`SolverPCISPH.Config` (the m
 reasons are in docs/validation.md, "Physics"):
 
 - ``delta = "particle"``: each particle's δ_i = min(δ, 1/(2 A_ii)), A_ii its own diagonal
-  of the iteration (boundary included). The paper's prototype δ is 1/(2 A_ii) of a particle
+  of the iteration (boundary included; :func:`~warp_pcisph.solvers.kernels.diagonal_scale`, computed in the
+  non-pressure pass). The paper's prototype δ is 1/(2 A_ii) of a particle
   in a full lattice; next to walls and in sparse neighbourhoods δ A_ii reached 2.1-2.3 and the
   Jacobi update oscillated with period 2 (what a relaxation halving used to damp).
 - ``stiffness_cap``: the part of a density error within η is corrected with at most the δ
@@ -95,7 +96,8 @@ def update_pressure_pcisph(
     """PCISPH correction: rho* at x*, p = p_in + scale_i δ(rho* - rho0) clamped >= 0; reduces the compression.
 
     δ(e) = ``delta_within`` e for the error e up to ``knee`` [kg/m^3] and ``delta`` beyond it
-    (the paper: ``delta_within`` = ``delta``); ``scale`` holds δ_i / δ (:func:`pcisph_diagonal`).
+    (the paper: ``delta_within`` = ``delta``); ``scale`` holds δ_i / δ
+    (:func:`~warp_pcisph.solvers.kernels.diagonal_scale`).
     """
     i = wp.tid() + offset
     r = K.density_at(i, x_pred, nl, mass, rho0, h)
@@ -106,44 +108,6 @@ def update_pressure_pcisph(
     c = wp.max(err / rho0, 0.0)
     wp.atomic_max(partial, chunk, K.ERR_MAX, c)
     wp.atomic_add(partial, chunk, K.ERR_SUM, c)
-
-
-@wp.kernel
-def pcisph_diagonal(
-    offset: int,
-    chunk: int,
-    x: wp.array(dtype=wp.vec3),
-    nl: NeighborLists,
-    mass: float,
-    rho0: float,
-    wall_gain: float,
-    delta_dt2: float,
-    # outputs
-    scale: wp.array(dtype=wp.float32),
-):
-    """scale_i = min(1, 1 / (2 δΔt² A_ii / Δt²)): particle i's δ_i / δ [1].
-
-    A_ii = -∂ρ*_i/∂p_i = (Δt²/ρ0²) (D_i · G_i + Σ_j m² |∇W_ij|²), with D_i = Σ_j m ∇W_ij +
-    Σ_b ρ0 ψ_b ∇W_ib (how x_i moves ρ_i) and G_i = Σ_j m ∇W_ij + κ Σ_b ρ0 ψ_b ∇W_ib (how p_i
-    moves x_i). For the prototype particle D = G = 0 and δ A_ii = 1/2, which the cap keeps.
-    """
-    i = wp.tid() + offset
-    xi = x[i]
-    slots = nl.fluid_slots
-    sf = wp.vec3(0.0, 0.0, 0.0)
-    s2 = float(0.0)
-    for k in range(nl.fluid_count[i]):
-        j = nl.fluid[i * slots + k]
-        g = (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass)
-        sf += g
-        s2 += wp.dot(g, g)
-    sb = wp.vec3(0.0, 0.0, 0.0)
-    bslots = nl.boundary_slots
-    for k in range(nl.boundary_count[i]):
-        b = nl.boundary[i * bslots + k]
-        sb += (xi - nl.boundary_x[b]) * (nl.boundary_grad[i * bslots + k] * nl.boundary_psi[b] * rho0)
-    a = 2.0 * delta_dt2 * (wp.dot(sf + sb, sf + wall_gain * sb) + s2) / (rho0 * rho0)
-    scale[i] = 1.0 / wp.max(a, 1.0)
 
 
 @wp.kernel
@@ -182,7 +146,7 @@ class SolverPCISPH(SolverBase):
         max_iterations: int = 100
         """Iteration cap; a step that reaches it is counted and reported as unconverged."""
         delta: str = "particle"
-        """``"particle"``: δ_i = min(δ, 1/(2 A_ii)) per particle (:func:`pcisph_diagonal`);
+        """``"particle"``: δ_i = min(δ, 1/(2 A_ii)) per particle (:func:`~warp_pcisph.solvers.kernels.diagonal_scale`);
         ``"prototype"``: the paper's one δ for every particle."""
         stiffness_cap: bool = True
         """Correct the part of the density error within η with at most the δ of the depth
@@ -225,18 +189,12 @@ class SolverPCISPH(SolverBase):
         self._p_best = wp.zeros(n, dtype=wp.float32, device=model.device)
         self._p_prev = wp.zeros(n, dtype=wp.float32, device=model.device)
         self._prev_version = -1
-        self.delta_scale = wp.ones(n, dtype=wp.float32, device=model.device)
-        """δ_i / δ of every particle for the step's positions (1 with ``delta = "prototype"``)."""
+        if c.delta == "particle":  # the non-pressure pass also writes delta_scale
+            self.diag_factor = 2.0 * self.delta_dt2
         self.rest_density_force = 1 if c.force_density == "rest" else 0
-        # speed of sound of the artificial viscosity: 10x the free-fall speed sqrt(2 g H0) at η = 1 %
-        self._set_sound_speed(math.sqrt(2.0 * self.gravity_norm * model.initial_height / c.eta))
-
-    def _after_density(self, state) -> None:
-        """Per-particle δ_i for the step's positions (once per step, after the neighbour lists)."""
-        if self.config.delta == "particle":
-            m = self.model
-            self.launcher.launch(pcisph_diagonal, state.particle_count,
-                                 [state.x, self.neighbors.lists, m.mass, m.rest_density, m.wall_gain, self.delta_dt2, self.delta_scale])
+        # speed of sound of the artificial viscosity: 10x the free-fall speed sqrt(2 g H0) of the
+        # initial fluid height (Monaghan's c >= 10 v_max, the 1 % compression of a weakly compressible fluid)
+        self._set_sound_speed(10.0 * math.sqrt(2.0 * self.gravity_norm * model.initial_height))
 
     def max_dt(self, fluid_height: float) -> float:
         """Largest step [s] at which a water column of ``fluid_height`` [m] stays within η.
