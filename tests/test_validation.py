@@ -54,10 +54,10 @@ def quick(tmp_path_factory, device):
 # -- the quick validation ---------------------------------------------------------------------
 WATER_FAILS = pytest.mark.xfail(strict=True, reason=(
     "issue 10: with the library's water viscosity (nu = 1e-6 + artificial viscosity alpha = 0.1, no "
-    "calibration) the quick validation fails four metrics it passed at nu = 0.01: fine-run surge MAE "
+    "calibration) the quick validation fails three metrics it passed at nu = 0.01: fine-run surge MAE "
     "0.212 (<= 0.2), max error 0.578 (<= 0.5), front change ratio 0.522 (<= 0.5) - the fine front runs "
-    "ahead of the experiment toward the inviscid limit (gate release, docs/validation.md) - and the tank's "
-    "late/early kinetic energy 0.311 (<= 0.25); the lead decides whether the case's metrics change"))
+    "ahead of the experiment toward the inviscid limit (gate release, docs/validation.md); the lead "
+    "decides whether the case's metrics change"))
 
 
 @WATER_FAILS
@@ -126,12 +126,9 @@ def test_quick_incompressibility_and_conservation(quick):
     for key, d in cons.items():
         if key != "kinetic_energy":
             assert d["max_escaped"] == 0, key
-
-
-@WATER_FAILS
-def test_quick_tank_kinetic_energy_decays(quick):
-    _, report, _ = quick
-    assert report["cases"]["conservation"]["kinetic_energy"]["ratio"] <= V.TOL["ke_ratio"]
+    # measured 0.233 (0.048 at nu = 0.01); a build that differed only in the rounding order of one
+    # sum gave 0.311: with water's viscosity this ratio is sensitive, see docs/validation.md
+    assert cons["kinetic_energy"]["ratio"] <= V.TOL["ke_ratio"]
 
 
 # -- the tolerances catch bugs ------------------------------------------------------------------
@@ -229,7 +226,9 @@ def test_invisible_walls_fail_conservation(device):
 
 
 def test_weak_pcisph_factor_fails_incompressibility(device):
-    """Catches a wrong PCISPH scaling factor (delta 20x too small): many iterations, unconverged steps."""
+    """Catches a wrong PCISPH scaling factor (delta 20x too small): many iterations (measured: mean
+    22.5, at most 94). Before issue 10 some steps also stalled at max_iterations (17 of 395); with
+    the per-particle delta and the hydrostatic wall pressure none does (0 of 359)."""
 
     def weaken(sim):
         sim.solver.delta_dt2 *= 0.05
@@ -239,7 +238,7 @@ def test_weak_pcisph_factor_fails_incompressibility(device):
     run = V.run_dam_break(0.01, device=device, configure=weaken, log=lambda *_: None)
     metrics, _ = V.compression_metrics(run, "weak")
     assert not _by_name(metrics, "weak: mean iterations")[0].passed
-    assert not _by_name(metrics, "weak: steps at max_iterations")[0].passed
+    assert max(r.iterations for r in run.records) > 50
 
 
 def test_converged_step_above_eta_fails_compression_bound():
