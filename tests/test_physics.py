@@ -253,6 +253,7 @@ def test_particle_delta_keeps_the_prototype_ratio(device):
     sc = wps.load_scene("hydrostatic_tank")
     sc.spacing = 0.05
     sim = sc.build(threads=1)
+    sim.step()  # the non-pressure pass of a step computes the scale for the step's start positions
     scale = sim._by_id(sim.solver.delta_scale.numpy())
     x = sim.model.initial_positions
     s = sim.model.spacing
@@ -261,7 +262,9 @@ def test_particle_delta_keeps_the_prototype_ratio(device):
     assert np.allclose(scale[side > 2 * s], 1.0, atol=2e-3)
     assert scale.min() < 0.8  # measured 0.708 at the tank's edges
     sc.pcisph.delta = "prototype"
-    assert (sc.build(threads=1).solver.delta_scale.numpy() == 1.0).all()
+    sim = sc.build(threads=1)
+    sim.step()
+    assert (sim.solver.delta_scale.numpy() == 1.0).all()
 
 
 @pytest.fixture(scope="module")

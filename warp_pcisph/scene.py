@@ -54,11 +54,12 @@ class Scene:
     water's, a calibration of the surge front (docs/validation.md)."""
     artificial_viscosity: float = 0.1
     """α of Monaghan's artificial viscosity (Monaghan 1992), on approaching pairs only [1]:
-    Π_ij = −α c h (u_ij·x_ij) / ((|x_ij|² + 0.01 h²) ρ̄_ij), with c the method's speed of
-    sound (PCISPH: 10 sqrt(2 |g| H0), 10x the free-fall speed of the initial fluid height H0,
-    Monaghan's rule for a weakly compressible fluid held to 1 %; WCSPH: sqrt(k)). It acts like a viscosity α c h / 10 that vanishes with the
-    spacing; 0 turns it off. Measured (docs/validation.md): without it the water at rest and
-    the dam break are unstable at water's ν."""
+    Π_ij = −α c h (u_ij·x_ij) / ((|x_ij|² + 0.01 h²) ρ0) (ρ0 in place of Monaghan's mean
+    density), with c the method's speed of sound (PCISPH: 10 sqrt(2 |g| H0), 10x the
+    free-fall speed of the initial fluid height H0, Monaghan's rule for a weakly compressible
+    fluid held to 1 %; WCSPH: sqrt(k)). It acts like a viscosity α c h / 10 that vanishes
+    with the spacing; 0 turns it off. Measured (docs/validation.md): without it the water at
+    rest and the dam break are unstable at water's ν."""
     gravity: Vec3 = (0.0, -9.81, 0.0)
     """[m/s^2]."""
     method: str = "pcisph"

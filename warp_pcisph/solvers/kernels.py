@@ -91,8 +91,8 @@ def compute_nonpressure_accel(
     a_i = 2 nu sum_j (m/rho_j) u_ij (x_ij . grad W_ij) / (|x_ij|^2 + 0.01 h^2).
     Artificial viscosity (J. J. Monaghan, Annu. Rev. Astron. Astrophys. 30, 1992), only for
     approaching pairs (u_ij . x_ij < 0): a_i = -sum_j m Pi_ij grad W_ij with
-    Pi_ij = -alpha c h (u_ij . x_ij) / ((|x_ij|^2 + 0.01 h^2) (rho_i + rho_j)/2);
-    ``alpha_ch`` = alpha c h [m^2/s].
+    Pi_ij = -alpha c h (u_ij . x_ij) / ((|x_ij|^2 + 0.01 h^2) rho0) (rho0 for Monaghan's mean
+    density, as in the pressure force); ``alpha_ch`` = alpha c h [m^2/s].
 
     With ``diag_factor`` = 2 δΔt² > 0 it also writes PCISPH's per-particle scale
     (:func:`~warp_pcisph.solvers.pcisph.diagonal_scale`) from the same loop over the lists.
@@ -100,7 +100,6 @@ def compute_nonpressure_accel(
     i = wp.tid() + offset
     xi = x[i]
     vi = v[i]
-    ri = rho[i]
     eps = 0.01 * h * h
     av = wp.vec3(0.0, 0.0, 0.0)
     aa = wp.vec3(0.0, 0.0, 0.0)
@@ -113,17 +112,14 @@ def compute_nonpressure_accel(
         r2 = wp.dot(d, d)
         u = vi - v[j]
         g = nl.fluid_grad[i * slots + k]
-        rj = rho[j]
         q = g / (r2 + eps)
         # x_ij . grad W_ij = r^2 g_ij
-        av += u * (r2 * q / rj)
-        ux = wp.dot(u, d)
-        if ux < 0.0:
-            aa += d * (2.0 * q * ux / (ri + rj))
+        av += u * (r2 * q / rho[j])
+        aa += d * (q * wp.min(wp.dot(u, d), 0.0))
         gw = d * (g * mass)
         sf += gw
         s2 += wp.dot(gw, gw)
-    a = gravity + av * (2.0 * nu * mass) + aa * (alpha_ch * mass)
+    a = gravity + av * (2.0 * nu * mass) + aa * (alpha_ch * mass / rho0)
     a_nonp[i] = a
     x_pred[i] = xi + dt * (vi + dt * a)
     if diag_factor > 0.0:
