@@ -54,12 +54,12 @@ def test_hydrostatic_tank_stays_at_rest(hydrostatic):
     sim, recs = hydrostatic
     speed = np.linalg.norm(sim.velocities(), axis=1)
     # sqrt(g H) = 1.7 m/s is the speed scale of the pool. What is left after 2 s is a slow,
-    # coherent creep of the particle arrangement (measured: mean 3.9 mm/s, median 2.6 mm/s,
-    # 99th percentile 16.8 mm/s, max 22 mm/s; with the paper's model 7.1 / 6.6 / 19.8 / 24 mm/s,
-    # its wall layer sinking); a solver without working walls or pressure reaches metres per
-    # second here within a fraction of a second.
-    assert speed.mean() < 0.006
-    assert np.median(speed) < 0.004
+    # coherent creep of the particle arrangement (measured: mean 3.9-5.3 mm/s, median 2.6-3.5,
+    # 99th percentile 17-19.5, max 21-22 mm/s in two builds that differ only in rounding; with the
+    # paper's model 7.1-9.8 / 6.6-7.7 / 20-32 / 24-35 mm/s, its wall layer sinking); a solver
+    # without working walls or pressure reaches metres per second here within a fraction of a second.
+    assert speed.mean() < 0.007
+    assert np.median(speed) < 0.005
     assert np.percentile(speed, 99) < 0.025
     assert all(r.escaped == 0 for r in recs)
     late = [r for r in recs if r.t > 1.0]
@@ -76,7 +76,7 @@ def test_hydrostatic_tank_stays_at_rest(hydrostatic):
 
 def test_hydrostatic_single_frame_pressure(hydrostatic):
     """One frame's pressure, particle by particle, against rho0 g (H - y): measured 7.4 % at the
-    last frame (13.1 % with the paper's model). Its layer means are within 1.5 %; what is left is
+    last frame (13.1-13.5 % with the paper's model). Its layer means are within 1.5 %; what is left is
     particle noise that follows each particle's compression (the lattice disorder of the creep)."""
     sim, _ = hydrostatic
     errors = [_single_frame_pressure_l2(f, 0.28, sim.model.spacing) for f in sim.late_frames]
