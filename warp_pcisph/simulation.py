@@ -59,6 +59,7 @@ class Simulation:
             self.model = Model(scene, self.device)
             self.state = self.model.state()
             self.solver = METHODS[scene.method](self.model, self.launcher, scene.solver_config())
+            self.solver.bound_factor = float(scene.time.pressure_factor)
             self.solver.prepare(self.state)
             self._max_speed, self._fluid_height, escaped, _ = self.solver.tally(self.state)
         t = scene.time
@@ -101,11 +102,14 @@ class Simulation:
         return self.model.geometry(self.fps)
 
     def viscous_dt(self) -> float:
-        """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0)."""
-        return viscous_dt(self.scene.time, self.model.spacing, self.model.viscosity)
+        """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0).
+
+        ν includes the artificial viscosity's equivalent α c h / 10 (``solver.effective_viscosity``).
+        """
+        return viscous_dt(self.scene.time, self.model.spacing, self.solver.effective_viscosity())
 
     def _dt_bounds(self) -> dict[str, float]:
-        return dt_bounds(self.scene.time, spacing=self.model.spacing, viscosity=self.model.viscosity,
+        return dt_bounds(self.scene.time, spacing=self.model.spacing, viscosity=self.solver.effective_viscosity(),
                          signal_speed=self.solver.signal_speed(self._max_speed), solver_bound=self.solver.max_dt(self._fluid_height))
 
     _BOUND_TEXT = {
@@ -123,7 +127,8 @@ class Simulation:
         if bounds[which] < dt_min:
             field = {"pressure": "pcisph.eta" if self.scene.method == "pcisph" else self.scene.method, "viscous": "viscosity"}.get(which, which)
             raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, set by {self._BOUND_TEXT[which]}, "
-                             f"below time.dt_min = {dt_min:g} s (viscosity {self.model.viscosity:g} m^2/s, spacing {self.model.spacing:g} m)")
+                             f"below time.dt_min = {dt_min:g} s (viscosity {self.model.viscosity:g} m^2/s, with the artificial "
+                             f"viscosity {self.solver.effective_viscosity():g} m^2/s, spacing {self.model.spacing:g} m)")
 
     def _target_dt(self) -> float:
         cfg = self.scene.time

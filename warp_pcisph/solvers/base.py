@@ -38,6 +38,9 @@ class SolverBase:
         self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
         self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
+        self.delta_scale = wp.ones(n, dtype=wp.float32, device=d)
+        """PCISPH's δ_i / δ per particle for the step's positions (all 1 unless ``diag_factor`` > 0)."""
+        self.diag_factor = 0.0
         self.err_partial = launcher.reduction_array(2)
         self.tally_partial = launcher.reduction_array(K.TALLY_COLUMNS)
         init = np.zeros(self.tally_partial.shape, dtype=np.float32)
@@ -46,8 +49,24 @@ class SolverBase:
         g = np.asarray(model.gravity, dtype=np.float64)
         self.gravity_norm = float(np.linalg.norm(g))
         self._up = wp.vec3(*(-g / self.gravity_norm)) if self.gravity_norm > 0 else wp.vec3(0.0, 1.0, 0.0)
+        hydrostatic = model.boundary_pressure == "hydrostatic"
+        self.wall_gravity = model.gravity_wp if hydrostatic else wp.vec3(0.0, 0.0, 0.0)
+        self.rest_density_force = 0
+        self.alpha_ch = 0.0
+        self.fluid_height = 0.0
+        self.bound_factor = 1.0
+        """``time.pressure_factor``, set by the simulation: the adaptive step is this times :meth:`max_dt`."""
         self._lo = wp.vec3(*model.escape_lo)
         self._hi = wp.vec3(*model.escape_hi)
+
+    def _set_sound_speed(self, c: float) -> None:
+        """The speed of sound c [m/s] of the artificial viscosity: α c h (``Scene.artificial_viscosity``)."""
+        self.sound_speed = float(c)
+        self.alpha_ch = self.model.artificial_viscosity * self.sound_speed * self.model.h
+
+    def effective_viscosity(self) -> float:
+        """ν plus the artificial viscosity's equivalent α c h / 10 (Monaghan 2005, 3D) [m²/s], for the viscous step bound."""
+        return self.model.viscosity + 0.1 * self.alpha_ch
 
     # -- pieces --------------------------------------------------------------------------
     def prepare(self, state, reorder: bool = False) -> None:
@@ -65,7 +84,8 @@ class SolverBase:
         self.launcher.launch(
             K.compute_nonpressure_accel,
             state.particle_count,
-            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, m.mass, m.h, dt, self.a_nonp, self.x_pred],
+            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass, m.rest_density, m.h, dt,
+             self.diag_factor, m.wall_gain, self.a_nonp, self.x_pred, self.delta_scale],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
@@ -73,7 +93,8 @@ class SolverBase:
         self.launcher.launch(
             K.compute_pressure_accel,
             state.particle_count,
-            [state.x, state.v, rho, p, self.a_nonp, self.neighbors.lists, m.mass, m.rest_density, m.wall_gain, dt, self.a_p, self.x_pred],
+            [state.x, state.v, rho, p, self.a_nonp, self.neighbors.lists, m.mass, m.rest_density, self.rest_density_force,
+             m.wall_gain, self.wall_gravity, dt, self.a_p, self.x_pred],
         )
 
     def _read_errors(self) -> tuple[float, float]:
@@ -106,6 +127,7 @@ class SolverBase:
     def _read_tally(self) -> tuple[float, float, int, int]:
         t = self.tally_partial.numpy()
         height = max(0.0, float(t[:, K.TALLY_TOP].max()) + float(t[:, K.TALLY_NEG_BOTTOM].max()))
+        self.fluid_height = height
         return float(t[:, K.TALLY_VMAX].max()), height, int(round(t[:, K.TALLY_ESCAPED].sum())), int(round(t[:, K.TALLY_NONFINITE].sum()))
 
     # -- the step ------------------------------------------------------------------------
