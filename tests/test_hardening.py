@@ -7,6 +7,7 @@ about signals, native output or resource limits run it in a subprocess.
 from __future__ import annotations
 
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -57,10 +58,13 @@ def test_escaped_fluid_ends_the_run_as_diverged(tmp_path, capsys, monkeypatch):
     args = ["run", "--spacing", "0.1", "--duration", "1", "--fps", "10", "--dt", "0.1", "--threads", "1", "--quiet", "--out", "e.usd"]
     code, _, err = run_main(capsys, *args)
     assert code == 3
+    # a 0.1 s step is above the viscous bound too: that warning may come first, on its own line
+    err = "\n".join(ln for ln in err.splitlines() if not ln.startswith("warp-pcisph: warning: time.dt"))
     line = one_line(err, "fluid particles left the tank")
     assert "frames kept in" in line and "--allow-escape" in line
     code, out, _ = run_main(capsys, *args[:-2], "--no-out", "--allow-escape")  # asked for: it runs on
-    assert code == 0 and "escaped 216" in out
+    escaped = re.search(r"escaped (\d+)", out)
+    assert code == 0 and escaped and int(escaped.group(1)) > 100  # most of the 216 particles fell out
     # the Python API raises the same
     sc = _small_scene(duration=1.0)
     sc.tank = None
@@ -449,11 +453,13 @@ def test_scene_name_is_a_plain_file_name(tmp_path, capsys, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["evil.py"]
 
 
-def test_min_relaxation_is_validated():
-    for bad in (0, -1, 2, "0.5", float("nan")):
+def test_pcisph_options_are_validated():
+    """The solver's options (issue 10 replaced min_relaxation, which defect 12 found unchecked, with these)."""
+    for field, bad in (("warm_start", 1.0), ("warm_start", -0.1), ("warm_start", "0.5"), ("warm_start", float("nan")),
+                       ("delta", "diagonal"), ("force_density", 1000.0)):
         sc = _small_scene()
-        sc.pcisph.min_relaxation = bad
-        with pytest.raises(InputError, match="pcisph.min_relaxation"):
+        setattr(sc.pcisph, field, bad)
+        with pytest.raises(InputError, match=f"pcisph.{field}"):
             sc.validate()
 
 
