@@ -296,6 +296,7 @@ class Simulation:
             "frame": self.frame, "since_frame": self._since_frame, "step_count": self.step_count, "emitted": self._emitted,
             "max_speed": self._max_speed, "fluid_height": self._fluid_height, "escaped_at_start": self._escaped_at_start,
             "stats": dict(vars(self.stats)), "threads": self.launcher.threads, "extra": extra or {},
+            "solver": {k: getattr(self.solver, k) for k in self.solver.checkpoint_scalars},
         }
         checkpoint.write(path, {k: a.numpy() for k, a in self._checkpoint_arrays().items()}, meta, self.scene)
 
@@ -332,6 +333,8 @@ class Simulation:
             self._emitted, self._escaped_at_start = int(meta["emitted"]), int(meta["escaped_at_start"])
             self._max_speed, self._fluid_height = float(meta["max_speed"]), float(meta["fluid_height"])
             vars(self.stats).update(meta["stats"])
+            for k in self.solver.checkpoint_scalars:
+                setattr(self.solver, k, type(getattr(self.solver, k))(meta["solver"][k]))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"checkpoint: its clock or statistics are unreadable ({type(exc).__name__}: {exc})") from None
         self.state.version += 1  # neighbour lists and density follow the restored positions

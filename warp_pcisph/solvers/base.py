@@ -168,6 +168,10 @@ class SolverBase:
         A solver that keeps state between steps returns it here (name -> array)."""
         return {}
 
+    checkpoint_scalars = ("fluid_height",)
+    """Attributes carried from one step to the next that a checkpoint saves and restores
+    (the fluid height of the last tally sets PCISPH's stiffness cap)."""
+
     def step_problem(self, stats: StepStats) -> str | None:
         """Why a finished step's result is wrong for this method (the run then stops as diverged), or None."""
         return None
