@@ -5,7 +5,6 @@
 prototype δ, no stiffness cap, ρ_i² in the pressure force, ν = 0.01, no artificial viscosity).
 """
 
-import math
 
 import numpy as np
 import pytest
