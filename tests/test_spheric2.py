@@ -191,7 +191,7 @@ def test_quick_spheric2_runs_and_reads_every_probe(quick):
 @pytest.mark.xfail(strict=True, reason=(
     "issue 10: P1 at the impact alternates between frames (the water bounces off the box face) and the surge "
     "arrives late. Quick (0.05 m): main 3e9ddca P1 peak 43.2 kPa at 0.505 s, total variation 14.9x the measured; "
-    "branch physics 0385847-76c6a94: 74.7 kPa at 0.530 s, 19.6x. Remove this mark when the solver passes."))
+    "branch physics 76c6a94: 54.7 kPa at 0.530 s, 15.0x. Remove this mark when the solver passes."))
 def test_quick_spheric2_pressure_metrics(quick):
     _, report, _ = quick
     failed = [m for m in report["metrics"] if m["case"] == "spheric2" and not m["passed"]]
