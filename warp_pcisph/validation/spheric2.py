@@ -58,9 +58,9 @@ the front edge back)."""
 FRAME_DT = 0.005
 """Probes are read once per output frame, every 5 ms [s] (the experiment sampled at 1 ms)."""
 FULL_SPACING = 0.02
-"""Spacing of the full run [m] (84,000 water particles)."""
+"""Spacing of the full run [m] (82,350 water particles; the sampled column is 0.54 m high, floor(0.55 / s) layers)."""
 QUICK_SPACING = 0.05
-"""Spacing of ``--quick`` [m] (5,300 water particles; the box is 3 spacings high)."""
+"""Spacing of ``--quick`` [m] (5,280 water particles; the box is 3 spacings high)."""
 FULL_DURATION = 1.5
 """Simulated time of the full run [s]: the heights are compared over 0-1.5 s."""
 QUICK_DURATION = 0.6
