@@ -212,15 +212,20 @@ def positive_float_arg(text: str) -> float:
     return v
 
 
-def positive_int_arg(text: str) -> int:
-    """argparse ``type=``: an integer >= 1."""
+def positive_int_arg(text: str, minimum: int = 1) -> int:
+    """argparse ``type=``: an integer >= ``minimum`` (1)."""
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    if v < minimum:
+        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
     return v
+
+
+def non_negative_int_arg(text: str) -> int:
+    """argparse ``type=``: an integer >= 0."""
+    return positive_int_arg(text, minimum=0)
 
 
 def threads_arg(text: str) -> int:

@@ -97,16 +97,7 @@ def cubic_grad_factor(r: float, h: float) -> float:
     The solver stores g per neighbour pair once per step, so each force loop only
     multiplies it by the offset instead of re-evaluating the kernel.
     """
-    q = r / h
-    g = float(0.0)
-    if r > 1.0e-9 * h and q <= 1.0:
-        l = 48.0 / (3.14159265358979 * h * h * h)
-        if q <= 0.5:
-            g = l * q * (3.0 * q - 2.0) / (r * h)
-        else:
-            a = 1.0 - q
-            g = -l * a * a / (r * h)
-    return g
+    return cubic_grad_factor_n(r, h, 48.0 / (3.14159265358979 * h * h * h))
 
 
 @wp.func

@@ -13,16 +13,6 @@ SURFACE_DEFAULTS = {"cell": 0.5, "iso": 0.6, "smoothing": 10}
 """Reconstruction defaults (see :class:`~warp_pcisph.surface.SurfaceReconstructor`)."""
 
 
-def _non_negative_int_arg(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return value
-
-
 def add_surface_arguments(p, prefix: str, defaults: bool = True) -> None:
     """``{prefix}cell``, ``{prefix}iso``, ``{prefix}smoothing``; without ``defaults`` they stay None when not given."""
     d = SURFACE_DEFAULTS if defaults else {}
@@ -30,7 +20,7 @@ def add_surface_arguments(p, prefix: str, defaults: bool = True) -> None:
                    help="surface: marching-cubes cell [particle spacings] (default 0.5)")
     p.add_argument(f"{prefix}iso", type=inputs.positive_float_arg, default=d.get("iso"), metavar="F",
                    help="surface: iso level of the colour field, 1 = inside (default 0.6)")
-    p.add_argument(f"{prefix}smoothing", type=_non_negative_int_arg, default=d.get("smoothing"), metavar="N",
+    p.add_argument(f"{prefix}smoothing", type=inputs.non_negative_int_arg, default=d.get("smoothing"), metavar="N",
                    help="surface: smoothing iterations (default 10)")
 
 
