@@ -84,3 +84,18 @@ def test_blender_imports_a_packed_file_with_every_frame(run_usd):
     packed = run_usd.with_suffix(".usdz")
     frames = [0, 1, 2, 3]
     check(blender_import(packed, frames), run_usd, frames)
+
+
+def test_blender_imports_a_2d_run(tmp_path):
+    """Issue 13: a 2D run opens in Blender with its particles in the z = 0 plane and every frame."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "dam_break_2d", "--spacing", "0.03", "--duration",
+                           "0.15", "--fps", "20", "--threads", "1", "--quiet", "--out", "d2.usd"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    path = tmp_path / "d2.usd"
+    frames = [0, 1, 2, 3]
+    check(blender_import(path, frames), path, frames)
+    for k in frames:
+        x, _, _ = expected(path, k)
+        assert len(x) == 400 and np.all(x[:, 2] == 0.0)
