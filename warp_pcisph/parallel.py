@@ -91,6 +91,21 @@ class Launcher:
         for f in futures:
             f.result()
 
+    def launch_ranges(self, kernel, ranges, inputs: list) -> None:
+        """Launch ``kernel(offset, *inputs)`` once per ``(offset, count)`` range, concurrently, and wait.
+
+        For kernels whose work is split by the caller (e.g. groups of slabs that never write
+        the same memory); ranges of count 0 are skipped.
+        """
+        ranges = [(o, c) for o, c in ranges if c > 0]
+        if self._pool is None or len(ranges) < 2:
+            for o, c in ranges:
+                wp.launch(kernel, dim=c, inputs=[o, *inputs], device=self.device)
+            return
+        futures = [self._pool.submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=self.device) for o, c in ranges]
+        for f in futures:
+            f.result()
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
+from ..parallel import Launcher
 from .extract import _CASE_TO_RANGE, _EDGE_OWNER, _MC, _TRI_COUNT, _cell_codes, _write_triangles, _write_vertices
 from .field import BLOCK, BLOCK_NODES, _mark_blocks, _particle_weights_chunked, _splat, splat_phases
 from .mesh import SurfaceMesh, empty_mesh
@@ -123,8 +123,8 @@ class SurfaceReconstructor:
         self.taubin = bool(taubin)
         self._grid = None
         self.device = wp.get_device(device)
-        self.threads = 1 if self.device.is_cuda else int(threads)
-        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="surface") if self.threads > 1 else None
+        self._launcher = Launcher(self.device, int(threads))
+        self.threads = self._launcher.threads
         self._buf = _Buffers(self.device)
         d = self.device
         self._case_to_range = wp.array(_CASE_TO_RANGE, dtype=wp.int32, device=d)
@@ -134,27 +134,13 @@ class SurfaceReconstructor:
         self.last_stats: dict[str, int] = {}
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
-
-    def __del__(self):  # pragma: no cover - interpreter shutdown order
-        try:
-            self.close()
-        except Exception:
-            pass
+        """Stop the worker threads."""
+        self._launcher.close()
 
     # ------------------------------------------------------------------ launches
     def _run_ranges(self, kernel, ranges, inputs) -> None:
         """Launch ``kernel(offset, *inputs)`` over each (offset, count) range, concurrently."""
-        ranges = [(o, c) for o, c in ranges if c > 0]
-        if self._pool is None or len(ranges) < 2:
-            for o, c in ranges:
-                wp.launch(kernel, dim=c, inputs=[o, *inputs], device=self.device)
-            return
-        futures = [self._pool.submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=self.device) for o, c in ranges]
-        for f in futures:
-            f.result()
+        self._launcher.launch_ranges(kernel, ranges, inputs)
 
     def _par(self, kernel, n: int, inputs) -> None:
         """Launch a race-free kernel over n items split evenly over the threads."""
@@ -163,7 +149,7 @@ class SurfaceReconstructor:
         self._run_ranges(kernel, [(bounds[i], bounds[i + 1] - bounds[i]) for i in range(t)], inputs)
 
     def _splat_phases(self, slab_of_particle: np.ndarray, slab_width: float) -> list[list[tuple[int, int]]]:
-        if self._pool is None:
+        if self.threads == 1:
             return [[(0, slab_of_particle.shape[0])]]
         return splat_phases(slab_of_particle, slab_width, self.h, self.threads)
 
