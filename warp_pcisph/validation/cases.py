@@ -147,6 +147,16 @@ def hydrostatic_scene(spacing: float, gravity_scale: float = 1.0, duration: floa
 Configure = Callable[[object], None]
 
 
+def timed_run(sim, run: RunData):
+    """``sim.run()`` to the scene's end, its wall time into ``run.wall_s``, the simulation closed after; returns the summary."""
+    t0 = time.perf_counter()
+    try:
+        return sim.run()
+    finally:
+        run.wall_s = time.perf_counter() - t0
+        sim.close()
+
+
 def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = None,
                   configure: Configure | None = None, gravity_scale: float = 1.0, log=print, dim: int = 3) -> RunData:
     """The surge-front dam break at ``spacing``; ``configure(sim)`` may modify the built simulation (tests)."""
@@ -159,12 +169,7 @@ def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = Non
                   max_iterations=sc.pcisph.max_iterations)
     sim.add_step_callback(run.records.append)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=True))
-    t0 = time.perf_counter()
-    try:
-        summary = sim.run()
-    finally:
-        run.wall_s = time.perf_counter() - t0
-        sim.close()
+    summary = timed_run(sim, run)
     run.extra["summary"] = asdict(summary)
     log(f"  dam break{' 2D' if dim == 2 else ''} s = {spacing:g} m: {summary.line()}")
     return run

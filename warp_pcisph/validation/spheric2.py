@@ -26,13 +26,12 @@ matched to the data by position, not by name.
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict
 
 import numpy as np
 
 from ..sph_kernels import cubic_w_np
-from .cases import Configure, RunData, _frame_recorder
+from .cases import Configure, RunData, _frame_recorder, timed_run
 
 # -- geometry (metres) ------------------------------------------------------------------------------
 TANK = ((0.0, 0.0, 0.0), (3.22, 1.0, 1.0))
@@ -226,12 +225,7 @@ def run_spheric2(spacing: float, duration: float, device: str = "cpu", threads: 
 
     sim.add_step_callback(run.records.append)
     sim.add_frame_callback(on_frame)
-    t0 = time.perf_counter()
-    try:
-        summary = sim.run()
-    finally:
-        run.wall_s = time.perf_counter() - t0
-        sim.close()
+    summary = timed_run(sim, run)
     run.extra["probes"] = probes
     run.extra["wet_fraction"] = wet
     run.extra["summary"] = asdict(summary)
