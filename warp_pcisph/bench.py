@@ -42,10 +42,11 @@ DEFAULT_WCSPH_STIFFNESS = 400_000.0
 0.5 s dam break at spacing 0.03 m: k = 2,500: 12.0 %; 5,000: 7.1 %; 10,000: 5.1 %;
 250,000: 1.17 % (c ~ k^-0.46), so about 350,000 reaches 1 %; the impact on the far wall
 sets it, the collapse alone would need only k ~ 600."""
-DEFAULT_WCSPH_2D_STIFFNESS = 1000.0
-"""k [m^2/s^2] of WCSPH in the 2D pair: over the collapse (no wall impact yet) of the 2D column at
-a/s = 100 (the 0.6 m tank, s = 6 mm) k = 1500 kept the max compression at 0.70 % and k = 5000 at
-0.56 %; c0 = sqrt(1000) = 32 m/s is the usual ten times the fastest flow."""
+DEFAULT_WCSPH_2D_STIFFNESS = 280.0
+"""k [m^2/s^2] of WCSPH in the 2D pair, chosen for equal max compression with PCISPH: over the
+0.15 s collapse of the 2D column at a/s = 100 (20,000 particles, s = 1 mm, threads 1) PCISPH holds
+0.860 %; WCSPH at k = 190 / 280 / 330 / 1000 reaches 1.25 / 0.849 / 0.728 / 0.40 % (6,753 steps at
+k = 280 against PCISPH's 1,658). c0 = sqrt(280) = 16.7 m/s, about 8x the collapse's fastest flow."""
 DEFAULT_WCSPH_SPACING = 0.03
 """Spacing [m] of the WCSPH comparison: at 1 % WCSPH needs ~20 us steps, which at 0.02 m would
 take about 25 minutes; PCISPH runs at the same spacing in the same benchmark for the ratio."""
