@@ -12,6 +12,7 @@ from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_bo
                        wall_pressure_gain)
 from .frame import Box, SceneGeometry
 from .mesh_boundary import MeshBoundary
+from .sources import emitted_total, emitter_height
 
 
 def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, int, int]:
@@ -45,7 +46,13 @@ class Model:
             (:class:`~warp_pcisph.meshes.TriMesh`; ``container_mesh`` is ``None`` with a box tank).
         mesh_tally: the escape data of the closed meshes
             (:class:`~warp_pcisph.mesh_boundary.MeshTally`, empty without meshes).
-        fluid_count / boundary_count: particle counts.
+        fluid_count / boundary_count: particle counts (``fluid_count``: the initial fluid).
+        capacity: the length of every per-particle array: ``fluid_count`` plus what the
+            emitters add over the run (:func:`~warp_pcisph.sources.emitted_total`); equal to
+            ``fluid_count`` without emitters.
+        emitters: the scene's :class:`~warp_pcisph.sources.Emitter` s.
+        sink_lo / sink_hi: per sink, its box [m] (2D: z from -s to s); a fluid particle
+            whose centre ends a step inside one is removed.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
         boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
         boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,), with the
@@ -82,6 +89,13 @@ class Model:
             fluid = meshes.fluid(fluid)
         self.initial_positions = fluid
         self.fluid_count = int(fluid.shape[0])
+        emitters = tuple(getattr(scene, "emitters", ()))
+        self.capacity = self.fluid_count + (emitted_total(scene) if emitters else 0)
+        self.emitters = emitters
+        sinks = tuple(getattr(scene, "sinks", ()))
+        zlo, zhi = ((-s, s) if dim == 2 else (None, None))
+        self.sink_lo = _vec3_array([(b.lo[0], b.lo[1], b.lo[2] if zlo is None else zlo) for b in sinks], device)
+        self.sink_hi = _vec3_array([(b.hi[0], b.hi[1], b.hi[2] if zhi is None else zhi) for b in sinks], device)
 
         bx = sample_boundaries(self.tank, self.obstacles, s, dim, walls=self.container_mesh is None)
         bx = np.concatenate([bx, meshes.boundary_points], axis=0)
@@ -114,6 +128,8 @@ class Model:
         up = -g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else np.array([0.0, 1.0, 0.0])
         heights = fluid.astype(np.float64) @ up
         self.initial_height = float(heights.max() - heights.min()) + s if len(heights) else s
+        if emitters:  # the fall of the emitted water sets the speeds as the initial column's height does
+            self.initial_height = max(self.initial_height, emitter_height(scene, up) + s)
 
     def _meshes(self, scene, device) -> MeshBoundary:
         """The scene's meshes (none in 2D or in a box-only scene) and the tank box they imply."""
@@ -145,21 +161,29 @@ class Model:
         )
 
     def state(self) -> "State":
-        """A new state at rest at the sampled initial positions, ids 0..n-1."""
+        """A new state at rest at the sampled initial positions, ids 0..n-1, arrays of :attr:`capacity` rows."""
         n = self.fluid_count
+        c = self.capacity
         d = self.device
+        x = np.zeros((c, 3), dtype=np.float32)
+        x[:n] = self.initial_positions
         return State(
-            x=wp.array(self.initial_positions, dtype=wp.vec3, device=d),
-            v=wp.zeros(n, dtype=wp.vec3, device=d),
-            ids=wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=d),
-            rho=wp.full(n, self.rest_density, dtype=wp.float32, device=d),
-            p=wp.zeros(n, dtype=wp.float32, device=d),
+            x=wp.array(x, dtype=wp.vec3, device=d),
+            v=wp.zeros(c, dtype=wp.vec3, device=d),
+            ids=wp.array(np.arange(c, dtype=np.int32), dtype=wp.int32, device=d),
+            rho=wp.full(c, self.rest_density, dtype=wp.float32, device=d),
+            p=wp.zeros(c, dtype=wp.float32, device=d),
+            active=n,
+            next_id=n,
         )
 
 
 @dataclass
 class State:
     """Per-particle arrays that change every step, in storage order (sorted by grid cell).
+
+    Arrays have the model's ``capacity`` rows; the first ``active`` are the fluid particles
+    (every per-particle launch runs over them), the rest is room for emitters.
 
     Attributes:
         x: positions [m], shape (n,), vec3.
@@ -168,6 +192,8 @@ class State:
         rho: density at ``x`` [kg/m^3] (valid once computed for the current positions).
         p: pressure of the last pressure solve [Pa].
         version: bumped whenever ``x`` changes, so derived data know when they are stale.
+        active: particles present (storage rows 0..active-1); None: all rows.
+        next_id: the id the next emitted particle gets (ids are never reused).
     """
 
     x: wp.array
@@ -176,7 +202,16 @@ class State:
     rho: wp.array
     p: wp.array
     version: int = 0
+    active: int | None = None
+    next_id: int | None = None
+
+    def __post_init__(self):
+        if self.active is None:
+            self.active = self.x.shape[0]
+        if self.next_id is None:
+            self.next_id = self.active
 
     @property
     def particle_count(self) -> int:
-        return self.x.shape[0]
+        """Particles present (the launches' count)."""
+        return self.active

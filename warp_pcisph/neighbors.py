@@ -133,6 +133,37 @@ def reorder_by_cell(
     p_out[i] = p[src]
 
 
+@wp.kernel
+def compact_kept(
+    offset: int,
+    chunk: int,
+    keep: wp.array(dtype=wp.int32),
+    dest: wp.array(dtype=wp.int32),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    ids: wp.array(dtype=wp.int32),
+    p: wp.array(dtype=wp.float32),
+    # outputs
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+    ids_out: wp.array(dtype=wp.int32),
+    p_out: wp.array(dtype=wp.float32),
+):
+    """Moves each kept particle (``keep[i]`` = 1) to slot ``dest[i]``, the exclusive prefix sum of ``keep``."""
+    i = wp.tid() + offset
+    if keep[i] != 0:
+        k = dest[i]
+        x_out[k] = x[i]
+        v_out[k] = v[i]
+        ids_out[k] = ids[i]
+        p_out[k] = p[i]
+
+
+def head(a: wp.array, n: int) -> wp.array:
+    """The first ``n`` rows of ``a``: ``a`` itself when that is all of it (no view is made)."""
+    return a if n == a.shape[0] else a[:n]
+
+
 class NeighborSearch:
     """Fluid-fluid and fluid-boundary neighbour lists with a fixed number of slots per particle.
 
@@ -141,6 +172,9 @@ class NeighborSearch:
     radius h, so a query visits 27 cells. The same pass stores each pair's kernel-gradient
     factor and the density. Slots start at ``max_fluid`` / ``max_boundary`` and grow (with a
     reallocation) when a particle has more neighbours; :attr:`grown` counts such events.
+
+    Arrays have ``model.capacity`` rows; the state's first ``active`` particles are searched
+    (the boundary points follow them in the grid's point array, moved when the count changes).
 
     Args:
         model: the :class:`~warp_pcisph.model.Model`.
@@ -156,12 +190,13 @@ class NeighborSearch:
         self.model = model
         self.launcher = launcher
         self.device = model.device
-        n = model.fluid_count
+        n = model.capacity
         self.grid = wp.HashGrid(*model.grid_dims, device=self.device)
         self.sort_grid = wp.HashGrid(*model.grid_dims, device=self.device)
         self.points = wp.zeros(n + model.boundary_count, dtype=wp.vec3, device=self.device)
-        if model.boundary_count:
-            wp.copy(self.points, model.boundary_x, dest_offset=n)
+        self._boundary_at = -1
+        self._points_view = (n, self.points)
+        self._place_boundary(model.fluid_count)
         self.lists = NeighborLists()
         self.lists.fluid_count = wp.zeros(n, dtype=wp.int32, device=self.device)
         self.lists.boundary_count = wp.zeros(n, dtype=wp.int32, device=self.device)
@@ -177,17 +212,42 @@ class NeighborSearch:
         self._v2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
         self._ids2 = wp.zeros(n, dtype=wp.int32, device=self.device)
         self._p2 = wp.zeros(n, dtype=wp.float32, device=self.device)
+        sinks = model.sink_lo.shape[0] > 0
+        self.keep = wp.zeros(n if sinks else 0, dtype=wp.int32, device=self.device)
+        """Per particle, 1 to keep, 0 when it ended the step in a sink (written by the integration; only with sinks)."""
+        self._dest = wp.zeros(n if sinks else 0, dtype=wp.int32, device=self.device)
 
-    def reorder(self, state) -> None:
-        """Sort the state's particles by grid cell (x, v, ids and p move together)."""
+    def _place_boundary(self, n: int) -> wp.array:
+        """The grid's points for ``n`` fluid particles: the boundary copied to rows n.. (when n changed), and the view of n + boundary rows."""
+        b = self.model.boundary_count
+        if n != self._boundary_at:
+            if b:
+                wp.copy(self.points, self.model.boundary_x, dest_offset=n, count=b)
+            self._boundary_at = n
+            self._points_view = (n, head(self.points, n + b))
+        return self._points_view[1]
+
+    def compact(self, state, removed: int) -> None:
+        """Drop the particles flagged in :attr:`keep` (``removed`` of them), keeping the others' order."""
         n = state.particle_count
-        self.sort_grid.build(state.x, self.model.h)
-        self.launcher.launch(reorder_by_cell, n, [self.sort_grid.id, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
+        wp.utils.array_scan(head(self.keep, n), head(self._dest, n), inclusive=False)
+        self.launcher.launch(compact_kept, n, [self.keep, self._dest, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
+        self._swap(state)
+        state.active = n - removed
+
+    def _swap(self, state) -> None:
         state.x, self._x2 = self._x2, state.x
         state.v, self._v2 = self._v2, state.v
         state.ids, self._ids2 = self._ids2, state.ids
         state.p, self._p2 = self._p2, state.p
         state.version += 1
+
+    def reorder(self, state) -> None:
+        """Sort the state's particles by grid cell (x, v, ids and p move together)."""
+        n = state.particle_count
+        self.sort_grid.build(head(state.x, n), self.model.h)
+        self.launcher.launch(reorder_by_cell, n, [self.sort_grid.id, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
+        self._swap(state)
 
     def update(self, state) -> bool:
         """Build the lists and the density ``state.rho`` for the current positions.
@@ -198,14 +258,16 @@ class NeighborSearch:
             return False
         m = self.model
         n = state.particle_count
-        wp.copy(self.points, state.x, count=n)
-        self.grid.build(self.points, m.h)
+        points = self._place_boundary(n)
+        if n:
+            wp.copy(self.points, state.x, count=n)
+        self.grid.build(points, m.h)
         while True:
             self.partial.zero_()
             self.launcher.launch(
                 build_neighbor_lists,
                 n,
-                [self.grid.id, self.points, n, m.h, m.mass, m.rest_density, self.lists, state.rho, self.partial],
+                [self.grid.id, points, n, m.h, m.mass, m.rest_density, self.lists, state.rho, self.partial],
             )
             counts = self.partial.numpy().max(axis=0)
             need_f, need_b = int(counts[NBR_MAX_FLUID]), int(counts[NBR_MAX_BOUNDARY])
@@ -214,7 +276,7 @@ class NeighborSearch:
             self.grown += 1
             grow_f = max(need_f, self.lists.fluid_slots)
             grow_b = max(need_b, self.lists.boundary_slots)
-            self._alloc_lists(n, int(np.ceil(grow_f * 1.25)), int(np.ceil(grow_b * 1.25)))
+            self._alloc_lists(m.capacity, int(np.ceil(grow_f * 1.25)), int(np.ceil(grow_b * 1.25)))
         self._version = state.version
         return True
 

@@ -26,6 +26,7 @@ from .errors import InputError
 from .frame import Box, Vec3
 from .meshes import TriMesh, check_scene_meshes, place_mesh
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
+from .sources import Emitter, check_sources, emitted_total, make_emitter
 from .simulation import Simulation
 from .timestep import TimeStepConfig
 
@@ -93,6 +94,8 @@ class Scene:
     obstacle_meshes: list[TriMesh] = field(default_factory=list)
     container_mesh: TriMesh | None = None
     fluid_meshes: list[TriMesh] = field(default_factory=list)
+    emitters: list[Emitter] = field(default_factory=list)
+    sinks: list[Box] = field(default_factory=list)
 
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
@@ -145,6 +148,27 @@ class Scene:
         self.fluid_meshes.append(place_mesh(self, f"fluid_meshes[{len(self.fluid_meshes)}]", source, translate, rotate_deg, scale, name, closed=True))
         return self
 
+    def add_emitter(self, center, direction, radius, speed, *, start=0.0, stop=None, shape="circle") -> "Scene":
+        """Water entering through a disc (``"circle"``) or a square, on the lattice of the spacing (:mod:`warp_pcisph.sources`).
+
+        Args:
+            center: the disc's centre [m], inside the tank (its particles at least s/2 from the walls).
+            direction: the direction the water flows out along (any length > 0; the disc is normal to it).
+            radius: the disc's radius, or half the square's side [m], at least one spacing
+                (2D: the emitter is a segment of half-length ``radius``).
+            speed: the water's speed along ``direction`` [m/s], > 0; it adds speed x area / s^3
+                particles per second (2D: speed x length / s^2).
+            start, stop: emit while start <= t < stop [s] (``stop=None``: until the end of the run).
+            shape: ``"circle"`` or ``"square"``.
+        """
+        self.emitters.append(make_emitter(f"emitters[{len(self.emitters)}]", self._dim(), center, direction, radius, speed, start, stop, shape))
+        return self
+
+    def add_sink(self, lo: Vec3, hi: Vec3) -> "Scene":
+        """An outflow box [m] inside the tank, every side at least one spacing: a fluid particle whose centre ends a step in it is removed."""
+        self.sinks.append(self._box_arg(f"sinks[{len(self.sinks)}]", lo, hi))
+        return self
+
     def _box_arg(self, name: str, lo, hi) -> Box:
         d = self._dim()
         return Box(inputs.point(f"{name}.lo", lo, d), inputs.point(f"{name}.hi", hi, d))
@@ -167,20 +191,22 @@ class Scene:
     def estimate(self) -> dict:
         """Particle counts and memory of the built scene, from the geometry alone (nothing is allocated).
 
-        Returns ``{"fluid": n, "boundary": m, "bytes": b}``; call after :meth:`validate`'s geometry checks.
+        Returns ``{"fluid": n, "boundary": m, "bytes": b, "emitted": e}`` (``fluid`` includes the ``e``
+        particles the emitters add over the duration); call after :meth:`validate`'s geometry checks.
         Exact for boxes; for meshes an approximation (measured within 50 % for a fill clipped by a
         container, within 20 % for mesh walls), enough to refuse a scene that cannot fit.
         """
         s = float(self.spacing)
         d = self.dim
-        fluid = sum(fill_count(b, s, d) for b in self.fluid_blocks)
+        fluid = sum(fill_count(b, s, d) for b in self.fluid_blocks) + emitted_total(self)
         boundary = surface_sample_count(tank_layer_box(self.tank, s, d), s, d) if self.tank is not None else 0
         boundary += sum(surface_sample_count(obstacle_layer_box(ob, s, d), s, d) for ob in self.obstacles)
         # meshes: a lattice fill of the volume, surface samples of about one per s^2 (blue noise at 0.765 s gives ~0.9)
         fluid += sum(int(math.ceil(m.volume() / s**3)) for m in self.fluid_meshes)
         shells = [*self.obstacle_meshes, *([self.container_mesh] if self.container_mesh is not None else [])]
         boundary += sum(int(math.ceil(m.area() / s**2)) for m in shells)
-        return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY}
+        return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY,
+                "emitted": emitted_total(self)}
 
     def check_configs(self) -> None:
         """The solver options and the time-step rule are of the right types (before they are edited)."""
@@ -212,6 +238,10 @@ class Scene:
             raise InputError(f"allow_escape: expected True or False, got {self.allow_escape!r}")
         self._validate_geometry()
         est = self.estimate()
+        if est["emitted"] and est["fluid"] + est["boundary"] > self.max_particles:
+            raise InputError(f"max_particles: the emitters add {est['emitted']} particles over {self.duration:g} s, which with "
+                             f"{est['fluid'] - est['emitted']} initial fluid + {est['boundary']} boundary particles exceeds max_particles = "
+                             f"{self.max_particles} (raise it with scene.max_particles or --max-particles, or shorten the emission)")
         if est["fluid"] + est["boundary"] > self.max_particles:
             raise InputError(f"spacing: {self.spacing!r} m gives about {_approx(est['fluid'])} fluid + {_approx(est['boundary'])} boundary particles "
                              f"(~{_gib(est['bytes'])} of memory), above max_particles = {self.max_particles} "
@@ -253,8 +283,8 @@ class Scene:
         _box("tank", tank, d)
         if min(tank.size[:d]) < 2 * self.spacing:
             raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {tank.size[:d]}")
-        if not isinstance(self.fluid_blocks, list) or not (self.fluid_blocks or self.fluid_meshes):
-            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi) or scene.add_fluid_mesh(source))")
+        if not isinstance(self.fluid_blocks, list) or not (self.fluid_blocks or self.fluid_meshes or self.emitters):
+            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi), scene.add_fluid_mesh(source) or scene.add_emitter(...))")
         if not isinstance(self.obstacles, list):
             raise InputError(f"obstacles: expected a list of boxes (use scene.add_obstacle_box), got {self.obstacles!r}")
         eps = 1e-9
@@ -276,6 +306,7 @@ class Scene:
             for m, b in enumerate(self.fluid_blocks):
                 if _overlap(ob, b, eps, d):
                     raise InputError(f"{name}: {_fmt(ob)} overlaps fluid_blocks[{m}] {_fmt(b)}")
+        check_sources(self, tank)
 
     def build(self, device: str | None = "cpu", threads: int | None = None):
         """Validate, sample particles and return a ready :class:`~warp_pcisph.simulation.Simulation`.

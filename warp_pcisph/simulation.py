@@ -14,8 +14,10 @@ from . import checkpoint, inputs
 from .errors import InputError, SimulationDiverged
 from .frame import Frame, SceneGeometry
 from .model import Model
+from .neighbors import head
 from .parallel import Launcher, default_thread_count
 from .solvers import METHODS
+from .sources import Sources
 from .stats import RunStats, RunSummary, StepRecord, StepStats
 from .quiet import captured_fd2
 from .timestep import dt_bounds, viscous_dt
@@ -58,6 +60,7 @@ class Simulation:
         with wp.ScopedDevice(self.device):
             self.model = Model(scene, self.device)
             self.state = self.model.state()
+            self.sources = Sources(self.model.emitters, self.model.spacing, self.model.dim, self.model.rest_density, self.device)
             self.solver = METHODS[scene.method](self.model, self.launcher, scene.solver_config())
             self.solver.bound_factor = float(scene.time.pressure_factor)
             self.solver.prepare(self.state)
@@ -109,8 +112,9 @@ class Simulation:
         return viscous_dt(self.scene.time, self.model.spacing, self.solver.effective_viscosity())
 
     def _dt_bounds(self) -> dict[str, float]:
+        speed = max(self._max_speed, self.sources.max_speed)  # an emitter's new particles move at its speed
         return dt_bounds(self.scene.time, spacing=self.model.spacing, viscosity=self.solver.effective_viscosity(),
-                         signal_speed=self.solver.signal_speed(self._max_speed), solver_bound=self.solver.max_dt(self._fluid_height))
+                         signal_speed=self.solver.signal_speed(speed), solver_bound=self.solver.max_dt(self._fluid_height))
 
     _BOUND_TEXT = {
         "time.dt_max": "time.dt_max",
@@ -148,6 +152,9 @@ class Simulation:
         if self._emitted < self.frame:
             self._emit_frame()
         t0 = _time.perf_counter()
+        if self.sources.emitters:
+            with wp.ScopedDevice(self.device):
+                self.sources.emit(self.state, self.time, self.launcher)
         remaining = 1.0 / self.fps - self._since_frame
         n = max(1, math.ceil(remaining / self._target_dt() - 1e-6))
         dt = remaining / n
@@ -168,7 +175,7 @@ class Simulation:
             self._since_frame += stats.dt
         wall = _time.perf_counter() - t0
         self.stats.add(stats, wall)
-        rec = StepRecord(self.step_count, self.time, self.frame if landed else -1, wall, self.model.fluid_count, stats)
+        rec = StepRecord(self.step_count, self.time, self.frame if landed else -1, wall, self.state.particle_count, stats)
         for fn in self.step_callbacks:
             fn(rec)
         if landed:
@@ -217,8 +224,8 @@ class Simulation:
 
     def summary(self) -> RunSummary:
         """Totals of every step so far."""
-        return self.stats.summary(fluid_particles=self.model.fluid_count, boundary_particles=self.model.boundary_count,
-                                  frames=self._emitted + 1, simulated_time=self.time)
+        return self.stats.summary(fluid_particles=self.state.particle_count, boundary_particles=self.model.boundary_count,
+                                  frames=self._emitted + 1, simulated_time=self.time, emitted=self.sources.emitted)
 
     # -- reading the state -------------------------------------------------------------------
     def _refresh(self) -> None:
@@ -226,26 +233,43 @@ class Simulation:
             self.solver.prepare(self.state)
 
     def _by_id(self, a: np.ndarray) -> np.ndarray:
-        """A host copy of a storage-order array, re-ordered so that row i is particle id i."""
-        out = np.empty_like(a)
-        out[self.state.ids.numpy()] = a
-        return out
+        """A host copy of the present rows of a storage-order array, in increasing id order
+        (row i is particle id i while no particle has been removed)."""
+        n = self.state.particle_count
+        ids = self.state.ids.numpy()[:n]
+        if n == self.state.next_id:  # ids are 0..n-1: scatter
+            out = np.empty_like(a[:n])
+            out[ids] = a[:n]
+            return out
+        return a[:n][np.argsort(ids, kind="stable")]
+
+    def ids(self) -> np.ndarray:
+        """The present particles' ids in increasing order, shape (n,), int32: the rows of :meth:`positions` and the others."""
+        n = self.state.particle_count
+        if n == self.state.next_id:
+            return np.arange(n, dtype=np.int32)
+        return np.sort(self.state.ids.numpy()[:n])
+
+    @property
+    def particle_count(self) -> int:
+        """Fluid particles present."""
+        return self.state.particle_count
 
     def positions(self) -> np.ndarray:
-        """Particle positions [m], shape (n, 3), row i = particle id i."""
+        """Particle positions [m], shape (n, 3), in id order (:meth:`ids`; row i = id i without sinks)."""
         return self._by_id(self.state.x.numpy())
 
     def velocities(self) -> np.ndarray:
-        """Particle velocities [m/s], shape (n, 3), row i = particle id i."""
+        """Particle velocities [m/s], shape (n, 3), in id order (:meth:`ids`)."""
         return self._by_id(self.state.v.numpy())
 
     def density(self) -> np.ndarray:
-        """SPH density at the current positions [kg/m^3], shape (n,), row i = particle id i."""
+        """SPH density at the current positions [kg/m^3], shape (n,), in id order (:meth:`ids`)."""
         self._refresh()
         return self._by_id(self.state.rho.numpy())
 
     def pressure(self) -> np.ndarray:
-        """Pressure of the last pressure solve [Pa], shape (n,), row i = particle id i.
+        """Pressure of the last pressure solve [Pa], shape (n,), in id order (:meth:`ids`).
 
         PCISPH: the pressure that acted during the last step (0 before the first step).
         WCSPH: the Tait pressure of the current density.
@@ -254,8 +278,8 @@ class Simulation:
         return self._by_id(self.state.p.numpy())
 
     def storage_ids(self) -> np.ndarray:
-        """Stable id of each storage slot (the solver's cell-sorted order), shape (n,)."""
-        return self.state.ids.numpy().copy()
+        """Stable id of each present storage slot (the solver's cell-sorted order), shape (n,)."""
+        return self.state.ids.numpy()[: self.state.particle_count].copy()
 
     def frame_data(self) -> Frame:
         """A :class:`Frame` of the current state (arrays in id order)."""
@@ -268,7 +292,7 @@ class Simulation:
             velocities=self._by_id(s.v.numpy()),
             density=self._by_id(s.rho.numpy()),
             pressure=self._by_id(s.p.numpy()),
-            ids=np.arange(s.particle_count, dtype=np.int32),
+            ids=self.ids(),
         )
 
     def _emit_frame(self) -> None:
@@ -297,8 +321,11 @@ class Simulation:
             "max_speed": self._max_speed, "fluid_height": self._fluid_height, "escaped_at_start": self._escaped_at_start,
             "stats": dict(vars(self.stats)), "threads": self.launcher.threads, "extra": extra or {},
             "solver": {k: getattr(self.solver, k) for k in self.solver.checkpoint_scalars},
+            "particles": {"active": self.state.active, "next_id": self.state.next_id, "layers": list(self.sources.layers), "emitted": self.sources.emitted},
         }
-        checkpoint.write(path, {k: a.numpy() for k, a in self._checkpoint_arrays().items()}, meta, self.scene)
+        n, cap = self.state.particle_count, self.model.capacity
+        arrays = {k: (a.numpy()[:n] if a.shape[0] == cap else a.numpy()) for k, a in self._checkpoint_arrays().items()}
+        checkpoint.write(path, arrays, meta, self.scene)
 
     @classmethod
     def resume(cls, path, device: str | None = "cpu", threads: int | None = None, duration: float | None = None) -> "Simulation":
@@ -321,13 +348,25 @@ class Simulation:
         return sim
 
     def _restore(self, arrays: dict, meta: dict) -> None:
+        cap = self.model.capacity
+        counts = meta.get("particles", {"active": self.model.fluid_count, "next_id": self.model.fluid_count, "layers": [0] * len(self.sources.layers), "emitted": 0})
+        try:
+            n, next_id, layers, emitted = int(counts["active"]), int(counts["next_id"]), [int(k) for k in counts["layers"]], int(counts["emitted"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"checkpoint: its particle counts are unreadable ({type(exc).__name__}: {exc})") from None
+        if not 0 <= n <= cap or len(layers) != len(self.sources.layers):
+            raise InputError(f"checkpoint: {n} particles and {len(layers)} emitters do not fit the scene (capacity {cap}, {len(self.sources.layers)} emitters)")
         for key, arr in self._checkpoint_arrays().items():
             saved = arrays.get(key)
+            if arr.shape[0] == cap:
+                arr = head(arr, n)
             want = arr.numpy()
             if saved is None or saved.shape != want.shape or saved.dtype != want.dtype:
                 raise InputError(f"checkpoint: '{key}' is missing or does not match the scene "
                                  f"({None if saved is None else saved.shape} vs {want.shape})")
             arr.assign(saved)
+        self.state.active, self.state.next_id = n, next_id
+        self.sources.layers[:], self.sources.emitted = layers, emitted
         try:
             self.frame, self._since_frame, self.step_count = int(meta["frame"]), float(meta["since_frame"]), int(meta["step_count"])
             self._emitted, self._escaped_at_start = int(meta["emitted"]), int(meta["escaped_at_start"])

@@ -23,6 +23,7 @@ class StepStats:
         escaped: fluid particles outside the tank (or inside an obstacle) after the step.
         nonfinite: particles with a NaN/inf position or velocity after the step.
         halvings: times the step was halved because its pressure solve did not converge.
+        removed: particles a sink removed at the end of the step.
     """
 
     dt: float
@@ -35,6 +36,7 @@ class StepStats:
     escaped: int
     nonfinite: int
     halvings: int = 0
+    removed: int = 0
 
 
 _STEP_FIELDS = tuple(f.name for f in fields(StepStats))
@@ -46,14 +48,14 @@ class StepRecord:
 
     The solver's fields (``dt``, ``iterations``, ``converged``, ``density_error_max``,
     ``density_error_mean``, ``max_speed``, ``fluid_height``, ``escaped``, ``nonfinite``,
-    ``halvings``) read through to :attr:`stats`, so ``record.dt`` works.
+    ``halvings``, ``removed``) read through to :attr:`stats`, so ``record.dt`` works.
 
     Attributes:
         step: 1-based step number.
         t: simulated time at the end of the step [s].
         frame: index of the frame this step completed, or -1.
         wall_s: wall-clock time of the step [s].
-        fluid_particles: fluid particle count.
+        fluid_particles: fluid particles present after the step.
         stats: what the solver reported.
     """
 
@@ -79,7 +81,12 @@ class StepRecord:
 
 @dataclass(frozen=True)
 class RunSummary:
-    """Totals of a run (or of every step so far)."""
+    """Totals of a run (or of every step so far).
+
+    ``fluid_particles`` is the count present at the end; ``emitted`` / ``removed`` what
+    emitters added and sinks removed (``fluid_particles`` - ``emitted`` + ``removed`` is
+    the initial count).
+    """
 
     fluid_particles: int
     boundary_particles: int
@@ -95,6 +102,8 @@ class RunSummary:
     halved_steps: int
     max_escaped: int
     wall_s: float
+    emitted: int = 0
+    removed: int = 0
 
     def line(self) -> str:
         """The one-line summary the command line prints at the end of a run."""
@@ -103,7 +112,8 @@ class RunSummary:
             f"{self.frames} frames, t = {self.simulated_time:.4f} s, mean dt {self.mean_dt * 1e3:.3f} ms, "
             f"mean iterations {self.mean_iterations:.2f}, max compression {self.max_compression * 100:.3f} % "
             f"({self.unconverged_steps} unconverged, {self.halved_steps} halved steps), escaped {self.max_escaped}, "
-            f"wall {self.wall_s:.1f} s"
+            + (f"emitted {self.emitted}, removed {self.removed}, " if self.emitted or self.removed else "")
+            + f"wall {self.wall_s:.1f} s"
         )
 
 
@@ -121,6 +131,7 @@ class RunStats:
         self.halved = 0
         self.max_escaped = int(escaped_at_start)
         self.wall_s = 0.0
+        self.removed = 0
 
     def add(self, s: StepStats, wall_s: float) -> None:
         """Account one step."""
@@ -136,8 +147,9 @@ class RunStats:
         self.halved += 1 if s.halvings else 0
         self.max_escaped = max(self.max_escaped, s.escaped)
         self.wall_s += wall_s
+        self.removed += s.removed
 
-    def summary(self, *, fluid_particles: int, boundary_particles: int, frames: int, simulated_time: float) -> RunSummary:
+    def summary(self, *, fluid_particles: int, boundary_particles: int, frames: int, simulated_time: float, emitted: int = 0) -> RunSummary:
         n = max(1, self.steps)
         return RunSummary(
             fluid_particles=fluid_particles,
@@ -154,4 +166,6 @@ class RunStats:
             halved_steps=self.halved,
             max_escaped=self.max_escaped,
             wall_s=self.wall_s,
+            emitted=emitted,
+            removed=self.removed,
         )

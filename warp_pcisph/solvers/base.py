@@ -32,7 +32,7 @@ class SolverBase:
         self.model = model
         self.launcher = launcher
         d = model.device
-        n = model.fluid_count
+        n = model.capacity
         self.neighbors = NeighborSearch(model, launcher)
         self.a_nonp = wp.zeros(n, dtype=wp.vec3, device=d)
         self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
@@ -97,10 +97,10 @@ class SolverBase:
              m.wall_gain, self.wall_gravity, dt, self.a_p, self.x_pred],
         )
 
-    def _read_errors(self) -> tuple[float, float]:
+    def _read_errors(self, n: int) -> tuple[float, float]:
+        """(max, mean) compression of the last solve over ``n`` particles."""
         e = self.err_partial.numpy()
-        n = self.model.fluid_count
-        return float(e[:, K.ERR_MAX].max()), float(e[:, K.ERR_SUM].sum()) / n
+        return float(e[:, K.ERR_MAX].max()), float(e[:, K.ERR_SUM].sum()) / max(n, 1)
 
     def _integrate(self, state, dt: float) -> tuple[float, float, int, int]:
         m = self.model
@@ -108,7 +108,8 @@ class SolverBase:
         self.launcher.launch(
             K.integrate,
             state.particle_count,
-            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, state.x, state.v, self.tally_partial],
+            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, m.sink_lo, m.sink_hi,
+             state.x, state.v, self.neighbors.keep, self.tally_partial],
         )
         state.version += 1
         return self._read_tally()
@@ -120,15 +121,18 @@ class SolverBase:
         self.launcher.launch(
             K.tally_state,
             state.particle_count,
-            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, self.tally_partial],
+            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, m.sink_lo, m.sink_hi,
+             self.neighbors.keep, self.tally_partial],
         )
-        return self._read_tally()
+        return self._read_tally()[:4]
 
-    def _read_tally(self) -> tuple[float, float, int, int]:
+    def _read_tally(self) -> tuple[float, float, int, int, int]:
+        """(max speed, fluid height, escaped, non-finite, in a sink) of the last tally: the step's one host read."""
         t = self.tally_partial.numpy()
         height = max(0.0, float(t[:, K.TALLY_TOP].max()) + float(t[:, K.TALLY_NEG_BOTTOM].max()))
         self.fluid_height = height
-        return float(t[:, K.TALLY_VMAX].max()), height, int(round(t[:, K.TALLY_ESCAPED].sum())), int(round(t[:, K.TALLY_NONFINITE].sum()))
+        return (float(t[:, K.TALLY_VMAX].max()), height, int(round(t[:, K.TALLY_ESCAPED].sum())), int(round(t[:, K.TALLY_NONFINITE].sum())),
+                int(round(t[:, K.TALLY_REMOVED].sum())))
 
     # -- the step ------------------------------------------------------------------------
     def step(self, state, dt: float, reorder: bool = False, retries: int = 0) -> StepStats:
@@ -152,8 +156,10 @@ class SolverBase:
                 break
             dt *= 0.5
             halved += 1
-        vmax, height, escaped, nonfinite = self._integrate(state, dt)
-        return StepStats(dt, total, converged, err_max, err_mean, vmax, height, escaped, nonfinite, halved)
+        vmax, height, escaped, nonfinite, removed = self._integrate(state, dt)
+        if removed:  # particles in a sink: the survivors move together (in order), the count drops
+            self.neighbors.compact(state, removed)
+        return StepStats(dt, total, converged, err_max, err_mean, vmax, height, escaped, nonfinite, halved, removed)
 
     def _pressure_solve(self, state, dt: float) -> tuple[int, bool, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -30,7 +30,8 @@ TALLY_ESCAPED = 1  # particles outside the tank's boundary layer or inside an ob
 TALLY_NONFINITE = 2  # particles with a NaN/inf position or velocity
 TALLY_TOP = 3  # largest height x . up of a fluid particle [m]
 TALLY_NEG_BOTTOM = 4  # minus the smallest height [m]
-TALLY_COLUMNS = 5
+TALLY_REMOVED = 5  # particles whose centre is inside a sink (removed after the step)
+TALLY_COLUMNS = 6
 
 
 @wp.func
@@ -188,7 +189,20 @@ def compute_pressure_accel(
 
 
 @wp.func
+def in_sink(xi: wp.vec3, sink_lo: wp.array(dtype=wp.vec3), sink_hi: wp.array(dtype=wp.vec3)):
+    """Whether ``xi`` is strictly inside one of the sink boxes."""
+    inside = int(0)
+    for k in range(sink_lo.shape[0]):
+        a = sink_lo[k]
+        b = sink_hi[k]
+        if xi[0] > a[0] and xi[1] > a[1] and xi[2] > a[2] and xi[0] < b[0] and xi[1] < b[1] and xi[2] < b[2]:
+            inside = 1
+    return inside != 0
+
+
+@wp.func
 def tally_particle(
+    i: int,
     chunk: int,
     xi: wp.vec3,
     vi: wp.vec3,
@@ -198,15 +212,27 @@ def tally_particle(
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     meshes: MeshTally,
+    sink_lo: wp.array(dtype=wp.vec3),
+    sink_hi: wp.array(dtype=wp.vec3),
+    keep: wp.array(dtype=wp.int32),
     partial: wp.array2d(dtype=wp.float32),
 ):
     """Adds one particle to the step tally: speed, height along ``up``, escape, non-finite values.
+
+    With sinks, ``keep[i]`` is set to 0 for a particle inside one (it is counted as removed
+    and nothing else) and to 1 otherwise.
 
     A particle has escaped when its centre is outside ``[lo, hi]`` (the box through the
     tank's boundary-particle layer) or inside the core ``[obst_lo, obst_hi]`` of an obstacle,
     or deeper than the layer inside an obstacle mesh or outside the container mesh
     (:func:`~warp_pcisph.mesh_boundary.mesh_escaped`).
     """
+    if sink_lo.shape[0] > 0:
+        if in_sink(xi, sink_lo, sink_hi):
+            keep[i] = 0
+            wp.atomic_add(partial, chunk, TALLY_REMOVED, 1.0)
+            return
+        keep[i] = 1
     s = wp.length(vi)
     if wp.isfinite(s) and wp.isfinite(xi[0]) and wp.isfinite(xi[1]) and wp.isfinite(xi[2]):
         wp.atomic_max(partial, chunk, TALLY_VMAX, s)
@@ -240,9 +266,12 @@ def integrate(
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     meshes: MeshTally,
+    sink_lo: wp.array(dtype=wp.vec3),
+    sink_hi: wp.array(dtype=wp.vec3),
     # outputs
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
+    keep: wp.array(dtype=wp.int32),
     partial: wp.array2d(dtype=wp.float32),
 ):
     """Symplectic Euler: v += dt a, x += dt v; then :func:`tally_particle`."""
@@ -251,7 +280,7 @@ def integrate(
     xi = x[i] + dt * vi
     v[i] = vi
     x[i] = xi
-    tally_particle(chunk, xi, vi, lo, hi, up, obst_lo, obst_hi, meshes, partial)
+    tally_particle(i, chunk, xi, vi, lo, hi, up, obst_lo, obst_hi, meshes, sink_lo, sink_hi, keep, partial)
 
 
 @wp.kernel
@@ -266,9 +295,12 @@ def tally_state(
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     meshes: MeshTally,
+    sink_lo: wp.array(dtype=wp.vec3),
+    sink_hi: wp.array(dtype=wp.vec3),
     # outputs
+    keep: wp.array(dtype=wp.int32),
     partial: wp.array2d(dtype=wp.float32),
 ):
     """The tally of :func:`integrate` without moving anything (for the initial state)."""
     i = wp.tid() + offset
-    tally_particle(chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, meshes, partial)
+    tally_particle(i, chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, meshes, sink_lo, sink_hi, keep, partial)

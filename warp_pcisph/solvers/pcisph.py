@@ -185,7 +185,7 @@ class SolverPCISPH(SolverBase):
         self.config = config or SolverPCISPH.Config()
         c = self.config
         self.delta_dt2 = pcisph_delta_dt2(model.spacing, model.h, model.mass, model.rest_density, model.dim)
-        n = model.fluid_count
+        n = model.capacity
         self._p_alt = wp.zeros(n, dtype=wp.float32, device=model.device)
         self._p_best = wp.zeros(n, dtype=wp.float32, device=model.device)
         self._p_prev = wp.zeros(n, dtype=wp.float32, device=model.device)
@@ -254,7 +254,7 @@ class SolverPCISPH(SolverBase):
             [self.x_pred, self.neighbors.lists, m.mass, m.rest_density, m.h, delta, delta_within, self.config.eta * m.rest_density,
              self.delta_scale, p_in, self.rho_pred, p_out, self.err_partial],
         )
-        return self._read_errors()
+        return self._read_errors(state.particle_count)
 
     def _start_pressure(self, state, dt: float) -> None:
         """p at the first iteration: the paper's p = 0, or ``warm_start`` × the previous step's

@@ -83,7 +83,7 @@ class SolverWCSPH(SolverBase):
 
     def _pressure_solve(self, state, dt: float):
         self._pressure_accel(state, state.rho, state.p, dt)
-        err_max, err_mean = self._read_errors()
+        err_max, err_mean = self._read_errors(state.particle_count)
         return 0, True, err_max, err_mean
 
     def signal_speed(self, max_speed: float) -> float:
