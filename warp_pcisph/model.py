@@ -11,14 +11,27 @@ import warp as wp
 from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, sample_tank, tank_corner_factors, tank_layer_box,
                        wall_pressure_gain)
 from .frame import Box, SceneGeometry
-from .mesh_boundary import MeshBoundary
-from .sources import emitted_total, emitter_height
+from .errors import InputError
+from .mesh_boundary import MeshBoundary, signed_distances, wp_mesh
+from .sources import emitted_total, emitter_height, layer_offsets
 
 
 def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, int, int]:
     """Hash grid dimensions covering [lo, hi] with cells of width ``cell``, capped per axis (z = 1 in 2D)."""
     caps = (cap, cap, cap) if dim == 3 else (1024, 1024, 1)
     return tuple(int(min(c, max(1, math.ceil((hi[d] - lo[d]) / cell) + 1))) for d, c in enumerate(caps))  # type: ignore[return-value]
+
+
+def _check_emitters_in_meshes(emitters, container, obstacles, s: float, dim: int, device) -> None:
+    """Every emitter's particles at least s/2 inside the container mesh and outside the closed obstacle meshes."""
+    for k, em in enumerate(emitters):
+        pts = np.asarray(em.center) + layer_offsets(em, s, dim)
+        if container is not None and (signed_distances(wp_mesh(container, device), pts, True, device) > -0.5 * s * (1 - 1e-6)).any():
+            raise InputError(f"emitters[{k}].center: the emitter at {em.center} (radius {em.radius:g} m) is not inside the container mesh "
+                             f"(its particles must be at least s/2 inside)")
+        for m in obstacles:
+            if m.closed and (signed_distances(wp_mesh(m, device), pts, True, device) < 0.5 * s * (1 - 1e-6)).any():
+                raise InputError(f"emitters[{k}].center: the emitter at {em.center} (radius {em.radius:g} m) overlaps the obstacle mesh {m.name!r}")
 
 
 def _vec3_array(points, device) -> wp.array:
@@ -85,11 +98,12 @@ class Model:
         meshes = self._meshes(scene, device)
 
         fluid = np.concatenate([fill_box(b, s, dim) for b in scene.fluid_blocks] + [np.zeros((0, 3), np.float32)], axis=0)
-        if self.obstacle_meshes or self.container_mesh is not None or getattr(scene, "fluid_meshes", ()):
+        emitters = tuple(getattr(scene, "emitters", ()))
+        if (self.obstacle_meshes or self.container_mesh is not None or getattr(scene, "fluid_meshes", ())) and (len(fluid) or not emitters):
             fluid = meshes.fluid(fluid)
+        _check_emitters_in_meshes(emitters, self.container_mesh, self.obstacle_meshes, s, dim, device)
         self.initial_positions = fluid
         self.fluid_count = int(fluid.shape[0])
-        emitters = tuple(getattr(scene, "emitters", ()))
         self.capacity = self.fluid_count + (emitted_total(scene) if emitters else 0)
         self.emitters = emitters
         sinks = tuple(getattr(scene, "sinks", ()))
