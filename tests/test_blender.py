@@ -99,3 +99,28 @@ def test_blender_imports_a_2d_run(tmp_path):
     for k in frames:
         x, _, _ = expected(path, k)
         assert len(x) == 400 and np.all(x[:, 2] == 0.0)
+
+
+JET = """
+from warp_pcisph import Scene
+
+def make_scene():
+    sc = Scene(name="jet", spacing=0.05, duration=0.15, fps=20.0)
+    sc.set_tank((0, 0, 0), (1.0, 0.6, 0.6))
+    sc.add_fluid_block((0, 0, 0), (1.0, 0.1, 0.6))
+    sc.add_emitter((0.2, 0.4, 0.3), (1, 0, 0), 0.1, 1.0)
+    return sc
+"""
+
+
+def test_blender_imports_a_run_whose_particle_count_grows(tmp_path):
+    """Issue 12: with an emitter every frame has its own count (480, 492, 504, 516); Blender shows each frame's points."""
+    (tmp_path / "jet.py").write_text(JET)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "jet.py", "--threads", "1", "--quiet", "--surface", "--out", "jet.usd"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    path = tmp_path / "jet.usd"
+    frames = [0, 1, 2, 3]
+    check(blender_import(path, frames), path, frames)
+    assert [len(expected(path, k)[0]) for k in frames] == [480, 492, 504, 516]
