@@ -11,7 +11,9 @@ depends on time alone: how many particles exist is known on the host at every st
 the capacity (every array's length) is reserved up front from it (:func:`emitted_total`).
 This is the "inflow" of an SPH emitter as in SPlisHSPlasH's ``Emitter`` (J. Bender et al.,
 SPlisHSPlasH, https://github.com/InteractiveComputerGraphics/SPlisHSPlasH), without its
-boundary around the nozzle.
+boundary around the nozzle. The spacing of the layers assumes the water ahead of the
+emitter moves away at least at ``speed`` (a jet into free space, or falling): an emitter
+submerged in slower water places its layers closer than s to what is there.
 
 A sink removes every fluid particle whose centre is inside its box at the end of a step
 (the integration kernel flags it; :meth:`~warp_pcisph.neighbors.NeighborSearch.compact`
