@@ -206,3 +206,15 @@ def test_run_with_an_emitter_exports_growing_frames_and_info_reports_the_range(t
     d = describe(tmp_path / "j.usd")
     assert d["particles"] == {"min": 480, "max": 552} and not d["problems"]
     assert "480..552 particles per frame" in format_description(d)
+
+
+def test_emission_and_removal_are_bit_identical_for_any_thread_count():
+    runs = []
+    for threads in (1, 2):
+        sim = jet_scene(sink=True, block=True, duration=0.6).build(threads=threads)
+        s = sim.run()
+        runs.append((sim.ids(), sim.positions(), s.emitted, s.removed))
+        sim.close()
+    (ids1, x1, e1, r1), (ids2, x2, e2, r2) = runs
+    assert r1 > 0 and (e1, r1) == (e2, r2)
+    assert np.array_equal(ids1, ids2) and np.array_equal(x1, x2)
