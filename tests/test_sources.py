@@ -25,7 +25,7 @@ def jet_scene(dim=3, *, radius=5 * S, speed=1.0, duration=0.5, sink=False, block
     if block:
         sc.add_fluid_block((0.8, 0.0, *(0.0,) * (dim == 3)), (1.0, 0.1, *z))
     if sink:
-        sc.add_sink((0.5, 0.0, 0.0), (0.7, 0.6, 0.6))
+        sc.add_sink((0.5, 0.0, *(0.0,) * (dim == 3)), (0.7, 0.6, *z))
     return sc
 
 
@@ -218,3 +218,13 @@ def test_emission_and_removal_are_bit_identical_for_any_thread_count():
     (ids1, x1, e1, r1), (ids2, x2, e2, r2) = runs
     assert r1 > 0 and (e1, r1) == (e2, r2)
     assert np.array_equal(ids1, ids2) and np.array_equal(x1, x2)
+
+
+def test_2d_sink():
+    sim = jet_scene(dim=2, sink=True, block=True, duration=0.8).build(threads=1)
+    initial = sim.particle_count
+    s = sim.run()
+    x = sim.positions()
+    assert s.removed > 0 and s.emitted - s.removed == sim.particle_count - initial
+    assert not ((x[:, 0] > 0.5) & (x[:, 0] < 0.7)).any() and s.max_escaped == 0
+    sim.close()

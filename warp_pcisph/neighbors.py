@@ -216,6 +216,7 @@ class NeighborSearch:
         self.keep = wp.zeros(n if sinks else 0, dtype=wp.int32, device=self.device)
         """Per particle, 1 to keep, 0 when it ended the step in a sink (written by the integration; only with sinks)."""
         self._dest = wp.zeros(n if sinks else 0, dtype=wp.int32, device=self.device)
+        self._views: dict = {}
 
     def _place_boundary(self, n: int) -> wp.array:
         """The grid's points for ``n`` fluid particles: the boundary copied to rows n.. (when n changed), and the view of n + boundary rows."""
@@ -227,10 +228,22 @@ class NeighborSearch:
             self._points_view = (n, head(self.points, n + b))
         return self._points_view[1]
 
+    def _head(self, a: wp.array, n: int) -> wp.array:
+        """:func:`head`, with the views kept while the count stays (no new view object per step)."""
+        if n == a.shape[0]:
+            return a
+        key = (a.ptr, n)
+        view = self._views.get(key)
+        if view is None:
+            if len(self._views) > 16:
+                self._views.clear()
+            view = self._views[key] = a[:n]
+        return view
+
     def compact(self, state, removed: int) -> None:
         """Drop the particles flagged in :attr:`keep` (``removed`` of them), keeping the others' order."""
         n = state.particle_count
-        wp.utils.array_scan(head(self.keep, n), head(self._dest, n), inclusive=False)
+        wp.utils.array_scan(self._head(self.keep, n), self._head(self._dest, n), inclusive=False)
         self.launcher.launch(compact_kept, n, [self.keep, self._dest, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
         self._swap(state)
         state.active = n - removed
@@ -245,7 +258,7 @@ class NeighborSearch:
     def reorder(self, state) -> None:
         """Sort the state's particles by grid cell (x, v, ids and p move together)."""
         n = state.particle_count
-        self.sort_grid.build(head(state.x, n), self.model.h)
+        self.sort_grid.build(self._head(state.x, n), self.model.h)
         self.launcher.launch(reorder_by_cell, n, [self.sort_grid.id, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
         self._swap(state)
 
