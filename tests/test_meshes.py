@@ -112,15 +112,31 @@ def test_box_mesh_samples_like_the_box_walls(device):
     m = meshes.place("m", box_mesh((0, 0, 0), (1, 1, 1)))
     pts = MB.sample_mesh_layer(m, MB.wp_mesh(m, "cpu"), s, False, "cpu")
     layer = obstacle_layer_box(Box((0, 0, 0), (1, 1, 1)), s)
-    ref = sample_box_surface(layer.lo, layer.hi, s)
-    # measured: 2,150 mesh samples against 2,168 on the lattice, on the same offset box
-    assert abs(len(pts) - len(ref)) < 0.03 * len(ref)
+    area = 2 * sum(a * b for a, b in ((0, 1), (1, 2), (0, 2)) for a, b in [(layer.hi[a] - layer.lo[a], layer.hi[b] - layer.lo[b])])
+    # measured: 3,337 samples, 1.57 per s^2 (the lattice walls: 2,168, 1.02 per s^2)
+    assert abs(len(pts) / (area / s**2) - MB.SAMPLES_PER_S2) < 0.05 * MB.SAMPLES_PER_S2
     np.testing.assert_allclose([pts.min(axis=0), pts.max(axis=0)], [layer.lo, layer.hi], atol=1e-5)
     d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + 9 * np.eye(len(pts))
     assert d.min() >= MB.CULL_RADIUS * s * (1 - 1e-5) and d.min(axis=1).max() < 1.2 * s
 
 
-
+@pytest.mark.parametrize("drop, shift", [(0.1, 0.0), (0.2, 0.03)])
+def test_mesh_container_holds_a_dropped_block(device, drop, shift):
+    """A 6 cm block falling 0.1-0.2 m onto the floor of a box given as a container mesh: with
+    the old sampling (dart throwing at 0.765 s) both drops leaked particles through the floor
+    (0.33 s and 0.33 s, particles found 0.17-0.19 m below it); the box tank's lattice walls hold
+    them with 0.8 mm penetration."""
+    s = 0.01
+    sc = wps.Scene(name="drop", spacing=s, duration=0.5, fps=100.0)
+    sc.set_container_mesh(box_mesh((0.0, 0.0, 0.0), (0.2, 0.5, 0.2)), name="box")
+    sc.add_fluid_block((0.07 + shift, drop, 0.07), (0.13 + shift, drop + 0.06, 0.13))
+    sim = sc.build(device=device, threads=1)
+    sim.check_results = False
+    lowest = []
+    sim.add_step_callback(lambda r: lowest.append((r.escaped, float(sim.state.x.numpy()[: sim.particle_count, 1].min()))))
+    sim.run()
+    assert max(e for e, _ in lowest) == 0
+    assert min(y for _, y in lowest) > -0.4 * s  # measured -2.0 to -2.9 mm at the worst step
 @pytest.mark.parametrize("mesh", [False, True])
 def test_mesh_walls_start_the_fluid_at_rest_density(device, mesh):
     """The wall offset was derived for a lattice layer; the blue-noise layer of a box container mesh
@@ -266,7 +282,8 @@ def at_rest_pair():
 @pytest.mark.xfail(strict=False, reason=(
     "issue 10 made the box tank at rest quieter (its edge and corner volumes are solved so that the fluid there "
     "starts at rho0; mean speed 3.8 mm/s) but a container mesh has no such factors and its curved wall cuts the "
-    "lattice (cylinder 8.3 mm/s, was 10.3): the cylinder is no longer within 2x of the box"))
+    "lattice (cylinder 8.3 mm/s, was 10.3; 7.3 mm/s with the denser mesh sampling against the box's 3.8, a ratio of "
+    "1.89 that passes only just): the cylinder is not reliably within 2x of the box"))
 def test_water_at_rest_in_a_cylinder_mesh_is_as_quiet_as_the_box_tank(at_rest_pair):
     (_, box_speed, *_), (_, speed, *_) = at_rest_pair
     assert speed < 2.0 * box_speed
@@ -276,7 +293,7 @@ def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(at_rest_pair):
     (_, box_speed, box_p99, box_esc, _, box_ratios), (sim, speed, p99, esc, late, ratios) = at_rest_pair
     # measured (mean speed over the 16 frames of the last 0.5 s of 2 s), before issue 10's solver:
     # box tank 0.0086 m/s, cylinder 0.0103 m/s; fastest 1 %: 0.035 / 0.044 m/s (sqrt(g H) = 1.4 m/s);
-    # with it: box 0.0038 m/s, cylinder 0.0083 m/s
+    # with it: box 0.0038 m/s, cylinder 0.0083 m/s; with the denser mesh sampling (0.6 s) cylinder 0.0073 m/s
     assert speed < 0.02 and box_speed < 0.02
     assert p99 < 0.06 and box_p99 < 0.06
     assert esc == box_esc == 0

@@ -10,8 +10,9 @@ solid's thickness there (a ray cast from the vertex into the solid; a 1 cm plate
 spacing collapses to one layer in its mid-plane, as ``obstacle_layer_box`` does for a thin
 box). That offset mesh is sampled densely (vertices first, then edges, then faces, so
 corners and edges keep a sample) and thinned to a blue-noise set by greedy dart
-throwing (:func:`poisson_cull`) at radius :data:`CULL_RADIUS` s, which gives the number
-density of the s-lattice on a flat face. ψ_b = 1/Σ W_bk then evens out what is left uneven.
+throwing (:func:`poisson_cull`) at radius :data:`CULL_RADIUS` s, about 1.6 times the number
+density of the s-lattice on a flat face, so that the irregular set has no gap that water
+forces its way through. ψ_b = 1/Σ W_bk then evens out what is left uneven.
 
 Inside tests use ``wp.mesh_query_point_sign_normal`` (watertight, consistently oriented
 meshes: :func:`warp_pcisph.meshes.place` checks it). The escape tally runs every step for
@@ -34,9 +35,18 @@ from .boundary import wall_layer_offset
 from .errors import InputError
 from .meshes import TriMesh
 
-CULL_RADIUS = 0.765
-"""Dart-throwing radius in spacings: random sequential adsorption at this radius leaves about one
-sample per s^2 on a face (measured: 2,150 on a unit cube at s = 0.05 m, the box walls have 2,168)."""
+CULL_RADIUS = 0.6
+"""Dart-throwing radius in spacings. Random sequential adsorption at radius r leaves gaps up to
+about r + the candidates' half step: at 0.765 s (one sample per s^2 on a face, the lattice's
+density) the largest gap was 0.91 s against the lattice's 0.71 s, and water dropped into a mesh
+container leaked through such gaps in 8 of 16 drop tests (a 6 cm block from 0.1-0.25 m, two
+positions, at s = 0.01 m, into a cylinder and into a box given as a mesh: every box-mesh drop
+leaked; the box tank's lattice walls held every such drop tried, with 0.8 mm penetration).
+At 0.6 s (1.57 samples per s^2 on a unit cube at s = 0.05 m; ψ_b = 1/Σ W keeps the wall's total the same) none of the
+16 leaked and no particle centre went more than 2.8 mm past the surface; at 0.5 s, 2.3 mm
+(``tests/test_meshes.py``, ``test_mesh_container_holds_a_dropped_block``)."""
+SAMPLES_PER_S2 = 1.6
+"""Mesh wall samples per s^2 of offset surface at :data:`CULL_RADIUS` (measured 1.57: 3,337 on a unit cube at s = 0.05 m, against 2,150 at 0.765 s and the box walls' 2,168); :meth:`Scene.estimate` uses it."""
 DENSE_STEP = 0.25
 """Step of the dense sampling that the dart throwing thins, in spacings."""
 FAR = 1.0e6

@@ -24,6 +24,7 @@ from . import inputs
 from .boundary import BoundaryConfig, fill_count, obstacle_layer_box, surface_sample_count, tank_layer_box
 from .errors import InputError
 from .frame import Box, Vec3
+from .mesh_boundary import SAMPLES_PER_S2
 from .meshes import TriMesh, check_scene_meshes, place_mesh
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
 from .sources import Emitter, check_sources, emitted_total, make_emitter
@@ -201,10 +202,10 @@ class Scene:
         fluid = sum(fill_count(b, s, d) for b in self.fluid_blocks) + emitted_total(self)
         boundary = surface_sample_count(tank_layer_box(self.tank, s, d), s, d) if self.tank is not None else 0
         boundary += sum(surface_sample_count(obstacle_layer_box(ob, s, d), s, d) for ob in self.obstacles)
-        # meshes: a lattice fill of the volume, surface samples of about one per s^2 (blue noise at 0.765 s gives ~0.9)
+        # meshes: a lattice fill of the volume, SAMPLES_PER_S2 surface samples per s^2 of area
         fluid += sum(int(math.ceil(m.volume() / s**3)) for m in self.fluid_meshes)
         shells = [*self.obstacle_meshes, *([self.container_mesh] if self.container_mesh is not None else [])]
-        boundary += sum(int(math.ceil(m.area() / s**2)) for m in shells)
+        boundary += sum(int(math.ceil(SAMPLES_PER_S2 * m.area() / s**2)) for m in shells)
         return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY,
                 "emitted": emitted_total(self)}
 
