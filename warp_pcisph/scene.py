@@ -26,6 +26,7 @@ from .errors import InputError
 from .frame import Box, Vec3
 from .meshes import TriMesh, check_scene_meshes, place_mesh
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
+from .settle import SettleConfig
 from .simulation import Simulation
 from .timestep import TimeStepConfig
 
@@ -75,6 +76,8 @@ class Scene:
     """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.BoundaryConfig`)."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)
     """Time step rule (:class:`~warp_pcisph.timestep.TimeStepConfig`)."""
+    settle: SettleConfig = field(default_factory=SettleConfig)
+    """Settling into the solver's equilibrium before t = 0 (:class:`~warp_pcisph.settle.SettleConfig`)."""
     duration: float = 1.0
     """Simulated time [s]."""
     fps: float = 30.0
@@ -190,6 +193,8 @@ class Scene:
                 raise InputError(f"{name}: expected a {cls.__name__}.Config, got {cfg!r}")
         if not isinstance(self.time, TimeStepConfig):
             raise InputError(f"time: expected a TimeStepConfig, got {self.time!r}")
+        if not isinstance(self.settle, SettleConfig):
+            raise InputError(f"settle: expected a SettleConfig, got {self.settle!r}")
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad field and its value."""
@@ -202,6 +207,7 @@ class Scene:
         for name in METHODS:
             getattr(self, name).validate()
         self.time.validate()
+        self.settle.validate()
         inputs.positive("duration", self.duration)
         inputs.positive("fps", self.fps)
         if self.duration * self.fps < 1.0 - 1e-9:

@@ -18,6 +18,7 @@ from .parallel import Launcher, default_thread_count
 from .solvers import METHODS
 from .stats import RunStats, RunSummary, StepRecord, StepStats
 from .quiet import captured_fd2
+from .settle import settle as settle_run
 from .timestep import dt_bounds, viscous_dt
 
 FrameCallback = Callable[[Frame], None]
@@ -35,6 +36,8 @@ class Simulation:
             (:meth:`Scene.build <warp_pcisph.scene.Scene.build>` passes a copy).
         device: Warp device (``"cpu"``, ``"cuda:0"``, or ``None`` for Warp's default).
         threads: CPU worker threads (default every core; ignored on CUDA).
+        settle: run the scene's ``settle`` phase (:mod:`warp_pcisph.settle`) before t = 0
+            (:meth:`resume` passes False: the checkpoint holds the settled state).
     """
 
     divergence_compression = 0.5
@@ -43,7 +46,7 @@ class Simulation:
     """Stop on escaped particles and on the solver's step problems (see :meth:`_check_divergence`).
     The validation sets it False on its runs: it measures those as metrics instead."""
 
-    def __init__(self, scene, device: str | None = "cpu", threads: int | None = None):
+    def __init__(self, scene, device: str | None = "cpu", threads: int | None = None, settle: bool = True):
         wp.init()
         try:
             with captured_fd2(replay_on_error=False):  # Warp's native lines about a missing driver
@@ -76,6 +79,9 @@ class Simulation:
         self.stats = RunStats(escaped_at_start=escaped)
         if t.dt is None:
             self._check_first_dt()
+        with wp.ScopedDevice(self.device):
+            self.settle_steps = settle_run(self) if settle else 0
+            """Steps of the settling phase before t = 0 (not counted in :attr:`stats`)."""
 
     # -- callbacks -------------------------------------------------------------------------
     def add_frame_callback(self, fn: FrameCallback) -> None:
@@ -311,7 +317,7 @@ class Simulation:
         if duration is not None:
             scene.duration = inputs.positive("duration", duration)
         scene.validate()
-        sim = cls(scene, device=device, threads=threads or meta.get("threads"))
+        sim = cls(scene, device=device, threads=threads or meta.get("threads"), settle=False)
         sim.checkpoint_meta = meta
         try:
             sim._restore(arrays, meta)

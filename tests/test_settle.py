@@ -1,0 +1,100 @@
+"""Settling before t = 0 (``Scene.settle``): the fluid starts in the cold-started PCISPH's own equilibrium.
+
+Numbers from ``tools/tank_study.py`` and docs/physics_log_issue10.md ("Settling", 2026-12-13).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import warp_pcisph as wps
+from warp_pcisph import InputError, Simulation
+
+
+def _tank(spacing=0.05, settle=0.3, **kw):
+    sc = wps.load_scene("hydrostatic_tank")
+    sc.spacing = spacing
+    sc.settle.duration = settle
+    for k, v in kw.items():
+        setattr(sc.settle, k, v)
+    return sc
+
+
+@pytest.mark.parametrize("field, value, fragment", [
+    ("duration", -0.1, "settle.duration: must be >= 0"),
+    ("duration", "1", "settle.duration: expected a number"),
+    ("mode", "sideways", "settle.mode"),
+    ("damping", 0.0, "settle.damping: must be in (0, 1]"),
+    ("damping", 1.5, "settle.damping: must be in (0, 1]"),
+])
+def test_bad_settle_fields_name_themselves(field, value, fragment):
+    sc = _tank()
+    setattr(sc.settle, field, value)
+    with pytest.raises(InputError, match=fragment.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+        sc.validate()
+
+
+def test_vertical_settling_compresses_the_column_to_the_solvers_equilibrium(device):
+    """After 0.3 s of vertical settling: the clock is at 0, nothing moves, no step is counted, every
+    particle keeps its horizontal position, and the inner layers are compressed as the capped,
+    cold-started solver needs to hold them: p ≈ k δ_within ρ0 e with δ_within = |g| H / (k η f²)
+    gives e(y) = f² η (H − y) / H (f = ``time.pressure_factor`` = 0.7). Measured at s = 0.05 m, layer
+    by layer from the floor: 0.424, 0.355, 0.329, 0.191, 0.182 % against 0.449, 0.368, 0.286, 0.204,
+    0.123 % (the layers pair up, the top layer is the free surface)."""
+    sc = _tank()
+    sim = sc.build(threads=1)
+    assert sim.settle_steps > 50 and sim.time == 0.0 and sim.summary().steps == 0
+    assert np.abs(sim.velocities()).max() == 0.0
+    x0, x, rho = sim.model.initial_positions, sim.positions(), sim.density()
+    assert np.array_equal(x[:, [0, 2]], x0[:, [0, 2]])
+    s, depth, f, eta = sim.model.spacing, 0.3, sc.time.pressure_factor, sc.pcisph.eta
+    inner = np.minimum.reduce([x0[:, 0], 0.4 - x0[:, 0], x0[:, 2], 0.4 - x0[:, 2]]) > 2 * s
+    for y in np.unique(np.round(x0[:, 1], 4))[:-1]:
+        layer = inner & (np.abs(x0[:, 1] - y) < 1e-4)
+        e = rho[layer].mean() / 1000.0 - 1.0
+        assert e == pytest.approx(f * f * eta * (depth - y) / depth, abs=0.0007), y
+    # without settling the same tank starts on its lattice at rho0
+    assert _tank(settle=0.0).build(threads=1).density().max() <= 1000.0 * (1 + 1e-4)
+
+
+@pytest.fixture(scope="module")
+def settled_start_speeds():
+    """Largest speed [m/s] over the first 0.02 s of the tank at s = 0.05 m, per fixed step, with and without settling."""
+    out = {}
+    for settle in (0.3, 0.0):
+        for dt in (1e-5, 1e-4, 1e-3, None):
+            sc = _tank(settle=settle)
+            sc.duration, sc.fps = 0.02, 100.0
+            sc.time.dt = dt
+            sim = sc.build(threads=1)
+            recs = []
+            sim.add_step_callback(recs.append)
+            sim.run()
+            out[settle, dt] = max(r.max_speed for r in recs)
+    return out
+
+
+def test_settling_removes_the_start_up_sag(settled_start_speeds):
+    """Measured, dt = 1e-5 / 1e-4 / 1e-3 s / adaptive: settled 38.5 / 38.1 / 34.7 / 29.5 mm/s, cold
+    start 149 / 148 / 135 / 108 mm/s. What is left after settling is at the fluid's top edges along
+    the walls, which vertical settling holds in place: they move outwards and down (about 0.18 g).
+    Issue 10's target (< 10 mm/s) is not met."""
+    settled = [settled_start_speeds[0.3, dt] for dt in (1e-5, 1e-4, 1e-3, None)]
+    cold = [settled_start_speeds[0.0, dt] for dt in (1e-5, 1e-4, 1e-3, None)]
+    assert max(settled) < 0.045, settled
+    assert max(settled) / min(settled) < 1.5, settled
+    assert all(s < 0.35 * c for s, c in zip(settled, cold)), (settled, cold)
+
+
+def test_resume_does_not_settle_again(tmp_path):
+    first = _tank(settle=0.2).build(threads=1)
+    first.scene.duration = 0.1
+    first.run(duration=0.05)
+    first.save_checkpoint(tmp_path / "t.checkpoint")
+    x, t = first.positions(), first.time
+    first.close()
+    resumed = Simulation.resume(tmp_path / "t.checkpoint")
+    assert resumed.settle_steps == 0
+    assert np.array_equal(resumed.positions(), x) and resumed.time == t > 0.0
+    resumed.close()
