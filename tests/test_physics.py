@@ -52,14 +52,15 @@ def hydrostatic():
 def test_hydrostatic_tank_stays_at_rest(hydrostatic):
     sim, recs = hydrostatic
     speed = np.linalg.norm(sim.velocities(), axis=1)
-    # sqrt(g H) = 1.7 m/s is the speed scale of the pool. What is left after 2 s is a slow,
-    # coherent creep of the particle arrangement (measured: mean 3.9-5.3 mm/s, median 2.6-3.5,
-    # 99th percentile 17-19.5, max 21-22 mm/s in two builds that differ only in rounding; with the
-    # paper's model 7.1-9.8 / 6.6-7.7 / 20-32 / 24-35 mm/s, its wall layer sinking); a solver
-    # without working walls or pressure reaches metres per second here within a fraction of a second.
-    assert speed.mean() < 0.007
-    assert np.median(speed) < 0.005
-    assert np.percentile(speed, 99) < 0.025
+    # sqrt(g H) = 1.7 m/s is the speed scale of the pool. The scene settles the fluid before t = 0
+    # (jittered lattice relaxed for 6 s, tools/tank_study.py): measured mean 1.16, median 0.72, 99th
+    # percentile 5.98, max 10.7 mm/s. Started on the cubic lattice (settle.duration = 0) the lattice
+    # creeps: mean 3.9-5.3, median 2.6-3.5, 99th percentile 17-19.5, max 21-22 mm/s in two builds that
+    # differ only in rounding; with the paper's model 7.1-9.8 / 6.6-7.7 / 20-32 / 24-35 mm/s, its wall
+    # layer sinking. A solver without working walls or pressure reaches metres per second here.
+    assert speed.mean() < 0.0025
+    assert np.median(speed) < 0.0018
+    assert np.percentile(speed, 99) < 0.012
     assert all(r.escaped == 0 for r in recs)
     late = [r for r in recs if r.t > 1.0]
     assert all(r.converged for r in late)
@@ -74,9 +75,11 @@ def test_hydrostatic_tank_stays_at_rest(hydrostatic):
 
 
 def test_hydrostatic_single_frame_pressure(hydrostatic):
-    """One frame's pressure, particle by particle, against rho0 g (H - y): measured 7.4 % at the
-    last frame (13.1-13.5 % with the paper's model). Its layer means are within 1.5 %; what is left is
-    particle noise that follows each particle's compression (the lattice disorder of the creep)."""
+    """One frame's pressure, particle by particle, against rho0 g (H - y): measured at most 7.4 % over
+    the frames of the last 0.5 s, settled or not (13.1-13.5 % with the paper's model). Its layer means
+    are within 1.5 %; what is left is particle noise that follows each particle's compression: the
+    cold-started solver holds the column like an equation of state p ≈ K e, and a disordered (crept
+    or settled) arrangement has a noisy compression."""
     sim, _ = hydrostatic
     errors = [_single_frame_pressure_l2(f, 0.28, sim.model.spacing) for f in sim.late_frames]
     assert max(errors) < 0.09, errors
@@ -241,6 +244,7 @@ def test_tank_edges_and_corners_start_at_rest(device):
     with the solved edge and corner factors no particle starts above rho0 by more than 0.01 %."""
     sc = wps.load_scene("hydrostatic_tank")
     sc.spacing = 0.05
+    sc.settle.duration = 0.0  # the lattice as sampled (the scene settles it by default)
     assert sc.build(threads=1).density().max() <= 1000.0 * (1 + 1e-4)
     sc.boundary.corner_volumes = False
     assert sc.build(threads=1).density().max() == pytest.approx(1008.3, abs=0.2)
@@ -251,6 +255,7 @@ def test_particle_delta_keeps_the_prototype_ratio(device):
     holds) and below 1 where walls or missing neighbours make A_ii larger."""
     sc = wps.load_scene("hydrostatic_tank")
     sc.spacing = 0.05
+    sc.settle.duration = 0.0  # on the lattice, where the prototype holds inside
     sim = sc.build(threads=1)
     sim.step()  # the non-pressure pass of a step computes the scale for the step's start positions
     scale = sim._by_id(sim.solver.delta_scale.numpy())
@@ -275,6 +280,7 @@ def start_speeds():
             if label == "paper" and dt not in (1e-5, None):
                 continue
             sc = model(wps.load_scene("hydrostatic_tank"))
+            sc.settle.duration = 0.0  # the cold start (settled: tests/test_settle.py)
             sc.spacing, sc.duration, sc.fps = 0.05, 0.02, 100.0
             sc.time.dt = dt
             sim = sc.build(threads=1)

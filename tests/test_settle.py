@@ -13,9 +13,10 @@ from warp_pcisph import InputError, Simulation
 
 
 def _tank(spacing=0.05, settle=0.3, **kw):
+    """The built-in tank with vertical settling for ``settle`` seconds (its own free settling replaced)."""
     sc = wps.load_scene("hydrostatic_tank")
     sc.spacing = spacing
-    sc.settle.duration = settle
+    sc.settle = wps.SettleConfig(duration=settle)
     for k, v in kw.items():
         setattr(sc.settle, k, v)
     return sc
@@ -27,6 +28,9 @@ def _tank(spacing=0.05, settle=0.3, **kw):
     ("mode", "sideways", "settle.mode"),
     ("damping", 0.0, "settle.damping: must be in (0, 1]"),
     ("damping", 1.5, "settle.damping: must be in (0, 1]"),
+    ("jitter", 0.5, "settle.jitter: must be in [0, 0.25]"),
+    ("seed", -1, "settle.seed"),
+    ("tail", -0.01, "settle.tail: must be >= 0"),
 ])
 def test_bad_settle_fields_name_themselves(field, value, fragment):
     sc = _tank()
@@ -60,28 +64,42 @@ def test_vertical_settling_compresses_the_column_to_the_solvers_equilibrium(devi
 
 @pytest.fixture(scope="module")
 def settled_start_speeds():
-    """Largest speed [m/s] over the first 0.02 s of the tank at s = 0.05 m, per fixed step, with and without settling."""
+    """Largest speed [m/s] over the first 0.02 s of the tank at s = 0.05 m, per fixed step: settled as the
+    scene does (free, jittered, 6 s), vertically for 0.3 s, and not at all."""
     out = {}
-    for settle in (0.3, 0.0):
+    for label in ("scene", "vertical", "cold"):
         for dt in (1e-5, 1e-4, 1e-3, None):
-            sc = _tank(settle=settle)
-            sc.duration, sc.fps = 0.02, 100.0
+            sc = wps.load_scene("hydrostatic_tank")
+            if label != "scene":
+                sc.settle = wps.SettleConfig(duration=0.3 if label == "vertical" else 0.0)
+            sc.spacing, sc.duration, sc.fps = 0.05, 0.02, 100.0
             sc.time.dt = dt
             sim = sc.build(threads=1)
             recs = []
             sim.add_step_callback(recs.append)
             sim.run()
-            out[settle, dt] = max(r.max_speed for r in recs)
+            out[label, dt] = max(r.max_speed for r in recs)
     return out
 
 
-def test_settling_removes_the_start_up_sag(settled_start_speeds):
-    """Measured, dt = 1e-5 / 1e-4 / 1e-3 s / adaptive: settled 38.5 / 38.1 / 34.7 / 29.5 mm/s, cold
-    start 149 / 148 / 135 / 108 mm/s. What is left after settling is at the fluid's top edges along
-    the walls, which vertical settling holds in place: they move outwards and down (about 0.18 g).
-    Issue 10's target (< 10 mm/s) is not met."""
-    settled = [settled_start_speeds[0.3, dt] for dt in (1e-5, 1e-4, 1e-3, None)]
-    cold = [settled_start_speeds[0.0, dt] for dt in (1e-5, 1e-4, 1e-3, None)]
+STEPS = (1e-5, 1e-4, 1e-3, None)
+
+
+def test_settled_tank_start_does_not_depend_on_the_step(settled_start_speeds):
+    """Issue 10's step-independence target, met by the scene's settling: measured dt = 1e-5 / 1e-4 /
+    1e-3 s / adaptive: 7.82 / 6.90 / 6.73 / 6.67 mm/s (cold start 149 / 148 / 135 / 108 mm/s). The last 0.05 s of settling
+    run at the fixed step (``settle.tail``); without that tail the state settled at the adaptive step
+    started at 18.9 / 18.1 / 14.4 / 4.7 mm/s (4 s of settling)."""
+    speeds = [settled_start_speeds["scene", dt] for dt in STEPS]
+    assert max(speeds) < 0.010, speeds
+
+
+def test_vertical_settling_removes_most_of_the_start_up_sag(settled_start_speeds):
+    """Measured, dt = 1e-5 / 1e-4 / 1e-3 s / adaptive: vertically settled 38.5 / 38.1 / 34.7 / 29.5 mm/s,
+    cold start 149 / 148 / 135 / 108 mm/s. What is left is at the fluid's top edges along the walls,
+    which vertical settling holds in place: they move outwards and down (about 0.18 g)."""
+    settled = [settled_start_speeds["vertical", dt] for dt in STEPS]
+    cold = [settled_start_speeds["cold", dt] for dt in STEPS]
     assert max(settled) < 0.045, settled
     assert max(settled) / min(settled) < 1.5, settled
     assert all(s < 0.35 * c for s, c in zip(settled, cold)), (settled, cold)

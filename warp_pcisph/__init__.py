@@ -23,6 +23,7 @@ _LAZY = {
     "METHODS": "solvers", "SolverPCISPH": "solvers", "SolverWCSPH": "solvers",
     "RunSummary": "stats", "StepRecord": "stats", "StepStats": "stats",
     "TimeStepConfig": "timestep",
+    "SettleConfig": "settle",
     "TriMesh": "meshes",
 }
 
@@ -56,6 +57,7 @@ __all__ = [
     "RunSummary",
     "Scene",
     "SceneGeometry",
+    "SettleConfig",
     "Simulation",
     "SimulationDiverged",
     "SolverPCISPH",

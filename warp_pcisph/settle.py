@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import warp as wp
 
 from . import inputs
@@ -40,6 +41,18 @@ class SettleConfig:
     damping: float = 1.0
     """Fraction of the velocity removed after each settling step [1] (1: the velocity is reset,
     a steepest descent towards the equilibrium)."""
+    jitter: float = 0.0
+    """Before settling, displace every fluid particle by a uniform random offset of up to this
+    fraction of the spacing along each axis (2D: x and y) [1], so that a ``"free"`` settling
+    leaves the cubic lattice (a symmetric arrangement that steepest descent cannot leave) for a
+    relaxed, disordered one. Deterministic (``seed``)."""
+    seed: int = 0
+    """Seed of the jitter's random generator."""
+    tail: float = 0.05
+    """With a fixed ``time.dt``: the last ``tail`` seconds of settling run at that step, with the
+    velocity damped at the rate 15 / ``tail`` [1/s], so that the settled state is the equilibrium of
+    the run's own step (the cold-started solver's rest state depends a little on the step:
+    settled at the adaptive step only, the tank started at 19 mm/s at Δt = 1e-5 s) [s]."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad field (prefixed ``settle.``)."""
@@ -50,6 +63,13 @@ class SettleConfig:
         k = inputs.finite("settle.damping", self.damping)
         if not 0.0 < k <= 1.0:
             raise InputError(f"settle.damping: must be in (0, 1], got {self.damping!r}")
+        j = inputs.finite("settle.jitter", self.jitter)
+        if not 0.0 <= j <= 0.25:
+            raise InputError(f"settle.jitter: must be in [0, 0.25] (a fraction of the spacing), got {self.jitter!r}")
+        inputs.integer("settle.seed", self.seed, minimum=0)
+        t = inputs.finite("settle.tail", self.tail)
+        if t < 0.0:
+            raise InputError(f"settle.tail: must be >= 0 [s], got {self.tail!r}")
 
 
 @wp.kernel
@@ -66,11 +86,24 @@ def damp_settling(offset: int, chunk: int, x_hold: wp.array(dtype=wp.vec3), up: 
     v[i] = vi
 
 
+def _jitter(sim, cfg: SettleConfig) -> None:
+    """x += U(-jitter s, jitter s) per axis (not z in 2D), drawn in particle-id order."""
+    m, state = sim.model, sim.state
+    rng = np.random.default_rng(cfg.seed)
+    d = rng.uniform(-cfg.jitter * m.spacing, cfg.jitter * m.spacing, (state.particle_count, 3))
+    if m.dim == 2:
+        d[:, 2] = 0.0
+    x = state.x.numpy()
+    x += d[state.ids.numpy()].astype(np.float32)
+    state.x.assign(x)
+    state.version += 1
+
+
 def settle(sim) -> int:
     """Run ``sim.scene.settle`` on a freshly built :class:`~warp_pcisph.simulation.Simulation`; returns the steps taken.
 
-    Steps use the adaptive rule (a fixed ``time.dt`` applies to the run, not to settling) and
-    are not counted in the run's statistics; the clock stays at 0. A settling step that goes
+    Steps use the adaptive rule, but with a fixed ``time.dt`` the last ``tail`` seconds use that
+    step (:class:`SettleConfig`). They are not counted in the run's statistics; the clock stays at 0. A settling step that goes
     wrong (NaN, compression above 50 %, an escaped particle) ends it with the run's
     :class:`~warp_pcisph.errors.SimulationDiverged`.
     """
@@ -78,19 +111,26 @@ def settle(sim) -> int:
     if cfg.duration <= 0.0:
         return 0
     solver, state = sim.solver, sim.state
+    if cfg.jitter > 0.0:
+        _jitter(sim, cfg)
     vertical = 1 if cfg.mode == "vertical" else 0
     x_hold = wp.zeros_like(state.x)
+    fixed = sim.scene.time.dt
+    tail = min(cfg.tail, cfg.duration) if fixed is not None and cfg.tail > 0.0 else 0.0
     t, steps = 0.0, 0
     while t < cfg.duration * (1.0 - 1e-9):
-        dt = min(min(sim._dt_bounds().values()), cfg.duration - t)
+        in_tail = t >= (cfg.duration - tail) * (1.0 - 1e-9) and tail > 0.0
+        left = cfg.duration - t
+        dt = min(float(fixed), left) if in_tail else min(min(sim._dt_bounds().values()), left - tail if tail > 0.0 else left)
         if not (dt > 0.0 and math.isfinite(dt)):
             break
+        keep = math.exp(-15.0 * dt / tail) if in_tail else 1.0 - cfg.damping
         if vertical:
             wp.copy(x_hold, state.x)
-        stats = solver.step(state, dt, reorder=False, retries=sim.scene.time.retries)
-        sim.launcher.launch(damp_settling, state.particle_count, [x_hold, solver._up, vertical, 1.0 - cfg.damping, state.x, state.v])
+        stats = solver.step(state, dt, reorder=False, retries=0 if in_tail else sim.scene.time.retries)
+        sim.launcher.launch(damp_settling, state.particle_count, [x_hold, solver._up, vertical, keep, state.x, state.v])
         sim._check_divergence(stats, -t)
-        sim._max_speed, sim._fluid_height = stats.max_speed * (1.0 - cfg.damping), stats.fluid_height
+        sim._max_speed, sim._fluid_height = stats.max_speed * keep, stats.fluid_height
         t += stats.dt
         steps += 1
     state.v.zero_()
