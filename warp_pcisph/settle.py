@@ -105,7 +105,7 @@ def settle(sim) -> int:
     Steps use the adaptive rule, but with a fixed ``time.dt`` the last ``tail`` seconds use that
     step (:class:`SettleConfig`). They are not counted in the run's statistics; the clock stays at 0. A settling step that goes
     wrong (NaN, compression above 50 %, an escaped particle) ends it with the run's
-    :class:`~warp_pcisph.errors.SimulationDiverged`.
+    :class:`~warp_pcisph.errors.SimulationDiverged`, its time negative (seconds before t = 0).
     """
     cfg = sim.scene.settle
     if cfg.duration <= 0.0:
@@ -129,7 +129,7 @@ def settle(sim) -> int:
             wp.copy(x_hold, state.x)
         stats = solver.step(state, dt, reorder=False, retries=0 if in_tail else sim.scene.time.retries)
         sim.launcher.launch(damp_settling, state.particle_count, [x_hold, solver._up, vertical, keep, state.x, state.v])
-        sim._check_divergence(stats, -t)
+        sim._check_divergence(stats, t - cfg.duration)  # a settling step's time is before t = 0
         sim._max_speed, sim._fluid_height = stats.max_speed * keep, stats.fluid_height
         t += stats.dt
         steps += 1
