@@ -36,17 +36,12 @@ from .errors import InputError
 from .meshes import TriMesh
 
 CULL_RADIUS = 0.6
-"""Dart-throwing radius in spacings. Random sequential adsorption at radius r leaves gaps up to
-about r + the candidates' half step: at 0.765 s (one sample per s^2 on a face, the lattice's
-density) the largest gap was 0.91 s against the lattice's 0.71 s, and water dropped into a mesh
-container leaked through such gaps in 8 of 16 drop tests (a 6 cm block from 0.1-0.25 m, two
-positions, at s = 0.01 m, into a cylinder and into a box given as a mesh: every box-mesh drop
-leaked; the box tank's lattice walls held every such drop tried, with 0.8 mm penetration).
-At 0.6 s (1.57 samples per s^2 on a unit cube at s = 0.05 m; ψ_b = 1/Σ W keeps the wall's total the same) none of the
-16 leaked and no particle centre went more than 2.8 mm past the surface; at 0.5 s, 2.3 mm
-(``tests/test_meshes.py``, ``test_mesh_container_holds_a_dropped_block``)."""
+"""Dart-throwing radius in spacings. At 0.765 s (the lattice's one sample per s^2) the largest gap
+was 0.91 s (lattice: 0.71 s) and a 6 cm block dropped 0.1-0.25 m into a box container mesh leaked
+in 8 of 8 drops at s = 0.01 m (box tank walls: none, 0.8 mm penetration); at 0.6 s none of 16 drops
+(box mesh and cylinder) leaked, at most 2.8 mm penetration (``test_mesh_container_holds_a_dropped_block``)."""
 SAMPLES_PER_S2 = 1.6
-"""Mesh wall samples per s^2 of offset surface at :data:`CULL_RADIUS` (measured 1.57: 3,337 on a unit cube at s = 0.05 m, against 2,150 at 0.765 s and the box walls' 2,168); :meth:`Scene.estimate` uses it."""
+"""Samples per s^2 of offset surface at :data:`CULL_RADIUS` (1.57: 3,337 on a unit cube at s = 0.05 m; box walls 2,168)."""
 DENSE_STEP = 0.25
 """Step of the dense sampling that the dart throwing thins, in spacings."""
 FAR = 1.0e6
