@@ -101,9 +101,12 @@ def test_2d_tank_stays_at_rest(tank_2d):
     x = sim.positions()
     assert np.all(x[:, 2] == 0.0)  # nothing leaves the plane
     speed = np.linalg.norm(sim.velocities(), axis=1)
-    # the same bounds as the 3D tank at rest (tests/test_physics.py)
-    assert speed.mean() < 0.02
-    assert np.percentile(speed, 99) < 0.06
+    # the same bounds as the 3D tank at rest (tests/test_physics.py). The scene settles before t = 0
+    # as the 3D one does: measured mean 0.23, median 0.20, 99th percentile 0.80 mm/s at 2 s;
+    # from the cubic lattice (settle.duration = 0) 5.4 / 5.2 / 15.3 mm/s
+    assert speed.mean() < 0.0025
+    assert np.median(speed) < 0.0018
+    assert np.percentile(speed, 99) < 0.012
     assert all(r.escaped == 0 and r.converged for r in recs)
     assert max(r.density_error_max for r in recs if r.t > 1.0) <= sim.scene.pcisph.eta
     top0 = sim.model.initial_positions[:, 1].max()
