@@ -230,26 +230,32 @@ class MeshTally:
 
 
 @wp.func
+def mesh_escaped_one(x: wp.vec3, mt: MeshTally, k: int) -> bool:
+    """True when ``x`` is deeper than the layer on the wrong side of mesh ``k`` (inside an obstacle, outside the container)."""
+    rel = (x - mt.lo[k]) / mt.cell[k]
+    n = mt.dims[k]
+    i = int(wp.floor(rel[0]))
+    j = int(wp.floor(rel[1]))
+    l = int(wp.floor(rel[2]))
+    label = int(LABEL_OUTSIDE)
+    if i >= 0 and j >= 0 and l >= 0 and i < n[0] and j < n[1] and l < n[2]:
+        label = int(mt.labels[mt.start[k] + (i * n[1] + j) * n[2] + l])
+    inside = label == LABEL_INSIDE
+    deep = label != LABEL_NEAR
+    if not deep:
+        q = wp.mesh_query_point_sign_normal(mt.ids[k], x, mt.band[k])
+        if q.result:
+            deep = wp.length(x - wp.mesh_eval_position(mt.ids[k], q.face, q.u, q.v)) > mt.depth[k]
+            inside = q.sign < 0.0
+    return deep and inside != (mt.container[k] == 1)
+
+
+@wp.func
 def mesh_escaped(x: wp.vec3, mt: MeshTally) -> bool:
     """True when ``x`` is deeper than the layer inside an obstacle mesh or outside the container mesh."""
     out = bool(False)
     for k in range(mt.ids.shape[0]):
-        rel = (x - mt.lo[k]) / mt.cell[k]
-        n = mt.dims[k]
-        i = int(wp.floor(rel[0]))
-        j = int(wp.floor(rel[1]))
-        l = int(wp.floor(rel[2]))
-        label = int(LABEL_OUTSIDE)
-        if i >= 0 and j >= 0 and l >= 0 and i < n[0] and j < n[1] and l < n[2]:
-            label = int(mt.labels[mt.start[k] + (i * n[1] + j) * n[2] + l])
-        inside = label == LABEL_INSIDE
-        deep = label != LABEL_NEAR
-        if not deep:
-            q = wp.mesh_query_point_sign_normal(mt.ids[k], x, mt.band[k])
-            if q.result:
-                deep = wp.length(x - wp.mesh_eval_position(mt.ids[k], q.face, q.u, q.v)) > mt.depth[k]
-                inside = q.sign < 0.0
-        if deep and inside != (mt.container[k] == 1):
+        if mesh_escaped_one(x, mt, k):
             out = True
     return out
 
@@ -339,7 +345,7 @@ class MeshBoundary:
         spacing: s [m].
     """
 
-    def __init__(self, obstacles, container: TriMesh | None, fluids, spacing: float, device):
+    def __init__(self, obstacles, container: TriMesh | None, fluids, spacing: float, device, moving=()):
         self.spacing = s = float(spacing)
         self.device = device
         self.depth = wall_layer_offset(s)
@@ -347,12 +353,23 @@ class MeshBoundary:
         self.obstacles = tuple(obstacles)
         self.fluids = tuple(fluids)
         self._wp = {}  # id(mesh) -> wp.Mesh, alive as long as the model
+        self.moving_samples: dict[int, np.ndarray] = {}
+        """Per moving obstacle mesh (index in ``obstacles``): its boundary particles at rest [m], kept out of ``boundary_points``."""
+        self.moving_entries: dict[int, tuple] = {}
+        """Per moving closed obstacle mesh: its escape entry (rest frame) for :func:`mesh_tally`."""
         samples, entries = [], []
-        for mesh, inside in [(m, False) for m in self.obstacles] + ([(container, True)] if container is not None else []):
+        for k, (mesh, inside) in enumerate([(m, False) for m in self.obstacles] + ([(container, True)] if container is not None else [])):
             wm = self._mesh(mesh)
-            samples.append(sample_mesh_layer(mesh, wm, s, inside, device))
-            if mesh.closed:
-                entries.append((wm, inside, self.depth, label_grid(mesh, wm, s, self.depth, device)))
+            pts = sample_mesh_layer(mesh, wm, s, inside, device)
+            entry = (wm, inside, self.depth, label_grid(mesh, wm, s, self.depth, device)) if mesh.closed else None
+            if k in moving and not inside:
+                self.moving_samples[k] = pts
+                if entry is not None:
+                    self.moving_entries[k] = entry
+                continue
+            samples.append(pts)
+            if entry is not None:
+                entries.append(entry)
         self.boundary_points = np.concatenate(samples).astype(np.float32) if samples else np.zeros((0, 3), np.float32)
         self.tally = mesh_tally(entries, device)
 
@@ -363,7 +380,7 @@ class MeshBoundary:
 
     def outer_box(self, lo, hi) -> tuple[tuple, tuple]:
         """``(lo, hi)`` grown to hold every mesh and boundary sample, by a spacing more [m]."""
-        pts = [np.asarray([lo, hi], dtype=np.float64), self.boundary_points.astype(np.float64)]
+        pts = [np.asarray([lo, hi], dtype=np.float64), self.boundary_points.astype(np.float64), *self.moving_samples.values()]
         pts += [m.points for m in self.obstacles + ((self.container,) if self.container is not None else ())]
         allp = np.concatenate(pts)
         return tuple(allp.min(axis=0) - self.spacing), tuple(allp.max(axis=0) + self.spacing)

@@ -100,14 +100,10 @@ def read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return pts, inverse.reshape(-1, 3).astype(np.int64)
 
 
-def read_usd(path: Path, prim_path: str | None, field: str) -> tuple[np.ndarray, np.ndarray]:
-    """One ``UsdGeom.Mesh`` of a USD file (the first one with faces, or the prim at ``prim_path``) in world
-    space, scaled to metres by the stage's ``metersPerUnit`` (USD's fallback, when unauthored, is centimetres)."""
-    try:
-        from pxr import Usd, UsdGeom  # noqa: PLC0415
-    except ImportError:  # pragma: no cover - usd-core is a dependency
-        raise InputError(f"{field}: reading USD meshes needs the 'usd-core' package") from None
-    stage = Usd.Stage.Open(str(path))
+def find_usd_mesh(stage, prim_path: str | None, path, field: str):
+    """The prim at ``prim_path`` (it must be a ``UsdGeom.Mesh``), or the stage's first mesh with faces."""
+    from pxr import UsdGeom  # noqa: PLC0415
+
     if stage is None:
         raise InputError(f"{field}: '{path}' is not a USD file that opens")
     if prim_path:
@@ -120,6 +116,18 @@ def read_usd(path: Path, prim_path: str | None, field: str) -> tuple[np.ndarray,
         prim = next((p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and UsdGeom.Mesh(p).GetFaceVertexCountsAttr().Get()), None)
         if prim is None:
             raise InputError(f"{field}: '{path}' holds no UsdGeom.Mesh with faces")
+    return prim
+
+
+def read_usd(path: Path, prim_path: str | None, field: str) -> tuple[np.ndarray, np.ndarray]:
+    """One ``UsdGeom.Mesh`` of a USD file (the first one with faces, or the prim at ``prim_path``) in world
+    space, scaled to metres by the stage's ``metersPerUnit`` (USD's fallback, when unauthored, is centimetres)."""
+    try:
+        from pxr import Usd, UsdGeom  # noqa: PLC0415
+    except ImportError:  # pragma: no cover - usd-core is a dependency
+        raise InputError(f"{field}: reading USD meshes needs the 'usd-core' package") from None
+    stage = Usd.Stage.Open(str(path))
+    prim = find_usd_mesh(stage, prim_path, path, field)
     mesh = UsdGeom.Mesh(prim)
     when = Usd.TimeCode.EarliestTime()  # the default value, or the first time sample of an animated mesh
     pts = np.asarray(mesh.GetPointsAttr().Get(when) or [], dtype=np.float64).reshape(-1, 3)

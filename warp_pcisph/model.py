@@ -12,6 +12,7 @@ from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_bo
                        wall_pressure_gain)
 from .frame import Box, SceneGeometry
 from .mesh_boundary import MeshBoundary
+from .moving_boundary import moving_bodies, moving_tally
 
 
 def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, int, int]:
@@ -57,8 +58,13 @@ class Model:
             :func:`~warp_pcisph.boundary.wall_pressure_gain`) [1].
         escape_lo / escape_hi: a fluid particle outside this box (through the tank's
             boundary layer) has left the tank [m].
-        obstacle_core_lo / obstacle_core_hi: per obstacle, the box through its boundary
+        obstacle_core_lo / obstacle_core_hi: per static obstacle box, the box through its boundary
             layer; a fluid particle inside one has entered the obstacle [m].
+        moving_bodies: the moving obstacles (:class:`~warp_pcisph.moving_boundary.MovingBody`), empty
+            in a static scene; their boundary particles are ``moving_first`` onwards, and the solver's
+            :class:`~warp_pcisph.moving_boundary.MovingBoundary` moves them in ``boundary_x`` every step
+            (``boundary_positions`` keeps t = 0).
+        moving_tally: the escape test of the moving bodies (:class:`~warp_pcisph.moving_boundary.MovingTally`).
     """
 
     def __init__(self, scene, device):
@@ -83,8 +89,14 @@ class Model:
         self.initial_positions = fluid
         self.fluid_count = int(fluid.shape[0])
 
-        bx = sample_boundaries(self.tank, self.obstacles, s, dim, walls=self.container_mesh is None)
+        moving = {k for k in range(len(self.obstacles)) if f"obstacles[{k}]" in getattr(scene, "motions", {})}
+        static = tuple(ob for k, ob in enumerate(self.obstacles) if k not in moving)
+        bx = sample_boundaries(self.tank, static, s, dim, walls=self.container_mesh is None)
         bx = np.concatenate([bx, meshes.boundary_points], axis=0)
+        self.moving_first = len(bx)
+        self.moving_bodies = moving_bodies(scene, s, dim, meshes, self.moving_first)
+        bx = np.concatenate([bx] + [b.rest for b in self.moving_bodies], axis=0)
+        self.moving_tally = moving_tally(self.moving_bodies, [meshes.moving_entries[k] for k in sorted(meshes.moving_entries)], device)
         self.boundary_positions = bx
         self.boundary_count = int(bx.shape[0])
         layer = tank_layer_box(self.tank, s, dim)
@@ -97,7 +109,7 @@ class Model:
         self.domain_hi = tuple(v + self.h for v in layer.hi)
         self.grid_dims = grid_dims(self.domain_lo, self.domain_hi, self.h, dim=dim)
 
-        cores = [obstacle_layer_box(ob, s, dim) for ob in self.obstacles]
+        cores = [obstacle_layer_box(ob, s, dim) for ob in static]
         self.obstacle_core_lo = _vec3_array([c.lo for c in cores], device)
         self.obstacle_core_hi = _vec3_array([c.hi for c in cores], device)
 
@@ -121,7 +133,8 @@ class Model:
         self.container_mesh = getattr(scene, "container_mesh", None)
         c = self.container_mesh
         self.tank: Box = scene.tank if c is None else Box(c.lo, c.hi)
-        self._mesh_boundary = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device)
+        moving = {k for k in range(len(self.obstacle_meshes)) if f"obstacle_meshes[{k}]" in getattr(scene, "motions", {})}
+        self._mesh_boundary = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device, moving)
         self.mesh_tally = self._mesh_boundary.tally
         return self._mesh_boundary
 

@@ -42,7 +42,10 @@ class NeighborLists:
     boundary_count: wp.array(dtype=wp.int32)
     boundary_slots: int
     boundary_x: wp.array(dtype=wp.vec3)
-    """Boundary particle centres [m]."""
+    """Boundary particle centres [m] at the step's start."""
+    boundary_x_pred: wp.array(dtype=wp.vec3)
+    """Boundary particle centres at the step's end [m], where the density prediction sees them: the
+    same array as ``boundary_x`` unless obstacles move (:class:`~warp_pcisph.moving_boundary.MovingBoundary`)."""
     boundary_psi: wp.array(dtype=wp.float32)
     """Boundary particle volumes ψ_b [m^dim]."""
     w_norm: float
@@ -136,7 +139,8 @@ def reorder_by_cell(
 class NeighborSearch:
     """Fluid-fluid and fluid-boundary neighbour lists with a fixed number of slots per particle.
 
-    One hash grid holds the fluid particles followed by the (static) boundary particles, so
+    One hash grid holds the fluid particles followed by the boundary particles (moving ones are
+    put in ``points`` by :class:`~warp_pcisph.moving_boundary.MovingBoundary`), so
     a single query per fluid particle finds both kinds; its cell width equals the support
     radius h, so a query visits 27 cells. The same pass stores each pair's kernel-gradient
     factor and the density. Slots start at ``max_fluid`` / ``max_boundary`` and grow (with a
@@ -166,6 +170,7 @@ class NeighborSearch:
         self.lists.fluid_count = wp.zeros(n, dtype=wp.int32, device=self.device)
         self.lists.boundary_count = wp.zeros(n, dtype=wp.int32, device=self.device)
         self.lists.boundary_x = model.boundary_x
+        self.lists.boundary_x_pred = model.boundary_x
         self.lists.boundary_psi = model.boundary_psi
         self.lists.w_norm, self.lists.g_norm = kernel_norms(model.dim, model.h)
         self._alloc_lists(n, int(max_fluid), int(max_boundary))

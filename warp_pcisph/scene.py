@@ -25,6 +25,7 @@ from .boundary import BoundaryConfig, fill_count, obstacle_layer_box, surface_sa
 from .errors import InputError
 from .frame import Box, Vec3
 from .meshes import TriMesh, check_scene_meshes, place_mesh
+from .motion import check_scene_motions, motion_arg, usd_motion_arg
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
 from .simulation import Simulation
 from .timestep import TimeStepConfig
@@ -93,6 +94,9 @@ class Scene:
     obstacle_meshes: list[TriMesh] = field(default_factory=list)
     container_mesh: TriMesh | None = None
     fluid_meshes: list[TriMesh] = field(default_factory=list)
+    motions: dict = field(default_factory=dict)
+    """Prescribed motions by obstacle field name (``"obstacles[0]"``, ``"obstacle_meshes[1]"``): set by
+    ``motion=`` of :meth:`add_obstacle_box` / :meth:`add_obstacle_mesh` (:mod:`warp_pcisph.motion`)."""
 
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
@@ -105,13 +109,23 @@ class Scene:
         self.fluid_blocks.append(self._box_arg("fluid_block", lo, hi))
         return self
 
-    def add_obstacle_box(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """A static solid box (2D: rectangle) inside the tank [m]."""
-        self.obstacles.append(self._box_arg("obstacle", lo, hi))
+    def add_obstacle_box(self, lo: Vec3, hi: Vec3, *, motion=None) -> "Scene":
+        """A solid box (2D: rectangle) inside the tank [m], static or moved by ``motion``.
+
+        ``motion``: a callable ``motion(t [s]) -> (translation [m], rotation quaternion (x, y, z, w))``
+        of the box about its centre, the identity at t = 0 (:mod:`warp_pcisph.motion`: the
+        convention, and the dataclasses ``Oscillation``, ``Sweep``, ``Rocking`` a checkpoint can store).
+        """
+        field = f"obstacles[{len(self.obstacles)}]"
+        box = self._box_arg("obstacle", lo, hi)
+        motion = motion_arg(f"{field}.motion", motion, self._dim())
+        self.obstacles.append(box)
+        if motion is not None:
+            self.motions[field] = motion
         return self
 
-    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
-        """A static solid triangle mesh the water flows around (3D only).
+    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None, motion=None) -> "Scene":
+        """A solid triangle mesh the water flows around (3D only), static or moved by ``motion``.
 
         Args:
             source: a ``.obj``, ``.stl`` or USD file (``.usd``/``.usda``/``.usdc``: its first
@@ -122,8 +136,16 @@ class Scene:
             rotate_deg: rotations about x, then y, then z [degrees], applied after ``scale``.
             scale: a factor [1] or three per-axis factors, each > 0, applied first (about the origin).
             name: a label (default: the file's stem).
+            motion: as :meth:`add_obstacle_box`'s, about the centre of the mesh's bounding box; or
+                ``"usd"`` for a USD source: the prim's animated transform (time codes to seconds by
+                the stage's timeCodesPerSecond; :func:`warp_pcisph.motion.read_usd_motion`).
         """
-        self.obstacle_meshes.append(place_mesh(self, f"obstacle_meshes[{len(self.obstacle_meshes)}]", source, translate, rotate_deg, scale, name))
+        field = f"obstacle_meshes[{len(self.obstacle_meshes)}]"
+        mesh = place_mesh(self, field, source, translate, rotate_deg, scale, name)
+        motion = usd_motion_arg(f"{field}.motion", motion, source, translate, rotate_deg, scale)
+        self.obstacle_meshes.append(mesh)
+        if motion is not None:
+            self.motions[field] = motion
         return self
 
     def set_container_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
@@ -276,6 +298,7 @@ class Scene:
             for m, b in enumerate(self.fluid_blocks):
                 if _overlap(ob, b, eps, d):
                     raise InputError(f"{name}: {_fmt(ob)} overlaps fluid_blocks[{m}] {_fmt(b)}")
+        check_scene_motions(self)
 
     def build(self, device: str | None = "cpu", threads: int | None = None):
         """Validate, sample particles and return a ready :class:`~warp_pcisph.simulation.Simulation`.

@@ -154,8 +154,13 @@ class Simulation:
         reorder = self.scene.reorder_interval > 0 and self.step_count % self.scene.reorder_interval == 0
         t_start = self.time
         retries = self.scene.time.retries if self.scene.time.dt is None else 0
+        frame, since, fps = self.frame, self._since_frame, self.fps
+
+        def clock(dt_try: float, halvings: int) -> float:  # the time after the step, as the clock below will hold it
+            return (frame + 1) / fps if n == 1 and halvings == 0 else frame / fps + (since + dt_try)
+
         with wp.ScopedDevice(self.device):
-            stats: StepStats = self.solver.step(self.state, dt, reorder=reorder, retries=retries)
+            stats: StepStats = self.solver.step(self.state, dt, reorder=reorder, retries=retries, clock=clock)
         self.step_count += 1
         self._check_divergence(stats, t_start)
         self._max_speed = stats.max_speed
@@ -337,6 +342,8 @@ class Simulation:
                 setattr(self.solver, k, type(getattr(self.solver, k))(meta["solver"][k]))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"checkpoint: its clock or statistics are unreadable ({type(exc).__name__}: {exc})") from None
+        with wp.ScopedDevice(self.device):
+            self.solver.place_moving(self.time)  # a moving obstacle's place is a function of time
         self.state.version += 1  # neighbour lists and density follow the restored positions
 
     def close(self) -> None:

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import warp as wp
 
+from ..moving_boundary import MovingBoundary
 from ..neighbors import NeighborSearch
 from ..parallel import Launcher
 from ..stats import StepStats
@@ -34,6 +35,12 @@ class SolverBase:
         d = model.device
         n = model.fluid_count
         self.neighbors = NeighborSearch(model, launcher)
+        self.moving = MovingBoundary(model, self.neighbors.points, n) if model.moving_bodies else None
+        """Places the moving obstacles' boundary particles every step (``None`` in a static scene)."""
+        if self.moving is not None:
+            self.neighbors.lists.boundary_x_pred = self.moving.boundary_x_pred
+        self._moving_first = model.moving_first if self.moving is not None else -1
+        self._boundary_v = self.moving.boundary_v if self.moving is not None else wp.zeros(1, dtype=wp.vec3, device=d)
         self.a_nonp = wp.zeros(n, dtype=wp.vec3, device=d)
         self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
@@ -85,7 +92,7 @@ class SolverBase:
             K.compute_nonpressure_accel,
             state.particle_count,
             [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass, m.rest_density, m.h, dt,
-             self.diag_factor, m.wall_gain, self.a_nonp, self.x_pred, self.delta_scale],
+             self.diag_factor, m.wall_gain, self._moving_first, self._boundary_v, self.a_nonp, self.x_pred, self.delta_scale],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
@@ -108,7 +115,8 @@ class SolverBase:
         self.launcher.launch(
             K.integrate,
             state.particle_count,
-            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, state.x, state.v, self.tally_partial],
+            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, m.moving_tally,
+             state.x, state.v, self.tally_partial],
         )
         state.version += 1
         return self._read_tally()
@@ -120,7 +128,7 @@ class SolverBase:
         self.launcher.launch(
             K.tally_state,
             state.particle_count,
-            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, self.tally_partial],
+            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, m.moving_tally, self.tally_partial],
         )
         return self._read_tally()
 
@@ -131,13 +139,15 @@ class SolverBase:
         return float(t[:, K.TALLY_VMAX].max()), height, int(round(t[:, K.TALLY_ESCAPED].sum())), int(round(t[:, K.TALLY_NONFINITE].sum()))
 
     # -- the step ------------------------------------------------------------------------
-    def step(self, state, dt: float, reorder: bool = False, retries: int = 0) -> StepStats:
+    def step(self, state, dt: float, reorder: bool = False, retries: int = 0, clock=None) -> StepStats:
         """Advance ``state`` in place by ``dt`` [s], or by less: see ``retries``.
 
         Args:
             retries: when the pressure solve does not converge, halve the step and solve again,
                 up to this many times. Nothing has moved before integration, so a retry reuses
                 the step's neighbour lists. The returned ``dt`` is the step actually taken.
+            clock: ``clock(dt, halvings) -> t_end`` [s], the time the step ends at; moving
+                obstacles are placed for it (default: the moving boundary's time + dt).
         """
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt: must be > 0 and finite, got {dt!r}")
@@ -145,6 +155,8 @@ class SolverBase:
         total = 0
         halved = 0
         while True:
+            if self.moving is not None:
+                self.moving.predict(clock(dt, halved) if clock is not None else self.moving.time + dt, dt)
             self._nonpressure(state, dt)
             iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
             total += iterations
@@ -153,7 +165,14 @@ class SolverBase:
             dt *= 0.5
             halved += 1
         vmax, height, escaped, nonfinite = self._integrate(state, dt)
+        if self.moving is not None:
+            self.moving.commit()
         return StepStats(dt, total, converged, err_max, err_mean, vmax, height, escaped, nonfinite, halved)
+
+    def place_moving(self, t: float) -> None:
+        """Put moving obstacles where they are at time ``t`` [s] (a resumed run); nothing in a static scene."""
+        if self.moving is not None:
+            self.moving.place(t)
 
     def _pressure_solve(self, state, dt: float) -> tuple[int, bool, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -17,6 +17,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..mesh_boundary import MeshTally, mesh_escaped
+from ..moving_boundary import MovingTally, moving_escaped
 from ..neighbors import NeighborLists
 from ..sph_kernels import cubic_w_n
 
@@ -35,7 +36,11 @@ TALLY_COLUMNS = 5
 
 @wp.func
 def density_at(i: int, x: wp.array(dtype=wp.vec3), nl: NeighborLists, mass: float, rho0: float, h: float):
-    """rho_i at positions ``x`` over the step's neighbour lists [kg/m^3] (fluid plus boundary)."""
+    """rho_i at positions ``x`` over the step's neighbour lists [kg/m^3] (fluid plus boundary).
+
+    ``x`` are predicted positions: the boundary is taken at the step's end (``nl.boundary_x_pred``,
+    the start positions unless obstacles move).
+    """
     xi = x[i]
     s = cubic_w_n(0.0, h, nl.w_norm)
     for k in range(nl.fluid_count[i]):
@@ -44,7 +49,7 @@ def density_at(i: int, x: wp.array(dtype=wp.vec3), nl: NeighborLists, mass: floa
     sb = float(0.0)
     for k in range(nl.boundary_count[i]):
         b = nl.boundary[i * nl.boundary_slots + k]
-        sb += nl.boundary_psi[b] * cubic_w_n(wp.length(xi - nl.boundary_x[b]), h, nl.w_norm)
+        sb += nl.boundary_psi[b] * cubic_w_n(wp.length(xi - nl.boundary_x_pred[b]), h, nl.w_norm)
     return mass * s + rho0 * sb
 
 
@@ -64,6 +69,32 @@ def diagonal_scale(i: int, xi: wp.vec3, sf: wp.vec3, s2: float, nl: NeighborList
     return 1.0 / wp.max(a, 1.0)
 
 
+@wp.func
+def moving_friction(i: int, xi: wp.vec3, vi: wp.vec3, nl: NeighborLists, moving_first: int, boundary_v: wp.array(dtype=wp.vec3),
+                    nu: float, alpha_ch: float, eps: float):
+    """The viscosity and artificial viscosity of moving boundary neighbours b >= ``moving_first`` [m/s^2].
+
+    The fluid terms of :func:`compute_nonpressure_accel` with a boundary particle as the neighbour
+    (Akinci et al. 2012, boundary friction eq. 11-13: a boundary particle stands for the fluid mass
+    ρ0 ψ_b; Band et al. 2018 treat boundary samples as neighbours carrying the wall's velocity):
+    Morris 2 ν Σ_b ψ_b u_ib (x_ib · ∇W_ib) / (|x_ib|² + 0.01 h²) (m/ρ_j → ψ_b) and Monaghan's
+    Σ_b ψ_b α c h min(u_ib · x_ib, 0) ∇W_ib / (|x_ib|² + 0.01 h²) (m/ρ0 → ψ_b), u_ib = v_i - v_b.
+    """
+    av = wp.vec3(0.0, 0.0, 0.0)
+    aa = wp.vec3(0.0, 0.0, 0.0)
+    bslots = nl.boundary_slots
+    for k in range(nl.boundary_count[i]):
+        b = nl.boundary[i * bslots + k]
+        if b >= moving_first:
+            d = xi - nl.boundary_x[b]
+            r2 = wp.dot(d, d)
+            u = vi - boundary_v[b - moving_first]
+            q = nl.boundary_grad[i * bslots + k] * nl.boundary_psi[b] / (r2 + eps)
+            av += u * (r2 * q)
+            aa += d * (q * wp.min(wp.dot(u, d), 0.0))
+    return av * (2.0 * nu) + aa * alpha_ch
+
+
 @wp.kernel
 def compute_nonpressure_accel(
     offset: int,
@@ -81,6 +112,8 @@ def compute_nonpressure_accel(
     dt: float,
     diag_factor: float,
     wall_gain: float,
+    moving_first: int,
+    boundary_v: wp.array(dtype=wp.vec3),
     # outputs
     a_nonp: wp.array(dtype=wp.vec3),
     x_pred: wp.array(dtype=wp.vec3),
@@ -94,6 +127,9 @@ def compute_nonpressure_accel(
     approaching pairs (u_ij . x_ij < 0): a_i = -sum_j m Pi_ij grad W_ij with
     Pi_ij = -alpha c h (u_ij . x_ij) / ((|x_ij|^2 + 0.01 h^2) rho0) (rho0 for Monaghan's mean
     density, as in the pressure force); ``alpha_ch`` = alpha c h [m^2/s].
+
+    With ``moving_first`` >= 0 the boundary particles from that index on (moving obstacles) add
+    both terms with u_ib = v_i - v_b (:func:`moving_friction`); static walls add none (free slip).
 
     With ``diag_factor`` = 2 δΔt² > 0 it also writes PCISPH's per-particle scale
     (:func:`~warp_pcisph.solvers.pcisph.diagonal_scale`) from the same loop over the lists.
@@ -121,6 +157,8 @@ def compute_nonpressure_accel(
         sf += gw
         s2 += wp.dot(gw, gw)
     a = gravity + av * (2.0 * nu * mass) + aa * (alpha_ch * mass / rho0)
+    if moving_first >= 0:
+        a += moving_friction(i, xi, vi, nl, moving_first, boundary_v, nu, alpha_ch, eps)
     a_nonp[i] = a
     x_pred[i] = xi + dt * (vi + dt * a)
     if diag_factor > 0.0:
@@ -198,6 +236,7 @@ def tally_particle(
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     meshes: MeshTally,
+    moving: MovingTally,
     partial: wp.array2d(dtype=wp.float32),
 ):
     """Adds one particle to the step tally: speed, height along ``up``, escape, non-finite values.
@@ -205,7 +244,8 @@ def tally_particle(
     A particle has escaped when its centre is outside ``[lo, hi]`` (the box through the
     tank's boundary-particle layer) or inside the core ``[obst_lo, obst_hi]`` of an obstacle,
     or deeper than the layer inside an obstacle mesh or outside the container mesh
-    (:func:`~warp_pcisph.mesh_boundary.mesh_escaped`).
+    (:func:`~warp_pcisph.mesh_boundary.mesh_escaped`), or inside a moving obstacle where it is
+    at the tallied time (:func:`~warp_pcisph.moving_boundary.moving_escaped`).
     """
     s = wp.length(vi)
     if wp.isfinite(s) and wp.isfinite(xi[0]) and wp.isfinite(xi[1]) and wp.isfinite(xi[2]):
@@ -221,6 +261,8 @@ def tally_particle(
                 out = True
         if not out and meshes.ids.shape[0] > 0:
             out = mesh_escaped(xi, meshes)
+        if not out and (moving.box_lo.shape[0] > 0 or moving.mesh_xf.shape[0] > 0):
+            out = moving_escaped(xi, moving)
         if out:
             wp.atomic_add(partial, chunk, TALLY_ESCAPED, 1.0)
     else:
@@ -240,6 +282,7 @@ def integrate(
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     meshes: MeshTally,
+    moving: MovingTally,
     # outputs
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
@@ -251,7 +294,7 @@ def integrate(
     xi = x[i] + dt * vi
     v[i] = vi
     x[i] = xi
-    tally_particle(chunk, xi, vi, lo, hi, up, obst_lo, obst_hi, meshes, partial)
+    tally_particle(chunk, xi, vi, lo, hi, up, obst_lo, obst_hi, meshes, moving, partial)
 
 
 @wp.kernel
@@ -266,9 +309,10 @@ def tally_state(
     obst_lo: wp.array(dtype=wp.vec3),
     obst_hi: wp.array(dtype=wp.vec3),
     meshes: MeshTally,
+    moving: MovingTally,
     # outputs
     partial: wp.array2d(dtype=wp.float32),
 ):
     """The tally of :func:`integrate` without moving anything (for the initial state)."""
     i = wp.tid() + offset
-    tally_particle(chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, meshes, partial)
+    tally_particle(chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, meshes, moving, partial)
