@@ -32,9 +32,11 @@ def main(path: str, frames: list[int]) -> None:
         for o in bpy.data.objects:
             if o.type not in ("POINTCLOUD", "MESH"):
                 continue
-            data = o.evaluated_get(depsgraph).data
+            ev = o.evaluated_get(depsgraph)
+            data = ev.data
             n = len(data.points) if o.type == "POINTCLOUD" else len(data.vertices)
-            item = {"count": n, "faces": len(data.polygons) if o.type == "MESH" else 0}
+            item = {"count": n, "faces": len(data.polygons) if o.type == "MESH" else 0,
+                    "world": [list(row) for row in ev.matrix_world]}
             if n:
                 flat = [0.0] * (3 * n)
                 data.attributes["position"].data.foreach_get("vector", flat)

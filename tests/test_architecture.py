@@ -8,8 +8,8 @@ PKG = Path(__file__).resolve().parents[1] / "warp_pcisph"
 
 # The core, bottom to top: a module may import only modules of its own or a lower layer.
 LAYERS = [
-    {"errors", "version", "quiet", "inputs", "frame", "sph_kernels", "parallel", "filelock", "meshes", "mesh_shapes"},
-    {"neighbors", "boundary", "mesh_boundary", "stats", "timestep", "checkpoint",
+    {"errors", "version", "quiet", "inputs", "frame", "sph_kernels", "parallel", "filelock", "meshes", "mesh_shapes", "motion"},
+    {"neighbors", "boundary", "mesh_boundary", "mesh_escape", "moving_boundary", "stats", "timestep", "checkpoint",
      "surface", "surface.mesh", "surface.field", "surface.extract", "surface.smoothing", "surface.reconstructor"},
     {"model", "solvers.kernels"},
     {"solvers.base"},

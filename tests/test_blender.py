@@ -99,3 +99,28 @@ def test_blender_imports_a_2d_run(tmp_path):
     for k in frames:
         x, _, _ = expected(path, k)
         assert len(x) == 400 and np.all(x[:, 2] == 0.0)
+
+
+def test_blender_shows_the_moving_paddle_moving(tmp_path):
+    """The paddle scene's obstacle imports as a mesh whose world transform follows the USD time samples:
+    its world origin (the paddle's centre c + T) at frames 0, 3, 6 matches USD's within 1e-5 m (Blender
+    turns Y-up into Z-up: USD (x, y, z) is Blender (x, -z, y))."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "paddle", "--spacing", "0.05", "--duration", "0.2",
+                           "--threads", "1", "--quiet", "--no-surface", "--out", "p.usd"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    from pxr import UsdGeom
+
+    stage = Usd.Stage.Open(str(tmp_path / "p.usd"))
+    xf = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Obstacles/Obstacle_00"))
+    got = blender_import(tmp_path / "p.usd", [0, 3, 6])
+    name = next(n for n in got["objects"] if n.startswith("Obstacle_00"))
+    moved = []
+    for k in (0, 3, 6):
+        usd = np.asarray(xf.ComputeLocalToWorldTransform(Usd.TimeCode(k)))[3, :3]
+        world = np.asarray(got["frames"][str(k)][name]["world"])
+        blender = world[:3, 3]
+        assert np.abs(blender - np.array([usd[0], -usd[2], usd[1]])).max() < 1e-5, (k, blender, usd)
+        moved.append(usd[0])
+    assert abs(moved[2] - moved[0] - 0.025) < 1e-6, moved  # 0.05 m x (0.2 s / 0.4 s ramp) x sin(π/2) by frame 6 (0.2 s)

@@ -38,11 +38,13 @@ SUFFIX = ".checkpoint"
 """A run writing ``NAME.usd`` checkpoints to ``NAME.usd.checkpoint``."""
 
 _SAFE_BUILTINS = {"tuple", "list", "dict", "set", "frozenset", "float", "int", "str", "bool", "complex", "object"}
+_SAFE_NUMPY = {("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct")}
+"""What a pickled numpy array needs (a mesh's points and triangles): an empty array of a dtype, then its bytes."""
 
 
 class _SceneUnpickler(pickle.Unpickler):
-    """Only this library's dataclasses (Scene, Box, the Configs) and plain built-in types: a
-    checkpoint cannot make the unpickler call anything else."""
+    """Only this library's dataclasses (Scene, Box, the Configs, TriMesh, the motions), plain built-in
+    types and numpy arrays: a checkpoint cannot make the unpickler call anything else."""
 
     def find_class(self, module: str, name: str):
         if module == "warp_pcisph" or module.startswith("warp_pcisph."):
@@ -50,7 +52,8 @@ class _SceneUnpickler(pickle.Unpickler):
             if isinstance(obj, type) and dataclasses.is_dataclass(obj):
                 return obj
             raise pickle.UnpicklingError(f"refusing to load {module}.{name}: not a dataclass of the scene")
-        if (module == "builtins" and name in _SAFE_BUILTINS) or (module == "copyreg" and name in ("_reconstructor", "__newobj__")):
+        if (module == "builtins" and name in _SAFE_BUILTINS) or (module == "copyreg" and name in ("_reconstructor", "__newobj__")) \
+                or (module, name) in _SAFE_NUMPY:
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
 
@@ -63,8 +66,20 @@ def fingerprint(scene) -> str:
     return hashlib.sha256(repr(sorted(d.items())).encode()).hexdigest()
 
 
+def check_storable(scene) -> None:
+    """Refuse (:class:`InputError`) a scene a checkpoint cannot store: a motion that is a Python callable
+    (a function, a lambda), not one of :mod:`warp_pcisph.motion`'s dataclasses. Its code is not data: the
+    restricted unpickler would have to run it, and a lambda or a scene script's function cannot be pickled."""
+    for key, motion in getattr(scene, "motions", {}).items():
+        if not (dataclasses.is_dataclass(motion) and type(motion).__module__ == "warp_pcisph.motion"):
+            raise InputError(f"{key}.motion: a checkpoint cannot store a Python callable ({motion!r}); give the obstacle one of "
+                             f"warp_pcisph.motion's Oscillation, Sweep, Rocking, or run without checkpoints")
+
+
 def write(path, arrays: dict[str, np.ndarray], meta: dict, scene) -> None:
-    """Write a checkpoint atomically; raises :class:`OutputError` if it cannot be written."""
+    """Write a checkpoint atomically; raises :class:`OutputError` if it cannot be written, :class:`InputError`
+    for a scene it cannot store (:func:`check_storable`)."""
+    check_storable(scene)
     path = Path(path)
     meta = dict(meta, magic=MAGIC, format_version=FORMAT_VERSION, version=__version__, fingerprint=fingerprint(scene))
     payload = {"meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),

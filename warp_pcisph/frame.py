@@ -27,6 +27,25 @@ class Box:
 
 
 @dataclass(frozen=True)
+class ObstacleMotion:
+    """A moving obstacle's prescribed motion at the frame times (what an exporter animates).
+
+    Attributes:
+        target: the obstacle's scene field, ``"obstacles[k]"`` (a box of ``SceneGeometry.obstacles``)
+            or ``"obstacle_meshes[k]"``.
+        center: c, the point it turns about [m], shape (3,).
+        translations: T at frame k (time k / fps) [m], shape (frames, 3).
+        rotations: the unit quaternion (x, y, z, w) at frame k, shape (frames, 4); a point X0 of the
+            obstacle as placed is at c + R(q_k) (X0 - c) + T_k (:mod:`warp_pcisph.motion`).
+    """
+
+    target: str
+    center: np.ndarray
+    translations: np.ndarray
+    rotations: np.ndarray
+
+
+@dataclass(frozen=True)
 class SceneGeometry:
     """Static description of a built scene, for exporters.
 
@@ -36,12 +55,14 @@ class SceneGeometry:
         tank: the tank's inner box [m]; fluid lives inside it.
         obstacles: solid boxes inside the tank [m].
         particle_radius: half the particle spacing [m].
-        boundary_positions: boundary particle centres [m], shape (boundary_count, 3), float32.
+        boundary_positions: the static boundary particles' centres [m], shape (m, 3), float32
+            (a moving obstacle's move with it and are not among them).
         fps: frames per second of the run [1/s].
         obstacle_meshes: placed obstacle meshes (:class:`~warp_pcisph.meshes.TriMesh`: ``name``,
             ``points`` [m], ``triangles``).
         container_mesh: the mesh that holds the water instead of the tank's walls, or ``None``
             (then ``tank`` is its bounding box).
+        motions: the moving obstacles (:class:`ObstacleMotion`); empty in a static scene.
     """
 
     name: str
@@ -53,6 +74,7 @@ class SceneGeometry:
     dim: int = 3
     obstacle_meshes: tuple = ()
     container_mesh: object = None
+    motions: tuple = ()
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,9 @@ import warp as wp
 
 from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, sample_tank, tank_corner_factors, tank_layer_box,
                        wall_pressure_gain)
-from .frame import Box, SceneGeometry
+from .frame import Box, ObstacleMotion, SceneGeometry
 from .mesh_boundary import MeshBoundary
+from .motion import pose
 from .moving_boundary import moving_bodies, moving_tally
 
 
@@ -23,6 +24,11 @@ def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, i
 
 def _vec3_array(points, device) -> wp.array:
     return wp.array(points, dtype=wp.vec3, device=device) if len(points) else wp.zeros(0, dtype=wp.vec3, device=device)
+
+
+def _sampled(body, fps: float, frames: int, dim: int) -> ObstacleMotion:
+    poses = [pose(f"{body.field}.motion", body.motion, k / fps, dim) for k in range(frames)]
+    return ObstacleMotion(body.field, body.center.copy(), np.array([p[0] for p in poses]), np.array([p[1] for p in poses]))
 
 
 class Model:
@@ -45,7 +51,7 @@ class Model:
         obstacle_meshes, container_mesh: the scene's placed meshes
             (:class:`~warp_pcisph.meshes.TriMesh`; ``container_mesh`` is ``None`` with a box tank).
         mesh_tally: the escape data of the closed meshes
-            (:class:`~warp_pcisph.mesh_boundary.MeshTally`, empty without meshes).
+            (:class:`~warp_pcisph.mesh_escape.MeshTally`, empty without meshes).
         fluid_count / boundary_count: particle counts.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
         boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
@@ -143,18 +149,19 @@ class Model:
         """Half the spacing [m]."""
         return 0.5 * self.spacing
 
-    def geometry(self, fps: float) -> SceneGeometry:
-        """The static description exporters need."""
+    def geometry(self, fps: float, frames: int = 1) -> SceneGeometry:
+        """The description exporters need, moving obstacles sampled at ``frames`` frame times k / ``fps``."""
         return SceneGeometry(
             name=self.name,
             dim=self.dim,
             tank=self.tank,
             obstacles=self.obstacles,
             particle_radius=self.particle_radius,
-            boundary_positions=self.boundary_positions,
+            boundary_positions=self.boundary_positions[: self.moving_first],
             fps=float(fps),
             obstacle_meshes=self.obstacle_meshes,
             container_mesh=self.container_mesh,
+            motions=tuple(_sampled(b, fps, frames, self.dim) for b in self.moving_bodies),
         )
 
     def state(self) -> "State":

@@ -34,7 +34,7 @@ import numpy as np
 import warp as wp
 
 from .boundary import obstacle_layer_box, sample_box_surface, sample_rect_outline
-from .mesh_boundary import MeshTally, mesh_escaped_one, mesh_tally
+from .mesh_escape import MeshTally, mesh_escaped_one, mesh_tally
 from .motion import body_center, box_corners, pose, quat_matrix, transform
 
 

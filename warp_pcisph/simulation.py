@@ -99,7 +99,7 @@ class Simulation:
 
     @property
     def geometry(self) -> SceneGeometry:
-        return self.model.geometry(self.fps)
+        return self.model.geometry(self.fps, self.scene.frame_count)
 
     def viscous_dt(self) -> float:
         """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0).

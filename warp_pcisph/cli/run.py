@@ -164,6 +164,10 @@ def cmd_run(args) -> int:
         return _resume(args)
     scene = _scene_from_args(args)
     outputs = _outputs(args, scene.name)
+    if outputs.checkpoint is not None:
+        from ..checkpoint import check_storable
+
+        check_storable(scene)
     signals.check()
     sim = scene.build(device=args.device, threads=args.threads)
     return _drive(sim, args, outputs, append_until=None, stats_offset=None, duration=None)

@@ -58,7 +58,8 @@ def read_geometry(stage) -> SceneGeometry:
     for child in parent.GetChildren() if parent else []:
         ext = UsdGeom.Mesh(child).GetExtentAttr().Get() if child.IsA(UsdGeom.Mesh) else None
         if ext is not None and len(ext) == 2:
-            obstacles.append(Box(tuple(map(float, ext[0])), tuple(map(float, ext[1]))))
+            c = np.asarray((child.GetCustomDataByKey("motion") or {}).get("center", (0.0, 0.0, 0.0)), dtype=np.float64)  # moving: about c
+            obstacles.append(Box(tuple(map(float, np.asarray(ext[0]) + c)), tuple(map(float, np.asarray(ext[1]) + c))))
     boundary = np.zeros((0, 3), dtype=np.float32)
     bprim = stage.GetPrimAtPath(BOUNDARY_PATH)
     if bprim:

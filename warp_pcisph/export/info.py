@@ -26,7 +26,8 @@ def describe(path) -> dict:
     ``frames``, ``frame_indices`` (first/last), ``fluid`` (prim path and type),
     ``particles`` (``min``/``max`` per frame), ``attributes`` (name -> type and
     interpolation), ``bbox`` (``min``/``max`` of particle centres over all frames, or
-    None), ``static_prims``, ``disk`` (``root_file``, ``root_bytes``, ``clip_files``,
+    None), ``static_prims``, ``moving_prims`` (moving obstacles: ``path``, ``target``, ``samples``,
+    ``min``/``max`` of the centre [m]), ``disk`` (``root_file``, ``root_bytes``, ``clip_files``,
     ``clip_bytes``, ``other_files``, ``total_bytes``).
     """
     p = pathlib.Path(os.fspath(path))
@@ -135,9 +136,20 @@ def _stage_summary(stage, p: pathlib.Path) -> dict:
         "static_prims": [
             str(x.GetPath())
             for x in stage.Traverse()
-            if (x.IsA(UsdGeom.Mesh) and str(x.GetPath()) != SURFACE_PATH) or str(x.GetPath()) == BOUNDARY_PATH
+            if ((x.IsA(UsdGeom.Mesh) and str(x.GetPath()) != SURFACE_PATH) or str(x.GetPath()) == BOUNDARY_PATH) and not x.GetCustomDataByKey("motion")
         ],
+        "moving_prims": [_moving(x) for x in stage.Traverse() if x.GetCustomDataByKey("motion")],
     }
+
+
+def _moving(prim) -> dict:
+    """A moving obstacle's prim: its scene field, transform samples and the range of its centre [m]."""
+    _, _, Usd, UsdGeom, _ = pxr()
+    xf = UsdGeom.Xformable(prim)
+    times = sorted({t for op in xf.GetOrderedXformOps() for t in op.GetTimeSamples()})
+    centres = np.asarray([np.asarray(xf.ComputeLocalToWorldTransform(Usd.TimeCode(t)))[3, :3] for t in times]).reshape(-1, 3)
+    return {"path": str(prim.GetPath()), "target": str(prim.GetCustomDataByKey("motion").get("target", "")), "samples": len(times),
+            "min": centres.min(axis=0).tolist() if len(times) else None, "max": centres.max(axis=0).tolist() if len(times) else None}
 
 
 def _attributes(fluid) -> dict:
@@ -341,6 +353,10 @@ def format_description(d: dict) -> str:
         lines.append(f"  twin         {d['points_twin']} (Points, purpose render: what Blender imports, with the attributes)")
     if d["static_prims"]:
         lines.append("  static       " + ", ".join(d["static_prims"]))
+    for m in d.get("moving_prims", []):
+        rng = "" if m["min"] is None else ", centre " + " ".join(f"{a}" + (f" {lo:.3g}" if abs(hi - lo) < 1e-9 else f" {lo:.3g}..{hi:.3g}")
+                                                                   for a, lo, hi in zip("xyz", m["min"], m["max"])) + " m"
+        lines.append(f"  moving       {m['path']} ({m['target']}): {m['samples']} transform samples{rng}")
     dk = d["disk"]
     missing = f", {dk['clip_files_missing']} missing" if dk["clip_files_missing"] else ""
     lines.append(

@@ -112,22 +112,44 @@ def define_tank(stage, geometry: SceneGeometry) -> None:
 
 
 def define_obstacles(stage, geometry: SceneGeometry) -> None:
-    """Closed, outward-facing, opaque boxes with a material."""
+    """Closed, outward-facing, opaque boxes with a material; a moving one animated (:func:`animate`)."""
     _, _, _, UsdGeom, Vt = pxr()
     UsdGeom.Xform.Define(stage, OBSTACLES_PATH)
     obstacles = [display_box(b, geometry) for b in geometry.obstacles]
     material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6) if obstacles or geometry.obstacle_meshes else None
+    motions = {m.target: m for m in geometry.motions}
     for i, box in enumerate(obstacles):
+        motion = motions.get(f"obstacles[{i}]")
+        if motion is not None:  # points about the centre; the transform puts them in place
+            c = tuple(float(v) for v in motion.center)
+            box = Box(tuple(a - b for a, b in zip(box.lo, c)), tuple(a - b for a, b in zip(box.hi, c)))
         m = define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, OBSTACLE_COLOR)
         m.CreateDisplayOpacityAttr().Set(Vt.FloatArray([1.0]))
         bind_material(m, material)
+        if motion is not None:
+            animate(m, motion)
 
 
-def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = None):
-    """A placed :class:`~warp_pcisph.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in customData)."""
+def animate(prim, motion) -> None:
+    """Time samples of a moving obstacle's transform at every frame k (time code k): ``xformOp:translate``
+    = c + T_k and ``xformOp:orient`` = q_k, on points given about the centre c (so that world = c + R (p - c) + T).
+    customData ``motion``: the scene field it moves and c."""
+    Gf = pxr()[0]
+    t_op = prim.AddTranslateOp()
+    r_op = prim.AddOrientOp()
+    c = np.asarray(motion.center, dtype=np.float64)
+    for k, (tr, q) in enumerate(zip(motion.translations, motion.rotations)):
+        t_op.Set(Gf.Vec3d(*(c + tr).tolist()), float(k))
+        r_op.Set(Gf.Quatf(float(q[3]), float(q[0]), float(q[1]), float(q[2])), float(k))
+    prim.GetPrim().SetCustomDataByKey("motion", {"target": str(motion.target), "center": Gf.Vec3d(*c.tolist())})
+
+
+def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = None, motion=None):
+    """A placed :class:`~warp_pcisph.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in customData),
+    animated with ``motion`` (:func:`animate`; then its points are about the motion's centre)."""
     _, _, _, UsdGeom, Vt = pxr()
     prim = UsdGeom.Mesh.Define(stage, path)
-    pts = np.ascontiguousarray(mesh.points, dtype=np.float32)
+    pts = np.ascontiguousarray(mesh.points - (0.0 if motion is None else np.asarray(motion.center)), dtype=np.float32)
     prim.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts))
     prim.CreateFaceVertexCountsAttr().Set(Vt.IntArray([3] * len(mesh.triangles)))
     prim.CreateFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(mesh.triangles, dtype=np.int32).reshape(-1)))
@@ -139,6 +161,8 @@ def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = 
         prim.CreateDoubleSidedAttr().Set(True)
     prim.GetPrim().SetCustomDataByKey("name", str(mesh.name))
     prim.GetPrim().SetCustomDataByKey("source", str(mesh.source))
+    if motion is not None:
+        animate(prim, motion)
     return prim
 
 
@@ -147,8 +171,10 @@ def define_meshes(stage, geometry: SceneGeometry) -> None:
     with the materials of the box obstacles and walls."""
     if geometry.obstacle_meshes:
         material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6)
+        motions = {m.target: m for m in geometry.motions}
         for i, mesh in enumerate(geometry.obstacle_meshes):
-            bind_material(define_triangle_mesh(stage, f"{OBSTACLES_PATH}/Mesh_{i:02d}", mesh, OBSTACLE_COLOR, opacity=1.0), material)
+            prim = define_triangle_mesh(stage, f"{OBSTACLES_PATH}/Mesh_{i:02d}", mesh, OBSTACLE_COLOR, opacity=1.0, motion=motions.get(f"obstacle_meshes[{i}]"))
+            bind_material(prim, material)
     if geometry.container_mesh is not None:
         prim = define_triangle_mesh(stage, CONTAINER_PATH, geometry.container_mesh, WALL_COLOR, opacity=WALL_OPACITY)
         bind_material(prim, define_material(stage, "Wall", WALL_COLOR, opacity=WALL_OPACITY))

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..mesh_boundary import MeshTally, mesh_escaped
+from ..mesh_escape import MeshTally, mesh_escaped
 from ..moving_boundary import MovingTally, moving_escaped
 from ..neighbors import NeighborLists
 from ..sph_kernels import cubic_w_n
@@ -244,7 +244,7 @@ def tally_particle(
     A particle has escaped when its centre is outside ``[lo, hi]`` (the box through the
     tank's boundary-particle layer) or inside the core ``[obst_lo, obst_hi]`` of an obstacle,
     or deeper than the layer inside an obstacle mesh or outside the container mesh
-    (:func:`~warp_pcisph.mesh_boundary.mesh_escaped`), or inside a moving obstacle where it is
+    (:func:`~warp_pcisph.mesh_escape.mesh_escaped`), or inside a moving obstacle where it is
     at the tallied time (:func:`~warp_pcisph.moving_boundary.moving_escaped`).
     """
     s = wp.length(vi)
