@@ -41,15 +41,32 @@ def pushed():
     return run_frames(push_scene(Sweep(velocity=(V, 0.0, 0.0))))
 
 
+def bore_mean_velocity(t: float) -> float:
+    """Mean x-velocity [m/s] of water of depth d and length L pushed by a piston started at speed v, at time t:
+    shallow-water theory, a bore running ahead at U (mass: η U = (d + η) v; momentum: U² = g (d + η)(2 d + η) / (2 d)),
+    behind which the water moves at v, so the fluid's momentum is ρ d U t v per unit width: mean v U t / L
+    (until the bore reaches the far wall: U t = 0.42 m < L = 0.7 m at t = 0.3 s). U = 1.408 m/s here
+    (c = sqrt(g d) = 1.253 m/s; linear theory would give v c t / L, 11 % less)."""
+    g, d, v = 9.81, DEPTH, V
+    lo, hi = d * (1 + 1e-9), 2 * d
+    for _ in range(200):  # the bore's depth d + η
+        mid = 0.5 * (lo + hi)
+        if (mid * v / (mid - d)) ** 2 > g * mid * (mid + d) / (2 * d):
+            lo = mid
+        else:
+            hi = mid
+    u = lo * v / (lo - d)
+    return v * u * t / L
+
+
 def test_a_moving_paddle_pushes_water(pushed):
-    """Linear shallow-water theory of a piston started at speed v: the water between the piston and the
-    front (at c = sqrt(g d)) moves at v, so the fluid's mean x-velocity is v c t / L until the front
-    reaches the far wall (c t = 0.38 m < L = 0.7 m at t = 0.3 s). Measured (s = 0.02 m, 1,400
-    particles): 0.1114 m/s against 0.1074 m/s (+3.7 %); a static paddle: -0.0021 m/s."""
+    """The fluid's mean x-velocity rises as the bore theory says (:func:`bore_mean_velocity`). Measured at
+    t = 0.3 s (s = 0.02 m, 8 particles in the depth, 1,400 particles): 0.1114 m/s against 0.1206 m/s
+    (-7.7 %; in 2D the same channel converges: -4.0 %, +0.25 %, -1.2 % at s = 0.02, 0.01, 0.005 m,
+    test_a_2d_paddle_pushes_water); a static paddle: -0.0021 m/s (the lattice settling)."""
     frames, summary = pushed
     static, _ = run_frames(push_scene(None))
-    t = frames[-1].time
-    theory = V * math.sqrt(9.81 * DEPTH) * t / L
+    theory = bore_mean_velocity(frames[-1].time)
     moving_vx = float(frames[-1].velocities[:, 0].mean())
     static_vx = float(static[-1].velocities[:, 0].mean())
     assert abs(moving_vx / theory - 1.0) < 0.1, (moving_vx, theory)
@@ -294,3 +311,66 @@ def test_static_scenes_take_no_moving_path():
     assert sim.solver.neighbors.lists.boundary_x_pred is sim.model.boundary_x
     assert sim.geometry.motions == () and len(sim.geometry.boundary_positions) == sim.model.boundary_count
     sim.close()
+
+
+def _lid(v):
+    """A 0.4 m lid sliding along x on a 0.1 m layer of water (a channel 1 x 0.2 x 0.1 m)."""
+    s = wps.Scene(name="lid", spacing=0.02, duration=0.3, fps=10.0)
+    s.set_tank((0, 0, 0), (1.0, 0.2, 0.1))
+    s.add_fluid_block((0, 0, 0), (1.0, 0.1, 0.1))
+    s.add_obstacle_box((0.1, 0.1, 0.0), (0.5, 0.14, 0.1), motion=Sweep(velocity=(v, 0.0, 0.0)))
+    return s
+
+
+def test_the_viscosity_sees_the_wall_velocity():
+    """A lid sliding at 0.3 m/s drags the water under it (the boundary viscosity with u_ib = v_i - v_b): the
+    top 0.04 m reach a mean 0.0298 m/s in 0.3 s (measured); with that term off (free slip, as static walls)
+    0.0004 m/s, the same as under a lid at rest."""
+    means = []
+    for friction in (True, False):
+        sim = _lid(0.3).build(threads=1)
+        if not friction:
+            sim.solver._moving_first = -1  # the kernels' switch for the moving walls' viscosity
+        sim.run()
+        x, u = sim.positions(), sim.velocities()
+        means.append(float(u[x[:, 1] > 0.06, 0].mean()))
+        assert sim.summary().max_escaped == 0
+        sim.close()
+    assert means[0] > 0.02 and abs(means[1]) < 0.002, means
+
+
+def test_rigid_volumes_do_not_change_as_bodies_move():
+    """ψ_b per rigid set: the paddle's volumes are those of its own samples, which moving does not change
+    (recomputed at the moved positions: equal within 2e-6 relative); the static ones those of the static set."""
+    from warp_pcisph.boundary import boundary_volumes
+    from warp_pcisph.motion import pose
+
+    s = wps.load_scene("paddle")
+    s.spacing = 0.04
+    sim = s.build(threads=1)
+    m = sim.model
+    b = m.moving_bodies[0]
+    psi = m.boundary_psi.numpy()
+    moved = transform(b.rest, b.center, *pose("p", b.motion, 0.6)).astype(np.float32)
+    again = boundary_volumes(wp_array(moved), m.grid_dims, m.h, m.device, 3).numpy()
+    assert np.abs(again / psi[b.first:] - 1).max() < 2e-6
+    sim.close()
+
+
+def wp_array(x):
+    import warp as wp
+
+    return wp.array(x, dtype=wp.vec3)
+
+
+def test_a_2d_paddle_pushes_water():
+    """2D: a paddle (rectangle) at 0.2 m/s in a 0.16 m deep channel (s = 0.01 m, 1,120 particles): the mean
+    x-velocity at 0.3 s is the bore theory's (:func:`bore_mean_velocity`): measured +0.25 %; nothing escapes."""
+    s = wps.Scene(name="push2d", dim=2, spacing=0.01, duration=0.3, fps=10.0)
+    s.set_tank((0, 0), (0.8, 0.3))
+    s.add_fluid_block((0.1, 0), (0.8, DEPTH))
+    s.add_obstacle_box((0.06, 0), (0.1, 0.3), motion=Sweep(velocity=(V, 0.0)))
+    frames, summary = run_frames(s)
+    theory = bore_mean_velocity(frames[-1].time)
+    assert abs(float(frames[-1].velocities[:, 0].mean()) / theory - 1.0) < 0.02
+    assert summary.max_escaped == 0

@@ -13,7 +13,7 @@ from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_bo
 from .frame import Box, ObstacleMotion, SceneGeometry
 from .mesh_boundary import MeshBoundary
 from .motion import pose
-from .moving_boundary import moving_bodies, moving_tally
+from .moving_boundary import moving_bodies, moving_tally, rigid_volumes
 
 
 def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, int, int]:
@@ -55,7 +55,8 @@ class Model:
         fluid_count / boundary_count: particle counts.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
         boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
-        boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,), with the
+        boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,) (with moving
+            obstacles: per rigid set, :func:`~warp_pcisph.moving_boundary.rigid_volumes`), with the
             tank's edges and corners scaled by :func:`~warp_pcisph.boundary.tank_corner_factors`
             when ``Scene.boundary.corner_volumes``.
         boundary_pressure: ``Scene.boundary.pressure`` (``"hydrostatic"`` or ``"mirror"``).
@@ -120,7 +121,10 @@ class Model:
         self.obstacle_core_hi = _vec3_array([c.hi for c in cores], device)
 
         self.boundary_x = _vec3_array(bx, device)
-        self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device, dim)
+        if self.moving_bodies:  # each rigid set on its own, so that moving does not change any volume
+            self.boundary_psi = rigid_volumes(bx, self.moving_first, self.moving_bodies, self.grid_dims, self.h, device, dim)
+        else:
+            self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device, dim)
         if scene.boundary.corner_volumes and self.boundary_count and self.container_mesh is None:
             n_tank = len(sample_tank(self.tank, s, dim))
             psi = self.boundary_psi.numpy().astype(np.float64)

@@ -17,10 +17,12 @@ step, from preallocated host buffers into preallocated device arrays (no allocat
 Static boundary particles never move; a scene without moving obstacles has no
 :class:`MovingBoundary` and its steps do exactly what they did before.
 
-ψ_b: a rigid body's boundary volumes are computed once, at t = 0, with the whole boundary
-(:func:`~warp_pcisph.boundary.boundary_volumes`) and kept: its own sampling does not change as
-it moves; where it comes within h of a tank wall, the volumes of both would change (the
-measured effect is in docs/architecture.md, "Moving obstacles").
+ψ_b (:func:`rigid_volumes`): computed once, per rigid set: the static boundary among itself, each
+moving body among its own particles (as SPlisHSPlasH computes Akinci volumes per boundary
+model), so moving changes no volume. Computed over the whole boundary instead, the volumes of
+the tank's particles under the paddle scene's paddle would change by up to 48 % as it slides
+away (the paddle's own by 0.35 %); the price is that where a body touches a wall, both count
+in full (docs/architecture.md, "Moving obstacles", has the numbers).
 
 Boundary particles of moving bodies come after every static one (``Model.moving_first``), body
 after body, so that the kernels tell them apart by index.
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .boundary import obstacle_layer_box, sample_box_surface, sample_rect_outline
+from .boundary import boundary_volumes, obstacle_layer_box, sample_box_surface, sample_rect_outline
 from .mesh_escape import MeshTally, mesh_escaped_one, mesh_tally
 from .motion import body_center, box_corners, pose, quat_matrix, transform
 
@@ -132,6 +134,15 @@ def moving_bodies(scene, spacing: float, dim: int, meshes, first: int) -> list[M
             bodies.append(MovingBody(key, motions[key], body_center(mesh.points), rest, first, None, entries.index(k) if k in entries else -1))
             first += len(rest)
     return bodies
+
+
+def rigid_volumes(bx: np.ndarray, first: int, bodies, grid_dims, h: float, device, dim: int) -> wp.array:
+    """Akinci volumes ψ_b [m^dim] of the boundary ``bx``: the static particles (``bx[:first]``) among
+    themselves, each moving body's among its own (:func:`~warp_pcisph.boundary.boundary_volumes`)."""
+    sets = [bx[:first]] + [b.rest for b in bodies]
+    parts = [boundary_volumes(wp.array(np.asarray(x, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device), grid_dims, h, device, dim)
+             for x in sets]
+    return wp.array(np.concatenate([p.numpy() for p in parts]).astype(np.float32), dtype=wp.float32, device=device)
 
 
 def world_to_body(center: np.ndarray, tr: np.ndarray, q: np.ndarray) -> np.ndarray:
