@@ -374,3 +374,22 @@ def test_a_2d_paddle_pushes_water():
     theory = bore_mean_velocity(frames[-1].time)
     assert abs(float(frames[-1].velocities[:, 0].mean()) / theory - 1.0) < 0.02
     assert summary.max_escaped == 0
+
+
+def test_pcisph_predicts_the_density_with_the_boundary_where_the_step_leaves_it():
+    """A paddle at 0.5 m/s: the density at every step's end (recomputed with the paddle moved) stays
+    within η = 1 % (measured max 0.95 %) because the prediction takes the boundary at x_b + Δt v_b; with
+    the boundary left at the step's start (the prediction's array swapped back) the water is compressed
+    by up to 4.3 % while the solver reports 0.99 %."""
+    worst = {}
+    for aware in (True, False):
+        sim = push_scene(Sweep(velocity=(0.5, 0.0, 0.0))).build(threads=1)
+        if not aware:
+            sim.solver.neighbors.lists.boundary_x_pred = sim.model.boundary_x
+        rho = []
+        sim.add_step_callback(lambda rec: rho.append(float(sim.density().max())))
+        sim.run()
+        worst[aware] = max(rho) / 1000.0 - 1.0
+        assert sim.summary().max_compression <= 0.01 * (1 + 1e-6)
+        sim.close()
+    assert worst[True] <= 0.01 and worst[False] > 0.03, worst
