@@ -8,6 +8,7 @@ import pytest
 
 import warp_pcisph as wps
 from warp_pcisph import mesh_boundary as MB
+from warp_pcisph import mesh_escape as ME
 from warp_pcisph import meshes
 from warp_pcisph.boundary import obstacle_layer_box, sample_box_surface, wall_layer_offset
 from warp_pcisph.frame import Box
@@ -165,14 +166,14 @@ def test_escape_grid_blocks_agree_with_every_cell_asked(device):
     m = meshes.place("m", sphere_mesh((0, 0, 0), 0.2, rings=12))
     wm = MB.wp_mesh(m, "cpu")
     s, depth = 0.01, wall_layer_offset(0.01)
-    lo, cell, dims, labels, _ = MB.label_grid(m, wm, s, depth, "cpu")
-    bdims = (dims + MB.BLOCK - 1) // MB.BLOCK
-    near = wp.full(int(bdims.prod()), MB.LABEL_NEAR, dtype=wp.int8)
+    lo, cell, dims, labels, _ = ME.label_grid(m, wm, s, depth, "cpu")
+    bdims = (dims + ME.BLOCK - 1) // ME.BLOCK
+    near = wp.full(int(bdims.prod()), ME.LABEL_NEAR, dtype=wp.int8)
     brute = wp.zeros(int(dims.prod()), dtype=wp.int8)
-    wp.launch(MB._label_cells, dim=int(dims.prod()), inputs=[wm.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()),
+    wp.launch(ME._label_cells, dim=int(dims.prod()), inputs=[wm.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()),
               0.5 * np.sqrt(3) * cell + depth, near, wp.vec3i(*bdims.tolist())], outputs=[brute])
     np.testing.assert_array_equal(labels, brute.numpy())
-    assert set(np.unique(labels)) == {MB.LABEL_OUTSIDE, MB.LABEL_INSIDE, MB.LABEL_NEAR}
+    assert set(np.unique(labels)) == {ME.LABEL_OUTSIDE, ME.LABEL_INSIDE, ME.LABEL_NEAR}
 
 def test_escape_test_understands_meshes(device):
     sc = wps.Scene(spacing=0.04)
