@@ -9,8 +9,8 @@ Each step [t0, t1] of the solver (:meth:`MovingBoundary.predict`, then :meth:`Mo
   the velocity v_b = (X(t1) - X(t0)) / Δt (a finite difference over the step, so that
   x_b + Δt v_b = X(t1): the PCISPH density prediction sees the boundary where the step leaves
   it), and the escape test's world-to-body transforms at t1;
-- ``commit()`` after integration: the particles move to X(t1) (boundary positions and the
-  neighbour search's point array), ready for the next step's neighbour search.
+- ``commit()`` after integration: the particles move to X(t1) in the boundary positions, which
+  the neighbour search copies into its point array at its next update (``NeighborSearch.moving``).
 
 Host to device: the moving particles' positions (twice) and velocities, a few thousand vec3 per
 step, from preallocated host buffers into preallocated device arrays (no allocation per step).
@@ -157,23 +157,19 @@ class MovingBoundary:
 
     Args:
         model: the :class:`~warp_pcisph.model.Model` (``moving_bodies``, ``boundary_x``, ``moving_tally``).
-        points: the neighbour search's point array (fluid, then boundary).
-        fluid_count: where the boundary particles start in ``points``.
 
     Attributes:
         boundary_v: v_b of the moving particles [m/s] (index b - ``first``), over the step being solved.
         boundary_x_pred: every boundary particle at the step's end [m] (static ones as ``boundary_x``).
     """
 
-    def __init__(self, model, points: wp.array, fluid_count: int):
+    def __init__(self, model):
         self.bodies = model.moving_bodies
         self.dim = model.dim
         self.device = d = model.device
         self.first = model.moving_first
         self.count = m = model.boundary_count - self.first
         self.boundary_x = model.boundary_x
-        self.points = points
-        self.fluid_count = int(fluid_count)
         self.tally = model.moving_tally
         self.boundary_v = wp.zeros(m, dtype=wp.vec3, device=d)
         self.boundary_x_pred = wp.clone(model.boundary_x)
@@ -218,7 +214,6 @@ class MovingBoundary:
         self._stage_v.numpy()[:] = 0.0
         wp.copy(self.boundary_v, self._stage_v)
         self._upload_x(self._x0, (self.boundary_x, self.boundary_x_pred))
-        wp.copy(self.points, self.boundary_x, dest_offset=self.fluid_count + self.first, src_offset=self.first, count=self.count)
         self.time = float(t)
 
     def predict(self, t1: float, dt: float) -> None:
@@ -232,10 +227,9 @@ class MovingBoundary:
         self._t1 = float(t1)
 
     def commit(self) -> None:
-        """After integration: the moving particles move to X(t1) (positions and the neighbour search's points)."""
+        """After integration: the moving particles move to X(t1) (the neighbour search's next update hashes them there)."""
         self._x0, self._x1 = self._x1, self._x0
         wp.copy(self.boundary_x, self.boundary_x_pred, dest_offset=self.first, src_offset=self.first, count=self.count)
-        wp.copy(self.points, self.boundary_x_pred, dest_offset=self.fluid_count + self.first, src_offset=self.first, count=self.count)
         self.time = self._t1
 
     def _upload_x(self, x: np.ndarray, targets) -> None:

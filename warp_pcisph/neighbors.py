@@ -139,8 +139,8 @@ def reorder_by_cell(
 class NeighborSearch:
     """Fluid-fluid and fluid-boundary neighbour lists with a fixed number of slots per particle.
 
-    One hash grid holds the fluid particles followed by the boundary particles (moving ones are
-    put in ``points`` by :class:`~warp_pcisph.moving_boundary.MovingBoundary`), so
+    One hash grid holds the fluid particles followed by the boundary particles (the moving ones,
+    :attr:`moving`, copied in again at every update), so
     a single query per fluid particle finds both kinds; its cell width equals the support
     radius h, so a query visits 27 cells. The same pass stores each pair's kernel-gradient
     factor and the density. Slots start at ``max_fluid`` / ``max_boundary`` and grow (with a
@@ -177,6 +177,9 @@ class NeighborSearch:
         self.partial = launcher.reduction_array(2)
         self.grown = 0
         self._version = -1
+        self.moving: tuple[int, int] | None = None
+        """``(first, count)`` of the boundary particles that move (set by the solver): copied from
+        ``model.boundary_x`` into the grid's points at every update."""
         # buffers for reordering
         self._x2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
         self._v2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
@@ -204,6 +207,9 @@ class NeighborSearch:
         m = self.model
         n = state.particle_count
         wp.copy(self.points, state.x, count=n)
+        if self.moving is not None:
+            first, count = self.moving
+            wp.copy(self.points, m.boundary_x, dest_offset=n + first, src_offset=first, count=count)
         self.grid.build(self.points, m.h)
         while True:
             self.partial.zero_()

@@ -35,10 +35,11 @@ class SolverBase:
         d = model.device
         n = model.fluid_count
         self.neighbors = NeighborSearch(model, launcher)
-        self.moving = MovingBoundary(model, self.neighbors.points, n) if model.moving_bodies else None
+        self.moving = MovingBoundary(model) if model.moving_bodies else None
         """Places the moving obstacles' boundary particles every step (``None`` in a static scene)."""
         if self.moving is not None:
             self.neighbors.lists.boundary_x_pred = self.moving.boundary_x_pred
+            self.neighbors.moving = (self.moving.first, self.moving.count)
         self._moving_first = model.moving_first if self.moving is not None else -1
         self._boundary_v = self.moving.boundary_v if self.moving is not None else wp.zeros(1, dtype=wp.vec3, device=d)
         self.a_nonp = wp.zeros(n, dtype=wp.vec3, device=d)
