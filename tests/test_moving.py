@@ -393,3 +393,41 @@ def test_pcisph_predicts_the_density_with_the_boundary_where_the_step_leaves_it(
         assert sim.summary().max_compression <= 0.01 * (1 + 1e-6)
         sim.close()
     assert worst[True] <= 0.01 and worst[False] > 0.03, worst
+
+
+def _rocking_mesh(duration):
+    from warp_pcisph.mesh_shapes import box_mesh
+
+    s = wps.Scene(name="rockmesh", spacing=0.04, duration=duration, fps=20.0)
+    s.set_tank((0, 0, 0), (1, 0.6, 0.4))
+    s.add_fluid_block((0.4, 0, 0), (1, 0.2, 0.4))
+    s.add_obstacle_mesh(box_mesh((0.1, 0.05, 0.1), (0.3, 0.35, 0.3)), motion=Rocking(axis=(0, 0, 1), amplitude_deg=15.0, period=0.5))
+    return s
+
+
+def test_a_resumed_rotating_mesh_is_bit_identical(tmp_path):
+    """A checkpoint stores a mesh obstacle (its numpy arrays) and its motion; the resumed run's positions
+    and boundary equal the uninterrupted run's."""
+    whole = _rocking_mesh(0.3).build(threads=1)
+    whole.run()
+    x, bx = whole.positions(), whole.model.boundary_x.numpy()
+    whole.close()
+    first = _rocking_mesh(0.3).build(threads=1)
+    first.run(duration=0.15)
+    first.save_checkpoint(tmp_path / "m.checkpoint")
+    first.close()
+    resumed = Simulation.resume(tmp_path / "m.checkpoint")
+    resumed.run()
+    assert np.array_equal(resumed.positions(), x) and np.array_equal(resumed.model.boundary_x.numpy(), bx)
+    resumed.close()
+
+
+def test_usd_motion_needs_a_usd_source():
+    from warp_pcisph.mesh_shapes import box_mesh
+
+    s = wps.Scene(name="x", spacing=0.04)
+    s.set_tank((0, 0, 0), (1, 1, 1))
+    with pytest.raises(InputError, match=r"obstacle_meshes\[0\].motion: motion 'usd' needs a USD source"):
+        s.add_obstacle_mesh(box_mesh((0.1, 0.1, 0.1), (0.3, 0.3, 0.3)), motion="usd")
+    with pytest.raises(InputError, match=r"obstacle_meshes\[0\].motion: expected a callable or 'usd', got 'spin'"):
+        s.add_obstacle_mesh(box_mesh((0.1, 0.1, 0.1), (0.3, 0.3, 0.3)), motion="spin")
