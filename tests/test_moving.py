@@ -431,3 +431,23 @@ def test_usd_motion_needs_a_usd_source():
         s.add_obstacle_mesh(box_mesh((0.1, 0.1, 0.1), (0.3, 0.3, 0.3)), motion="usd")
     with pytest.raises(InputError, match=r"obstacle_meshes\[0\].motion: expected a callable or 'usd', got 'spin'"):
         s.add_obstacle_mesh(box_mesh((0.1, 0.1, 0.1), (0.3, 0.3, 0.3)), motion="spin")
+
+
+def test_a_moving_obstacle_with_an_emitter_is_hashed_where_it_is():
+    """With a changing particle count (an emitter) the neighbour search's points hold the moving body at
+    rows active + b, equal to the boundary positions at the end of the run."""
+    s = wps.Scene(name="emitpaddle", spacing=0.04, duration=0.3, fps=10.0)
+    s.set_tank((0, 0, 0), (1.0, 0.6, 0.3))
+    s.add_fluid_block((0.2, 0, 0), (1.0, 0.12, 0.3))
+    s.add_obstacle_box((0.1, 0, 0), (0.18, 0.4, 0.3), motion=Sweep(velocity=(0.1, 0.0, 0.0)))
+    s.add_emitter((0.7, 0.4, 0.15), (0, -1, 0), 0.08, 0.5)
+    sim = s.build(threads=1)
+    n0 = sim.state.particle_count
+    sim.run()
+    sim._refresh()
+    n, first = sim.state.particle_count, sim.model.moving_first
+    assert n > n0 and sim.summary().max_escaped == 0
+    pts = sim.solver.neighbors.points.numpy()
+    assert np.array_equal(pts[n + first : n + sim.model.boundary_count], sim.model.boundary_x.numpy()[first:])
+    assert np.allclose(sim.model.boundary_x.numpy()[first:], sim.model.boundary_positions[first:] + (0.1 * 0.3, 0, 0), atol=1e-6)
+    sim.close()

@@ -207,6 +207,12 @@ def motion_arg(field: str, motion, dim: int):
     return motion
 
 
+def attach(motions: dict, field: str, motion) -> None:
+    """``motions[field] = motion`` unless ``motion`` is ``None`` (a static obstacle)."""
+    if motion is not None:
+        motions[field] = motion
+
+
 def body_center(points) -> np.ndarray:
     """The centre c [m] a body turns about: the middle of the bounding box of ``points`` as placed."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
