@@ -10,8 +10,9 @@ solid's thickness there (a ray cast from the vertex into the solid; a 1 cm plate
 spacing collapses to one layer in its mid-plane, as ``obstacle_layer_box`` does for a thin
 box). That offset mesh is sampled densely (vertices first, then edges, then faces, so
 corners and edges keep a sample) and thinned to a blue-noise set by greedy dart
-throwing (:func:`poisson_cull`) at radius :data:`CULL_RADIUS` s, which gives the number
-density of the s-lattice on a flat face. ψ_b = 1/Σ W_bk then evens out what is left uneven.
+throwing (:func:`poisson_cull`) at radius :data:`CULL_RADIUS` s, about 1.6 times the number
+density of the s-lattice on a flat face, so that the irregular set has no gap that water
+forces its way through. ψ_b = 1/Σ W_bk then evens out what is left uneven.
 
 Inside tests use ``wp.mesh_query_point_sign_normal`` (watertight, consistently oriented
 meshes: :func:`warp_pcisph.meshes.place` checks it); the per-step escape test of closed
@@ -30,9 +31,13 @@ from .errors import InputError
 from .mesh_escape import label_grid, mesh_tally
 from .meshes import TriMesh
 
-CULL_RADIUS = 0.765
-"""Dart-throwing radius in spacings: random sequential adsorption at this radius leaves about one
-sample per s^2 on a face (measured: 2,150 on a unit cube at s = 0.05 m, the box walls have 2,168)."""
+CULL_RADIUS = 0.6
+"""Dart-throwing radius in spacings. At 0.765 s (the lattice's one sample per s^2) the largest gap
+was 0.91 s (lattice: 0.71 s) and a 6 cm block dropped 0.1-0.25 m into a box container mesh leaked
+in 8 of 8 drops at s = 0.01 m (box tank walls: none, 0.8 mm penetration); at 0.6 s none of 16 drops
+(box mesh and cylinder) leaked, at most 2.8 mm penetration (``test_mesh_container_holds_a_dropped_block``)."""
+SAMPLES_PER_S2 = 1.6
+"""Samples per s^2 of offset surface at :data:`CULL_RADIUS` (1.57: 3,337 on a unit cube at s = 0.05 m; box walls 2,168)."""
 DENSE_STEP = 0.25
 """Step of the dense sampling that the dart throwing thins, in spacings."""
 FAR = 1.0e6

@@ -24,9 +24,12 @@ from . import inputs
 from .boundary import BoundaryConfig, fill_count, obstacle_layer_box, surface_sample_count, tank_layer_box
 from .errors import InputError
 from .frame import Box, Vec3
+from .mesh_boundary import SAMPLES_PER_S2
 from .meshes import TriMesh, check_scene_meshes, place_mesh
 from .motion import attach, check_scene_motions, motion_arg, usd_motion_arg
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
+from .settle import SettleConfig
+from .sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, approx as _approx, available_memory, gib as _gib
 from .sources import Emitter, check_sources, emitted_total, make_emitter
 from .simulation import Simulation
 from .timestep import TimeStepConfig
@@ -77,6 +80,8 @@ class Scene:
     """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.BoundaryConfig`)."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)
     """Time step rule (:class:`~warp_pcisph.timestep.TimeStepConfig`)."""
+    settle: SettleConfig = field(default_factory=SettleConfig)
+    """Settling into the solver's equilibrium before t = 0 (:class:`~warp_pcisph.settle.SettleConfig`)."""
     duration: float = 1.0
     """Simulated time [s]."""
     fps: float = 30.0
@@ -214,10 +219,10 @@ class Scene:
         fluid = sum(fill_count(b, s, d) for b in self.fluid_blocks) + emitted_total(self)
         boundary = surface_sample_count(tank_layer_box(self.tank, s, d), s, d) if self.tank is not None else 0
         boundary += sum(surface_sample_count(obstacle_layer_box(ob, s, d), s, d) for ob in self.obstacles)
-        # meshes: a lattice fill of the volume, surface samples of about one per s^2 (blue noise at 0.765 s gives ~0.9)
+        # meshes: a lattice fill of the volume, SAMPLES_PER_S2 surface samples per s^2 of area
         fluid += sum(int(math.ceil(m.volume() / s**3)) for m in self.fluid_meshes)
         shells = [*self.obstacle_meshes, *([self.container_mesh] if self.container_mesh is not None else [])]
-        boundary += sum(int(math.ceil(m.area() / s**2)) for m in shells)
+        boundary += sum(int(math.ceil(SAMPLES_PER_S2 * m.area() / s**2)) for m in shells)
         return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY,
                 "emitted": emitted_total(self)}
 
@@ -229,6 +234,8 @@ class Scene:
                 raise InputError(f"{name}: expected a {cls.__name__}.Config, got {cfg!r}")
         if not isinstance(self.time, TimeStepConfig):
             raise InputError(f"time: expected a TimeStepConfig, got {self.time!r}")
+        if not isinstance(self.settle, SettleConfig):
+            raise InputError(f"settle: expected a SettleConfig, got {self.settle!r}")
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad field and its value."""
@@ -241,6 +248,7 @@ class Scene:
         for name in METHODS:
             getattr(self, name).validate()
         self.time.validate()
+        self.settle.validate()
         inputs.positive("duration", self.duration)
         inputs.positive("fps", self.fps)
         if self.duration * self.fps < 1.0 - 1e-9:
@@ -334,42 +342,6 @@ class Scene:
         self.validate()
         self.check_memory()
         return Simulation(copy.deepcopy(self), device=device, threads=threads)
-
-
-# -- size estimate --------------------------------------------------------------------------
-BYTES_PER_FLUID = 1024
-"""Memory per fluid particle [B]: measured 720-1,050 B (neighbour lists with 40 + 32 slots,
-state and scratch arrays), rounded up."""
-BYTES_PER_BOUNDARY = 128
-"""Memory per boundary particle [B] (position, volume, its slot in the hash grid), rounded up."""
-BASE_BYTES = 64 * 2**20
-"""Hash grids (at most 128^3 cells) and fixed buffers [B]."""
-
-
-def available_memory() -> int | None:
-    """MemAvailable of /proc/meminfo [B], or None where it cannot be read."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
-def _approx(n: int) -> str:
-    try:
-        return f"{float(n):.3g}"
-    except OverflowError:
-        return "more than 1e308"
-
-
-def _gib(n: int) -> str:
-    try:
-        return f"{n / 2**30:.3g} GiB"
-    except OverflowError:
-        return "more than 1e308 GiB"
 
 
 # -- validation helpers -------------------------------------------------------------------
