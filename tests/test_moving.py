@@ -451,3 +451,18 @@ def test_a_moving_obstacle_with_an_emitter_is_hashed_where_it_is():
     assert np.array_equal(pts[n + first : n + sim.model.boundary_count], sim.model.boundary_x.numpy()[first:])
     assert np.allclose(sim.model.boundary_x.numpy()[first:], sim.model.boundary_positions[first:] + (0.1 * 0.3, 0, 0), atol=1e-6)
     sim.close()
+
+
+def test_settling_before_t0_holds_the_obstacle_still():
+    """Scene.settle runs solver steps before the clock starts: the paddle stays at its t = 0 pose (its
+    boundary particles bit for bit), and the run then moves it as without settling."""
+    s = push_scene(Sweep(velocity=(V, 0.0, 0.0)), duration=0.1)
+    s.settle.duration = 0.05
+    sim = s.build(threads=1)
+    first = sim.model.moving_first
+    assert np.array_equal(sim.model.boundary_x.numpy()[first:], sim.model.boundary_positions[first:])
+    assert sim.solver.moving.time == 0.0 and sim.settle_steps > 0
+    sim.run()
+    moved = sim.model.boundary_x.numpy()[first:] - sim.model.boundary_positions[first:]
+    assert np.allclose(moved, (V * 0.1, 0.0, 0.0), atol=1e-6) and sim.summary().max_escaped == 0
+    sim.close()

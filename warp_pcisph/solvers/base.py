@@ -151,7 +151,8 @@ class SolverBase:
                 up to this many times. Nothing has moved before integration, so a retry reuses
                 the step's neighbour lists. The returned ``dt`` is the step actually taken.
             clock: ``clock(dt, halvings) -> t_end`` [s], the time the step ends at; moving
-                obstacles are placed for it (default: the moving boundary's time + dt).
+                obstacles are placed for it. ``None``: they hold still where they are (settling
+                before t = 0, :func:`~warp_pcisph.settle.settle`, steps without a clock).
         """
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt: must be > 0 and finite, got {dt!r}")
@@ -160,7 +161,7 @@ class SolverBase:
         halved = 0
         while True:
             if self.moving is not None:
-                self.moving.predict(clock(dt, halved) if clock is not None else self.moving.time + dt, dt)
+                self.moving.predict(clock(dt, halved) if clock is not None else self.moving.time, dt)
             self._nonpressure(state, dt)
             iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
             total += iterations
