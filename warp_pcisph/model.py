@@ -10,9 +10,11 @@ import warp as wp
 
 from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, sample_tank, tank_corner_factors, tank_layer_box,
                        wall_pressure_gain)
-from .frame import Box, SceneGeometry
 from .errors import InputError
+from .frame import Box, ObstacleMotion, SceneGeometry
 from .mesh_boundary import MeshBoundary, signed_distances, wp_mesh
+from .motion import pose
+from .moving_boundary import moving_bodies, moving_tally, rigid_volumes
 from .sources import emitted_total, emitter_height, layer_offsets
 
 
@@ -38,6 +40,11 @@ def _vec3_array(points, device) -> wp.array:
     return wp.array(points, dtype=wp.vec3, device=device) if len(points) else wp.zeros(0, dtype=wp.vec3, device=device)
 
 
+def _sampled(body, fps: float, frames: int, dim: int) -> ObstacleMotion:
+    poses = [pose(f"{body.field}.motion", body.motion, k / fps, dim) for k in range(frames)]
+    return ObstacleMotion(body.field, body.center.copy(), np.array([p[0] for p in poses]), np.array([p[1] for p in poses]))
+
+
 class Model:
     """Constants and static arrays of a built scene, on one Warp device.
 
@@ -58,7 +65,7 @@ class Model:
         obstacle_meshes, container_mesh: the scene's placed meshes
             (:class:`~warp_pcisph.meshes.TriMesh`; ``container_mesh`` is ``None`` with a box tank).
         mesh_tally: the escape data of the closed meshes
-            (:class:`~warp_pcisph.mesh_boundary.MeshTally`, empty without meshes).
+            (:class:`~warp_pcisph.mesh_escape.MeshTally`, empty without meshes).
         fluid_count / boundary_count: particle counts (``fluid_count``: the initial fluid).
         capacity: the length of every per-particle array: ``fluid_count`` plus what the
             emitters add over the run (:func:`~warp_pcisph.sources.emitted_total`); equal to
@@ -68,7 +75,8 @@ class Model:
             whose centre ends a step inside one is removed.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
         boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
-        boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,), with the
+        boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,) (with moving
+            obstacles: per rigid set, :func:`~warp_pcisph.moving_boundary.rigid_volumes`), with the
             tank's edges and corners scaled by :func:`~warp_pcisph.boundary.tank_corner_factors`
             when ``Scene.boundary.corner_volumes``.
         boundary_pressure: ``Scene.boundary.pressure`` (``"hydrostatic"`` or ``"mirror"``).
@@ -77,8 +85,13 @@ class Model:
             :func:`~warp_pcisph.boundary.wall_pressure_gain`) [1].
         escape_lo / escape_hi: a fluid particle outside this box (through the tank's
             boundary layer) has left the tank [m].
-        obstacle_core_lo / obstacle_core_hi: per obstacle, the box through its boundary
+        obstacle_core_lo / obstacle_core_hi: per static obstacle box, the box through its boundary
             layer; a fluid particle inside one has entered the obstacle [m].
+        moving_bodies: the moving obstacles (:class:`~warp_pcisph.moving_boundary.MovingBody`), empty
+            in a static scene; their boundary particles are ``moving_first`` onwards, and the solver's
+            :class:`~warp_pcisph.moving_boundary.MovingBoundary` moves them in ``boundary_x`` every step
+            (``boundary_positions`` keeps t = 0).
+        moving_tally: the escape test of the moving bodies (:class:`~warp_pcisph.moving_boundary.MovingTally`).
     """
 
     def __init__(self, scene, device):
@@ -111,8 +124,14 @@ class Model:
         self.sink_lo = _vec3_array([(b.lo[0], b.lo[1], b.lo[2] if zlo is None else zlo) for b in sinks], device)
         self.sink_hi = _vec3_array([(b.hi[0], b.hi[1], b.hi[2] if zhi is None else zhi) for b in sinks], device)
 
-        bx = sample_boundaries(self.tank, self.obstacles, s, dim, walls=self.container_mesh is None)
+        moving = {k for k in range(len(self.obstacles)) if f"obstacles[{k}]" in getattr(scene, "motions", {})}
+        static = tuple(ob for k, ob in enumerate(self.obstacles) if k not in moving)
+        bx = sample_boundaries(self.tank, static, s, dim, walls=self.container_mesh is None)
         bx = np.concatenate([bx, meshes.boundary_points], axis=0)
+        self.moving_first = len(bx)
+        self.moving_bodies = moving_bodies(scene, s, dim, meshes, self.moving_first)
+        bx = np.concatenate([bx] + [b.rest for b in self.moving_bodies], axis=0)
+        self.moving_tally = moving_tally(self.moving_bodies, [meshes.moving_entries[k] for k in sorted(meshes.moving_entries)], device)
         self.boundary_positions = bx
         self.boundary_count = int(bx.shape[0])
         layer = tank_layer_box(self.tank, s, dim)
@@ -125,12 +144,15 @@ class Model:
         self.domain_hi = tuple(v + self.h for v in layer.hi)
         self.grid_dims = grid_dims(self.domain_lo, self.domain_hi, self.h, dim=dim)
 
-        cores = [obstacle_layer_box(ob, s, dim) for ob in self.obstacles]
+        cores = [obstacle_layer_box(ob, s, dim) for ob in static]
         self.obstacle_core_lo = _vec3_array([c.lo for c in cores], device)
         self.obstacle_core_hi = _vec3_array([c.hi for c in cores], device)
 
         self.boundary_x = _vec3_array(bx, device)
-        self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device, dim)
+        if self.moving_bodies:  # each rigid set on its own, so that moving does not change any volume
+            self.boundary_psi = rigid_volumes(bx, self.moving_first, self.moving_bodies, self.grid_dims, self.h, device, dim)
+        else:
+            self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device, dim)
         if scene.boundary.corner_volumes and self.boundary_count and self.container_mesh is None:
             n_tank = len(sample_tank(self.tank, s, dim))
             psi = self.boundary_psi.numpy().astype(np.float64)
@@ -151,7 +173,8 @@ class Model:
         self.container_mesh = getattr(scene, "container_mesh", None)
         c = self.container_mesh
         self.tank: Box = scene.tank if c is None else Box(c.lo, c.hi)
-        self._mesh_boundary = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device)
+        moving = {k for k in range(len(self.obstacle_meshes)) if f"obstacle_meshes[{k}]" in getattr(scene, "motions", {})}
+        self._mesh_boundary = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device, moving)
         self.mesh_tally = self._mesh_boundary.tally
         return self._mesh_boundary
 
@@ -160,18 +183,19 @@ class Model:
         """Half the spacing [m]."""
         return 0.5 * self.spacing
 
-    def geometry(self, fps: float) -> SceneGeometry:
-        """The static description exporters need."""
+    def geometry(self, fps: float, frames: int = 1) -> SceneGeometry:
+        """The description exporters need, moving obstacles sampled at ``frames`` frame times k / ``fps``."""
         return SceneGeometry(
             name=self.name,
             dim=self.dim,
             tank=self.tank,
             obstacles=self.obstacles,
             particle_radius=self.particle_radius,
-            boundary_positions=self.boundary_positions,
+            boundary_positions=self.boundary_positions[: self.moving_first],
             fps=float(fps),
             obstacle_meshes=self.obstacle_meshes,
             container_mesh=self.container_mesh,
+            motions=tuple(_sampled(b, fps, frames, self.dim) for b in self.moving_bodies),
         )
 
     def state(self) -> "State":

@@ -26,8 +26,10 @@ from .errors import InputError
 from .frame import Box, Vec3
 from .mesh_boundary import SAMPLES_PER_S2
 from .meshes import TriMesh, check_scene_meshes, place_mesh
+from .motion import attach, check_scene_motions, motion_arg, usd_motion_arg
 from .solvers import METHODS, SolverPCISPH, SolverWCSPH
 from .settle import SettleConfig
+from .sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, approx as _approx, available_memory, gib as _gib
 from .sources import Emitter, check_sources, emitted_total, make_emitter
 from .simulation import Simulation
 from .timestep import TimeStepConfig
@@ -100,6 +102,8 @@ class Scene:
     fluid_meshes: list[TriMesh] = field(default_factory=list)
     emitters: list[Emitter] = field(default_factory=list)
     sinks: list[Box] = field(default_factory=list)
+    motions: dict = field(default_factory=dict)
+    """Motions by obstacle field name (``"obstacles[0]"``), set by ``motion=`` (:mod:`warp_pcisph.motion`)."""
 
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
@@ -112,13 +116,17 @@ class Scene:
         self.fluid_blocks.append(self._box_arg("fluid_block", lo, hi))
         return self
 
-    def add_obstacle_box(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """A static solid box (2D: rectangle) inside the tank [m]."""
-        self.obstacles.append(self._box_arg("obstacle", lo, hi))
+    def add_obstacle_box(self, lo: Vec3, hi: Vec3, *, motion=None) -> "Scene":
+        """A solid box (2D: rectangle) inside the tank [m], static or moved by ``motion``: a callable
+        ``motion(t [s]) -> (translation [m], quaternion (x, y, z, w))`` about its centre, the identity at
+        t = 0 (:mod:`warp_pcisph.motion`: the convention; ``Oscillation``, ``Sweep``, ``Rocking``)."""
+        field, box = f"obstacles[{len(self.obstacles)}]", self._box_arg("obstacle", lo, hi)
+        attach(self.motions, field, motion_arg(f"{field}.motion", motion, self._dim()))
+        self.obstacles.append(box)
         return self
 
-    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
-        """A static solid triangle mesh the water flows around (3D only).
+    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None, motion=None) -> "Scene":
+        """A solid triangle mesh the water flows around (3D only), static or moved by ``motion``.
 
         Args:
             source: a ``.obj``, ``.stl`` or USD file (``.usd``/``.usda``/``.usdc``: its first
@@ -129,8 +137,14 @@ class Scene:
             rotate_deg: rotations about x, then y, then z [degrees], applied after ``scale``.
             scale: a factor [1] or three per-axis factors, each > 0, applied first (about the origin).
             name: a label (default: the file's stem).
+            motion: as :meth:`add_obstacle_box`'s, about the centre of the mesh's bounding box; or
+                ``"usd"`` for a USD source: the prim's animated transform (time codes to seconds by
+                the stage's timeCodesPerSecond; :func:`warp_pcisph.motion.read_usd_motion`).
         """
-        self.obstacle_meshes.append(place_mesh(self, f"obstacle_meshes[{len(self.obstacle_meshes)}]", source, translate, rotate_deg, scale, name))
+        field = f"obstacle_meshes[{len(self.obstacle_meshes)}]"
+        mesh = place_mesh(self, field, source, translate, rotate_deg, scale, name)
+        attach(self.motions, field, usd_motion_arg(f"{field}.motion", motion, source, translate, rotate_deg, scale))
+        self.obstacle_meshes.append(mesh)
         return self
 
     def set_container_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
@@ -313,6 +327,7 @@ class Scene:
             for m, b in enumerate(self.fluid_blocks):
                 if _overlap(ob, b, eps, d):
                     raise InputError(f"{name}: {_fmt(ob)} overlaps fluid_blocks[{m}] {_fmt(b)}")
+        check_scene_motions(self)
         check_sources(self, tank)
 
     def build(self, device: str | None = "cpu", threads: int | None = None):
@@ -327,42 +342,6 @@ class Scene:
         self.validate()
         self.check_memory()
         return Simulation(copy.deepcopy(self), device=device, threads=threads)
-
-
-# -- size estimate --------------------------------------------------------------------------
-BYTES_PER_FLUID = 1024
-"""Memory per fluid particle [B]: measured 720-1,050 B (neighbour lists with 40 + 32 slots,
-state and scratch arrays), rounded up."""
-BYTES_PER_BOUNDARY = 128
-"""Memory per boundary particle [B] (position, volume, its slot in the hash grid), rounded up."""
-BASE_BYTES = 64 * 2**20
-"""Hash grids (at most 128^3 cells) and fixed buffers [B]."""
-
-
-def available_memory() -> int | None:
-    """MemAvailable of /proc/meminfo [B], or None where it cannot be read."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
-def _approx(n: int) -> str:
-    try:
-        return f"{float(n):.3g}"
-    except OverflowError:
-        return "more than 1e308"
-
-
-def _gib(n: int) -> str:
-    try:
-        return f"{n / 2**30:.3g} GiB"
-    except OverflowError:
-        return "more than 1e308 GiB"
 
 
 # -- validation helpers -------------------------------------------------------------------
