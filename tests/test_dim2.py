@@ -164,3 +164,18 @@ def test_2d_particle_estimate_matches_the_built_scene():
         est = sc.estimate()
         model = sc.build(threads=1).model
         assert (est["fluid"], est["boundary"]) == (model.fluid_count, model.boundary_count)
+
+
+def test_2d_escape_into_a_static_obstacle_is_tallied():
+    """A 2D obstacle's core has no z extent of its own; a particle in it still counts as escaped (it did not before)."""
+    sc = wps.Scene(name="esc2d", dim=2, spacing=0.02, duration=0.1, fps=10.0)
+    sc.set_tank((0, 0), (1.0, 0.5))
+    sc.add_fluid_block((0, 0), (0.2, 0.2))
+    sc.add_obstacle_box((0.5, 0.0), (0.7, 0.2))
+    sim = sc.build(threads=1)
+    assert sim.solver.tally(sim.state)[2] == 0
+    x = sim.state.x.numpy()
+    for point, escaped in (((0.6, 0.1, 0.0), 1), ((0.4, 0.1, 0.0), 0)):
+        x[0] = point
+        sim.state.x.assign(x)
+        assert sim.solver.tally(sim.state)[2] == escaped, point

@@ -280,12 +280,9 @@ def at_rest_pair():
     return _at_rest(False), _at_rest(True)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "issue 10 made the box tank at rest quieter (its edge and corner volumes are solved so that the fluid there "
-    "starts at rho0; mean speed 3.8 mm/s) but a container mesh has no such factors and its curved wall cuts the "
-    "lattice (cylinder 8.3 mm/s, was 10.3; 7.3 mm/s with the denser mesh sampling against the box's 3.8, a ratio of "
-    "1.89 that passes only just): the cylinder is not reliably within 2x of the box"))
 def test_water_at_rest_in_a_cylinder_mesh_is_as_quiet_as_the_box_tank(at_rest_pair):
+    # both settled before t = 0: mean speed over the last 0.5 s 1.78 mm/s (cylinder) against 1.21 (box), a ratio
+    # of 1.47; before settling 7.3 against 3.8 (1.89) and 8.3 against 3.8 before the denser mesh sampling
     (_, box_speed, *_), (_, speed, *_) = at_rest_pair
     assert speed < 2.0 * box_speed
 
@@ -294,9 +291,14 @@ def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(at_rest_pair):
     (_, box_speed, box_p99, box_esc, _, box_ratios), (sim, speed, p99, esc, late, ratios) = at_rest_pair
     # measured (mean speed over the 16 frames of the last 0.5 s of 2 s), before issue 10's solver:
     # box tank 0.0086 m/s, cylinder 0.0103 m/s; fastest 1 %: 0.035 / 0.044 m/s (sqrt(g H) = 1.4 m/s);
-    # with it: box 0.0038 m/s, cylinder 0.0083 m/s; with the denser mesh sampling (0.6 s) cylinder 0.0073 m/s
-    assert speed < 0.02 and box_speed < 0.02
-    assert p99 < 0.06 and box_p99 < 0.06
+    # with it: box 0.0038 m/s, cylinder 0.0083 m/s; with the denser mesh sampling (0.6 s) cylinder 0.0073 m/s;
+    # both scenes settled before t = 0 (Scene.settle): box 0.0012 / 0.0067, cylinder 0.0018 / 0.0119 m/s
+    assert speed < 0.005 and box_speed < 0.005
+    assert p99 < 0.03 and box_p99 < 0.03
+    # at the last frame, the tank-at-rest test's bounds (tests/test_physics.py); measured mean 1.42,
+    # median 1.01, 99th percentile 5.6 mm/s
+    last = np.linalg.norm(sim.velocities(), axis=1)
+    assert last.mean() < 0.0025 and np.median(last) < 0.0018 and np.percentile(last, 99) < 0.012
     assert esc == box_esc == 0
     x = np.concatenate([f.positions for f in late] + [sim.positions()])
     assert np.hypot(x[:, 0] - 0.2, x[:, 2] - 0.2).max() < 0.2 and x[:, 1].min() > 0.0  # nothing outside the mesh

@@ -145,8 +145,9 @@ class Model:
         self.grid_dims = grid_dims(self.domain_lo, self.domain_hi, self.h, dim=dim)
 
         cores = [obstacle_layer_box(ob, s, dim) for ob in static]
-        self.obstacle_core_lo = _vec3_array([c.lo for c in cores], device)
-        self.obstacle_core_hi = _vec3_array([c.hi for c in cores], device)
+        # in 2D a core's z extent is 0; the tally's strict inside test needs the plane inside it (as for sinks)
+        self.obstacle_core_lo = _vec3_array([(*c.lo[:2], c.lo[2] if zlo is None else zlo) for c in cores], device)
+        self.obstacle_core_hi = _vec3_array([(*c.hi[:2], c.hi[2] if zhi is None else zhi) for c in cores], device)
 
         self.boundary_x = _vec3_array(bx, device)
         if self.moving_bodies:  # each rigid set on its own, so that moving does not change any volume
