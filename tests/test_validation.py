@@ -62,7 +62,8 @@ WATER_FAILS = pytest.mark.xfail(strict=False, reason=(
     "0.209 (<= 0.2), max error 0.575 (<= 0.5), front change ratio 0.513 (<= 0.5) - the fine front runs "
     "ahead of the experiment toward the inviscid limit (gate release, docs/validation.md) - and the "
     "tank's late/early kinetic energy 0.28 (<= 0.25; 0.23-0.31 across builds that differ only in "
-    "rounding). All are near their tolerance; the lead decides whether the case's metrics change"))
+    "rounding). All are near their tolerance. Decided (issue 10, second session): the tolerances stay, these are the "
+    "model's differences from the experiment (docs/validation.md: a release delay plus a faster front)"))
 
 
 @WATER_FAILS
