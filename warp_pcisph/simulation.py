@@ -63,7 +63,7 @@ class Simulation:
         with wp.ScopedDevice(self.device):
             self.model = Model(scene, self.device)
             self.state = self.model.state()
-            self.sources = Sources(self.model.emitters, self.model.spacing, self.model.dim, self.model.rest_density, self.device)
+            self.sources = Sources(self.model.emitters, self.model.spacing, self.model.dim, self.model.rest_density, self.device, self.model.grid_dims)
             self.solver = METHODS[scene.method](self.model, self.launcher, scene.solver_config())
             self.solver.bound_factor = float(scene.time.pressure_factor)
             self.solver.prepare(self.state)
@@ -161,6 +161,7 @@ class Simulation:
         if self.sources.emitters:
             with wp.ScopedDevice(self.device):
                 self.sources.emit(self.state, self.time, self.launcher)
+                self.sources.hold(self.state, self.time, self.launcher)
         remaining = 1.0 / self.fps - self._since_frame
         n = max(1, math.ceil(remaining / self._target_dt() - 1e-6))
         dt = remaining / n
@@ -332,7 +333,8 @@ class Simulation:
             "max_speed": self._max_speed, "fluid_height": self._fluid_height, "escaped_at_start": self._escaped_at_start,
             "stats": dict(vars(self.stats)), "threads": self.launcher.threads, "extra": extra or {},
             "solver": {k: getattr(self.solver, k) for k in self.solver.checkpoint_scalars},
-            "particles": {"active": self.state.active, "next_id": self.state.next_id, "layers": list(self.sources.layers), "emitted": self.sources.emitted},
+            "particles": {"active": self.state.active, "next_id": self.state.next_id, "layers": list(self.sources.layers), "emitted": self.sources.emitted,
+                          "held": self.sources.held_ranges()},
         }
         n, cap = self.state.particle_count, self.model.capacity
         arrays = {k: (a.numpy()[:n] if a.shape[0] == cap else a.numpy()) for k, a in self._checkpoint_arrays().items()}
@@ -378,6 +380,7 @@ class Simulation:
             arr.assign(saved)
         self.state.active, self.state.next_id = n, next_id
         self.sources.layers[:], self.sources.emitted = layers, emitted
+        self.sources.set_held_ranges(counts.get("held"))
         try:
             self.frame, self._since_frame, self.step_count = int(meta["frame"]), float(meta["since_frame"]), int(meta["step_count"])
             self._emitted, self._escaped_at_start = int(meta["emitted"]), int(meta["escaped_at_start"])
