@@ -304,9 +304,11 @@ class Sources:
         vec = lambda rows: wp.array(np.asarray(rows, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device)
         self._centers = vec([em.center for em in self.emitters] or [(0.0, 0.0, 0.0)])
         self._dirs, self._us, self._ws = (vec([f[c] for f in frames]) for c in range(3))
-        self._params = wp.array(np.array([[em.radius, em.speed, em.start, np.inf if em.stop is None else em.stop, float(em.shape == "square"),
-                                           BUFFER * spacing, 0.5 * spacing] for em in self.emitters] or [[0.0] * 7], dtype=np.float32),
-                                dtype=wp.float32, device=device)
+        params = np.array([[em.radius, em.speed, em.start, np.inf if em.stop is None else em.stop, float(em.shape == "square"),
+                            BUFFER * spacing, 0.5 * spacing] for em in self.emitters] or [[0.0] * 7], dtype=np.float32)
+        self._windows = params[: len(self.emitters), 2:4].copy()
+        """Per emitter, [start, stop) in float32, as the inflow kernel compares them."""
+        self._params = wp.array(params, dtype=wp.float32, device=device)
         self._held_host = np.zeros((max(len(self.emitters), 1), HELD_LAYERS, 2), dtype=np.int32)
         self._held = wp.array(self._held_host, dtype=wp.int32, device=device)
         """Per emitter, the id ranges [lo, hi) of its newest HELD_LAYERS layers (written when a layer is placed)."""
@@ -351,7 +353,8 @@ class Sources:
         prescribed-velocity inflow region, as inflow buffers in SPH (Federico et al., Eur. J. Mech.
         B 34, 2012). Without it the pressure at a jet's free rear pushed its newest layer back toward
         the nozzle (0.54 s within one layer period in a 2D jet), so the next layer overlapped it."""
-        if self.emitters and state.active:
+        t32 = np.float32(t)
+        if state.active and bool(((self._windows[:, 0] <= t32) & (t32 < self._windows[:, 1])).any()):  # no launch once every emitter has stopped
             launcher.launch(hold_inflow, state.active, [float(t), state.x, state.ids, self._held, self._centers, self._dirs, self._us, self._ws,
                                                         self._params, state.v])
 
