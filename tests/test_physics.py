@@ -271,6 +271,17 @@ def test_particle_delta_keeps_the_prototype_ratio(device):
     assert (sim.solver.delta_scale.numpy() == 1.0).all()
 
 
+def start_speed(sc, dt) -> float:
+    """Largest speed [m/s] over the first 0.02 s of tank scene ``sc`` at s = 0.05 m with the fixed step ``dt`` (None: adaptive)."""
+    sc.spacing, sc.duration, sc.fps = 0.05, 0.02, 100.0
+    sc.time.dt = dt
+    sim = sc.build(threads=1)
+    recs = []
+    sim.add_step_callback(recs.append)
+    sim.run()
+    return max(r.max_speed for r in recs)
+
+
 @pytest.fixture(scope="module")
 def start_speeds():
     """Largest speed [m/s] over the first 0.02 s of the built-in tank at s = 0.05 m, per fixed step."""
@@ -281,13 +292,7 @@ def start_speeds():
                 continue
             sc = model(wps.load_scene("hydrostatic_tank"))
             sc.settle.duration = 0.0  # the cold start (settled: tests/test_settle.py)
-            sc.spacing, sc.duration, sc.fps = 0.05, 0.02, 100.0
-            sc.time.dt = dt
-            sim = sc.build(threads=1)
-            recs = []
-            sim.add_step_callback(recs.append)
-            sim.run()
-            out[label, dt] = max(r.max_speed for r in recs)
+            out[label, dt] = start_speed(sc, dt)
     return out
 
 

@@ -11,6 +11,8 @@ import pytest
 import warp_pcisph as wps
 from warp_pcisph import InputError, Simulation
 
+from test_physics import start_speed
+
 
 def _tank(spacing=0.05, settle=0.3, **kw):
     """The built-in tank with vertical settling for ``settle`` seconds (its own free settling replaced)."""
@@ -72,13 +74,7 @@ def settled_start_speeds():
             sc = wps.load_scene("hydrostatic_tank")
             if label != "scene":
                 sc.settle = wps.SettleConfig(duration=0.3 if label == "vertical" else 0.0)
-            sc.spacing, sc.duration, sc.fps = 0.05, 0.02, 100.0
-            sc.time.dt = dt
-            sim = sc.build(threads=1)
-            recs = []
-            sim.add_step_callback(recs.append)
-            sim.run()
-            out[label, dt] = max(r.max_speed for r in recs)
+            out[label, dt] = start_speed(sc, dt)
     return out
 
 
