@@ -114,14 +114,16 @@ def test_2d_tank_stays_at_rest(tank_2d):
 
 
 def test_2d_tank_pressure_is_hydrostatic(tank_2d):
+    # one frame's pressure field (the 3D tank's target, 3 %); measured 2.0-2.3 % at 0.02 m and
+    # 2.08 % at the scene's 0.01 m, where the particles' own pressures scatter 5.8 %
     sim, _, late = tank_2d
-    x = np.mean([f.positions for f in late], axis=0)
-    p = np.mean([f.pressure for f in late], axis=0)
     s = sim.model.spacing
-    sel = x[:, 1] < 0.3 - 3 * s  # below the top 3 layers
-    ref = 1000.0 * 9.81 * (0.3 - x[sel, 1])
-    l2 = np.sqrt(((p[sel] - ref) ** 2).sum() / (ref**2).sum())
-    assert l2 < 0.15  # the 3D validation's tolerance for the time-averaged profile
+    for f in late:
+        x, p = f.positions, f.pressure
+        sel = x[:, 1] < 0.3 - 3 * s  # below the top 3 layers
+        ref = 1000.0 * 9.81 * (0.3 - x[sel, 1])
+        l2 = np.sqrt(((p[sel] - ref) ** 2).sum() / (ref**2).sum())
+        assert l2 < 0.03, (f.time, l2)
 
 
 def test_2d_dam_break_runs_and_holds_eta():

@@ -5,6 +5,7 @@
 prototype δ, no stiffness cap, ρ_i² in the pressure force, ν = 0.01, no artificial viscosity).
 """
 
+import dataclasses
 
 import numpy as np
 import pytest
@@ -75,14 +76,18 @@ def test_hydrostatic_tank_stays_at_rest(hydrostatic):
 
 
 def test_hydrostatic_single_frame_pressure(hydrostatic):
-    """One frame's pressure, particle by particle, against rho0 g (H - y): measured at most 7.4 % over
-    the frames of the last 0.5 s, settled or not (13.1-13.5 % with the paper's model). Its layer means
-    are within 1.5 %; what is left is particle noise that follows each particle's compression: the
-    cold-started solver holds the column like an equation of state p ≈ K e, and a disordered (crept
-    or settled) arrangement has a noisy compression."""
+    """One frame's pressure field (the primvar: Frame.pressure) against rho0 g (H - y): measured at
+    most 2.29 % over the frames of the last 0.5 s (issue 10's target 3 %). The particles' own
+    pressures scatter 7.4 % (13.1-13.5 % with the paper's model): their layer means are within
+    1.5 %, and what is left follows each particle's compression in the settled arrangement, a
+    static pattern that the fit through each neighbourhood removes and a time average does not."""
     sim, _ = hydrostatic
-    errors = [_single_frame_pressure_l2(f, 0.28, sim.model.spacing) for f in sim.late_frames]
-    assert max(errors) < 0.09, errors
+    s = sim.model.spacing
+    field = [_single_frame_pressure_l2(f, 0.28, s) for f in sim.late_frames]
+    particle = [_single_frame_pressure_l2(dataclasses.replace(f, pressure=f.particle_pressure), 0.28, s) for f in sim.late_frames]
+    assert max(field) < 0.03, field
+    assert max(particle) < 0.09, particle
+    assert min(particle) > 2 * max(field)  # the field is not the particle values
 
 
 def test_hydrostatic_pressure_supports_the_water(hydrostatic):

@@ -90,8 +90,13 @@ class Frame:
         positions: particle centres [m], shape (n, 3), float32.
         velocities: [m/s], shape (n, 3), float32.
         density: [kg/m^3], shape (n,), float32.
-        pressure: [Pa], shape (n,), float32.
+        pressure: the pressure field at the particles [Pa], shape (n,), float32: a first-order
+            moving-least-squares fit of the particle pressures over each neighbourhood
+            (:meth:`~warp_pcisph.solvers.base.SolverBase.pressure_field`); what the USD's
+            ``pressure`` primvar holds.
         ids: stable particle ids, shape (n,), int32, unique.
+        particle_pressure: each particle's own pressure from the solver [Pa] (``Simulation.pressure()``),
+            or ``None`` (a frame read back from a USD file).
     """
 
     index: int
@@ -101,6 +106,7 @@ class Frame:
     density: np.ndarray
     pressure: np.ndarray
     ids: np.ndarray
+    particle_pressure: np.ndarray | None = None
 
     @property
     def particle_count(self) -> int:

@@ -281,10 +281,10 @@ class Simulation:
         return self._by_id(self.state.rho.numpy())
 
     def pressure(self) -> np.ndarray:
-        """Pressure of the last pressure solve [Pa], shape (n,), in id order (:meth:`ids`).
+        """Each particle's pressure from the last pressure solve [Pa], shape (n,), in id order (:meth:`ids`).
 
         PCISPH: the pressure that acted during the last step (0 before the first step).
-        WCSPH: the Tait pressure of the current density.
+        WCSPH: the Tait pressure of the current density. Frames also carry the fitted field (:attr:`Frame.pressure`).
         """
         self._refresh()
         return self._by_id(self.state.p.numpy())
@@ -297,15 +297,9 @@ class Simulation:
         """A :class:`Frame` of the current state (arrays in id order)."""
         self._refresh()
         s = self.state
-        return Frame(
-            index=self.frame,
-            time=self.frame / self.fps,
-            positions=self._by_id(s.x.numpy()),
-            velocities=self._by_id(s.v.numpy()),
-            density=self._by_id(s.rho.numpy()),
-            pressure=self._by_id(s.p.numpy()),
-            ids=self.ids(),
-        )
+        return Frame(index=self.frame, time=self.frame / self.fps, positions=self._by_id(s.x.numpy()), velocities=self._by_id(s.v.numpy()),
+                     density=self._by_id(s.rho.numpy()), pressure=self._by_id(self.solver.pressure_field(s).numpy()), ids=self.ids(),
+                     particle_pressure=self._by_id(s.p.numpy()))
 
     def _emit_frame(self) -> None:
         self._emitted = self.frame

@@ -46,6 +46,8 @@ class SolverBase:
         self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
         self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
+        self.p_field = wp.zeros(n, dtype=wp.float32, device=d)
+        """The pressure field of the last :meth:`pressure_field` (frames only; never read by a step)."""
         self.delta_scale = wp.ones(n, dtype=wp.float32, device=d)
         """PCISPH's δ_i / δ per particle for the step's positions (all 1 unless ``diag_factor`` > 0)."""
         self.diag_factor = 0.0
@@ -83,6 +85,20 @@ class SolverBase:
             self.neighbors.reorder(state)
         if self.neighbors.update(state):
             self._after_density(state)
+
+    def pressure_field(self, state) -> wp.array:
+        """The pressure field at the particles [Pa] (:func:`~warp_pcisph.solvers.kernels.pressure_field`:
+        a moving-least-squares fit of ``state.p`` over each particle's neighbours), for frames.
+
+        A particle's own pressure is the multiplier that holds its arrangement: in a settled,
+        slightly disordered tank it follows each particle's compression, a static pattern with
+        6 % scatter that a time average does not remove (docs/validation.md, "Pressure field").
+        Makes the lists current first; returns :attr:`p_field` (storage order).
+        """
+        self.prepare(state)
+        self.launcher.launch(K.pressure_field, state.particle_count,
+                             [state.x, state.p, self.neighbors.lists, self.model.h, int(self.model.dim == 2), self.p_field])
+        return self.p_field
 
     def _after_density(self, state) -> None:
         """Hook run once the density of new positions is known."""

@@ -348,3 +348,46 @@ def tally_state(
     """The tally of :func:`integrate` without moving anything (for the initial state)."""
     i = wp.tid() + offset
     tally_particle(i, chunk, x[i], v[i], lo, hi, up, obst_lo, obst_hi, meshes, moving, sink_lo, sink_hi, keep, partial)
+
+
+@wp.kernel
+def pressure_field(
+    offset: int,
+    chunk: int,
+    x: wp.array(dtype=wp.vec3),
+    p: wp.array(dtype=wp.float32),
+    nl: NeighborLists,
+    h: float,
+    planar: int,
+    # outputs
+    out: wp.array(dtype=wp.float32),
+):
+    """The pressure field at each particle [Pa]: a first-order moving-least-squares fit of the
+    particle pressures over the kernel support (Dilts 1999; as Colagrossi & Landrini 2003
+    reinitialise density), ``max(c_0, 0)`` of min Σ_j W_ij (p_j - c_0 - c · (x_j - x_i))², self
+    included. It reproduces a linear field exactly, at walls and at the free surface too, where a
+    Shepard average leans toward the side with neighbours. A neighbourhood that does not span the
+    space (a spray particle, det below 1 % of an isotropic one's) gets the Shepard average.
+    ``planar`` != 0: 2D (no z row).
+    """
+    i = wp.tid() + offset
+    xi = x[i]
+    w0 = cubic_w_n(0.0, h, nl.w_norm)
+    m = wp.outer(wp.vec4(1.0, 0.0, 0.0, 0.0), wp.vec4(w0, 0.0, 0.0, 0.0))
+    b = wp.vec4(w0 * p[i], 0.0, 0.0, 0.0)
+    for k in range(nl.fluid_count[i]):
+        j = nl.fluid[i * nl.fluid_slots + k]
+        d = (x[j] - xi) / h
+        w = cubic_w_n(wp.length(d) * h, h, nl.w_norm)
+        q = wp.vec4(1.0, d[0], d[1], d[2])
+        m += wp.outer(q, q * w)
+        b += q * (w * p[j])
+    shepard = b[0] / m[0, 0]
+    if planar != 0:
+        m[3, 3] = 0.5 * (m[1, 1] + m[2, 2])  # z never varies: a neutral row (the isotropic value)
+    g = (m[1, 1] + m[2, 2] + m[3, 3]) / 3.0
+    val = shepard
+    if wp.determinant(m) > 0.01 * m[0, 0] * g * g * g:
+        c = wp.inverse(m) * b
+        val = c[0]
+    out[i] = wp.max(val, 0.0)

@@ -177,13 +177,16 @@ def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, 
 def read_probes(frame, spacing: float, rest_density: float, gravity, wet: dict | None = None) -> dict[str, float]:
     """Every height probe [m] and pressure sensor [Pa] of one :class:`~warp_pcisph.frame.Frame`.
 
-    ``wet`` maps sensors to their :func:`wet_fraction` (computed here when not given).
+    ``wet`` maps sensors to their :func:`wet_fraction` (computed here when not given). Sensors
+    average the particles' own pressures (``frame.particle_pressure`` where the frame has them),
+    not the fitted field, which would smooth twice.
     """
     wet = wet or {name: wet_fraction(point, normal, spacing) for name, (point, normal) in PRESSURE_SENSORS.items()}
     x = frame.positions.astype(np.float64)
+    pressure = frame.pressure if frame.particle_pressure is None else frame.particle_pressure
     out = {name: water_height(x, px, PROBE_Z, spacing) for name, px in HEIGHT_PROBES.items()}
     for name, (point, normal) in PRESSURE_SENSORS.items():
-        out[name] = sensor_pressure(x, frame.pressure, point, normal, spacing, rest_density, gravity, wet[name])
+        out[name] = sensor_pressure(x, pressure, point, normal, spacing, rest_density, gravity, wet[name])
     return out
 
 
