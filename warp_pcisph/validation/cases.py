@@ -187,6 +187,7 @@ def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = N
     n = sim.model.fluid_count
     run = RunData("hydrostatic" + ("_2d" if dim == 2 else ""), spacing, n, sim.model.mass, eta=sc.pcisph.eta, max_iterations=sc.pcisph.max_iterations)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=False))
+    sim.add_frame_callback(lambda f: run.extra.update(last_frame=(f.positions.astype(np.float64), f.pressure.astype(np.float64))))
     p_sum = np.zeros(n)
     v2_sum = 0.0
     count = 0

@@ -17,6 +17,7 @@ TOL = {
     "surge_refine_gain": 0.0,  # MAE(medium) - MAE(coarse) <= 0: refining from 2M to M improves the agreement
     "surge_convergence_ratio": 0.5,  # |Z(M/2) - Z(M)| / |Z(M) - Z(2M)| <= 0.5: at least first-order convergence
     "pressure_l2": 0.15,  # relative L2 error of binned p below the surface layers
+    "frame_pressure_l2": 0.03,  # the last frame's pressure field, particle by particle, below the top 3 layers (issue 10)
     "pressure_slope": 0.10,  # |dp/dy / (-rho0 g) - 1| of a linear fit
     "density_dev": 0.01,  # max |rho_bin / rho0 - 1| below the surface layers
     "rest_speed": 0.02,  # late RMS speed / sqrt(2 g H)
@@ -189,9 +190,15 @@ def hydrostatic_metrics(run: RunData, case: str = "hydrostatic"):
     slope_ratio = float(-slope / (RHO0 * G))
     dens_dev = float(np.abs(b[below, 5] / RHO0 - 1).max())
     rms = run.extra["rms_speed_late"] / math.sqrt(2 * G * H)
+    xf, pf = run.extra["last_frame"]
+    top = xf[:, 1] < H - 3 * s
+    ref = RHO0 * G * (H - xf[top, 1])
+    frame_l2 = float(np.sqrt(((pf[top] - ref) ** 2).sum() / (ref**2).sum()))
     metrics = [
         Metric(case, f"pressure rel. L2 error (below top {HYD_SKIP_SURFACE_LAYERS} layers), s={s:g}", l2, TOL["pressure_l2"],
                note="binned time-averaged p vs rho0 g (H - y)"),
+        Metric(case, "last frame's pressure field, rel. L2 error per particle (below top 3 layers)", frame_l2, TOL["frame_pressure_l2"],
+               note="Frame.pressure (the primvar) vs rho0 g (H - y)"),
         Metric(case, "|dp/dy / (-rho0 g) - 1| (linear fit)", abs(slope_ratio - 1), TOL["pressure_slope"],
                note=f"fit slope ratio {slope_ratio:.4f}, p = 0 at y = {-icpt / slope:.4f} m (H = {H} m)"),
         Metric(case, "max |rho_bin/rho0 - 1| (below surface layers)", dens_dev, TOL["density_dev"]),
@@ -200,7 +207,7 @@ def hydrostatic_metrics(run: RunData, case: str = "hydrostatic"):
     ]
     data = {"spacing": s, "depth": H, "fluid_particles": run.fluid_count,
             "bins": [dict(zip(("layer", "y", "n", "p", "p_ref", "rho"), row)) for row in bins],
-            "pressure_l2": l2, "slope_ratio": slope_ratio, "p_zero_at": float(-icpt / slope), "rms_speed_late": run.extra["rms_speed_late"]}
+            "pressure_l2": l2, "frame_pressure_l2": frame_l2, "slope_ratio": slope_ratio, "p_zero_at": float(-icpt / slope), "rms_speed_late": run.extra["rms_speed_late"]}
     return metrics, data
 
 
