@@ -266,6 +266,29 @@ def test_converged_step_above_eta_fails_compression_bound():
     assert not _by_name(V.compression_metrics(bad, "b")[0], "b: max compression")[0].passed
 
 
+def test_particle_pressure_noise_fails_the_frame_pressure_metric():
+    """Catches a frame whose pressure is the particles' own (6 % scatter in a settled tank),
+    while the time-averaged metrics still pass."""
+    s = 0.01
+    g = np.arange(10) * s + s / 2
+    x, y, z = np.meshgrid(g, g, g, indexing="ij")
+    pos = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    exact = 1000.0 * V.G * (V.HYD_DEPTH - pos[:, 1])
+    noisy = exact * (1.0 + 0.06 * np.random.default_rng(0).standard_normal(len(exact)))
+
+    def run(frame_p):
+        r = V.RunData("hydrostatic", s, len(pos), 1000.0 * s**3)
+        r.extra.update(positions=pos, pressure_avg=exact, density=np.full(len(pos), 1000.0), rms_speed_late=0.0,
+                       last_frame=(pos, frame_p))
+        return V.hydrostatic_metrics(r)[0]
+
+    name = "last frame's pressure field"
+    assert all(m.passed for m in run(exact))
+    bad = run(noisy)
+    assert not _by_name(bad, name)[0].passed
+    assert all(m.passed for m in bad if not m.name.startswith(name))
+
+
 # -- front detection ------------------------------------------------------------------------------
 def test_surge_front_ignores_droplets():
     s = 0.01
