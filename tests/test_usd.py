@@ -161,6 +161,12 @@ def test_schema_types_and_primvars(tmp_path):
         p = pv.GetPrimvar(name)
         assert p.GetInterpolation() == UsdGeom.Tokens.vertex  # per instance for a PointInstancer
         assert len(p.Get(2)) == N
+    for name, units in (("density", "kg/m^3"), ("pressure", "Pa"), ("speed", "m/s")):
+        assert pv.GetPrimvar(name).GetAttr().GetCustomDataByKey("units") == units
+    # what the pressure primvar holds is said in the file (the field, not the particles' own values)
+    twin = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/World/FluidPoints"))
+    for api in (pv, twin):
+        assert "moving-least-squares" in api.GetPrimvar("pressure").GetAttr().GetDocumentation()
     color = pv.GetPrimvar("displayColor")
     meta = color.GetAttr().GetCustomData()
     assert meta["colormap"] == "viridis" and meta["colorBy"] == "primvars:speed"

@@ -45,6 +45,14 @@ from .static import define_meshes, define_tank, vec3f_list
 __all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS", "NAME_RESERVE"]
 
 GRAVITY = 9.81  # [m/s^2], only for the default speed range of the colour map
+PRIMVAR_DOCS = {"pressure": "pressure field [Pa]: a first-order moving-least-squares fit of the particles' solver pressures over the kernel support"}
+
+
+def _describe(attr, name: str, units: str) -> None:
+    """A particle primvar's units (customData) and, where it needs one, its documentation."""
+    attr.SetCustomDataByKey("units", units)
+    if name in PRIMVAR_DOCS:
+        attr.SetDocumentation(PRIMVAR_DOCS[name])
 
 
 class UsdExporter:
@@ -288,7 +296,7 @@ class UsdExporter:
         fluid.CreateExtentAttr()
         pv = UsdGeom.PrimvarsAPI(fluid)
         for name, units in (("density", "kg/m^3"), ("pressure", "Pa"), ("speed", "m/s")):
-            pv.CreatePrimvar(name, T.FloatArray, UsdGeom.Tokens.vertex).GetAttr().SetCustomDataByKey("units", units)
+            _describe(pv.CreatePrimvar(name, T.FloatArray, UsdGeom.Tokens.vertex).GetAttr(), name, units)
         color = pv.CreatePrimvar("displayColor", T.Color3fArray, UsdGeom.Tokens.vertex).GetAttr()
         color.SetCustomData(
             {
@@ -313,7 +321,7 @@ class UsdExporter:
         twin.CreateExtentAttr()
         pv = UsdGeom.PrimvarsAPI(twin)
         for name, units in (("density", "kg/m^3"), ("pressure", "Pa"), ("speed", "m/s")):
-            pv.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr().SetCustomDataByKey("units", units)
+            _describe(pv.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr(), name, units)
         pv.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
         twin.CreatePurposeAttr().Set(UsdGeom.Tokens.render)
         twin.CreateProxyPrimRel().SetTargets([Sdf.Path(FLUID_PATH)])
