@@ -107,6 +107,21 @@ def test_pressure_sensor_reads_hydrostatic_pressure_on_a_wall():
     assert behind == pytest.approx(RHO0 * G * (depth - 0.1), rel=0.01)
 
 
+def test_pressure_sensor_in_2d_reads_hydrostatic_pressure():
+    # the same sensor on a 2D lattice (z = 0, V_j = s^2, the 2D kernel), as tools/spheric2_front2d.py reads P1
+    s, depth = 0.01, 0.3
+    g = np.arange(s / 2, 0.4, s)
+    gx, gy = np.meshgrid(g, np.arange(s / 2, depth, s), indexing="ij")
+    x = np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], axis=1)
+    p = RHO0 * G * (depth - x[:, 1])
+    pool = ((0, 0, -1), (0.4, 1.0, 1))
+    for y in (0.011, 0.061, 0.141):
+        wet = S.wet_fraction((0.0, y, 0.0), (1, 0, 0), s, tank=pool, solids=(), dim=2)
+        assert wet == pytest.approx(0.5, abs=1e-3) if y >= 2 * s else wet < 0.5
+        got = S.sensor_pressure(x, p, (0.0, y, 0.0), (1, 0, 0), s, RHO0, (0, -G, 0), wet, dim=2)
+        assert got == pytest.approx(RHO0 * G * (depth - y), rel=0.02), y
+
+
 # -- metrics -----------------------------------------------------------------------------------------
 def _fake_run(probes_of_t, duration=1.5, spacing=0.02):
     t = np.arange(0.0, duration + 1e-9, S.FRAME_DT)

@@ -10,12 +10,11 @@ the H1 and H2 lines first stands 2 cm high (the top of the particles within one 
 the line, plus s/2), read every 5 ms.
 
 With ``--box`` the box stands on the floor (its 2D section, 0.161 m square) and the sensor
-P1 (on its face, 0.021 m up) is read every 5 ms over 0.6 s as the 3D validation reads it:
-the kernel-weighted average of the particles' own pressures in front of the face, each
-carried hydrostatically to the sensor, normalised by the larger of the fluid's kernel sum
-and that of a fully wetted sensor (the kernel's share in front of the face and above the
-floor). It prints P1's peak, its arrival above 1 kPa and its total variation over the
-measured one (0-0.6 s, the data at the same 5 ms instants).
+P1 (on its face, 0.021 m up) is read every 5 ms over 0.6 s with the 3D validation's own
+sensor in 2D (:func:`~warp_pcisph.validation.spheric2.sensor_pressure` and
+:func:`~warp_pcisph.validation.spheric2.wet_fraction` with ``dim=2``). It prints P1's peak,
+its arrival above 1 kPa and its total variation over the measured one (0-0.6 s, the data
+at the same 5 ms instants).
 
     python tools/spheric2_front2d.py --spacing 0.02 0.01 0.005
     python tools/spheric2_front2d.py --box --spacing 0.02 0.01 0.005 0.0025
@@ -31,37 +30,22 @@ import json
 import numpy as np
 
 import warp_pcisph as wps
-from warp_pcisph.sph_kernels import cubic_w_np
+from warp_pcisph.validation import spheric2 as S
 from warp_pcisph.validation.reference import load_kleefsman
 from warp_pcisph.validation.spheric2_metrics import total_variation
 
 H1, H2 = 1.456, 0.960
 BOX = ((0.6635, 0.0), (0.8245, 0.161))
-P1 = (0.8245, 0.021)
+P1_POINT = (0.8245, 0.021, 0.0)
 """The sensor P1 on the box's face towards the water [m]."""
 MEASURED = {"H1": 0.218, "H2": 0.368}
 """First time the measured height exceeds 2 cm [s] (warp_pcisph/data/kleefsman_2005.csv)."""
 
 
-def wet_sum(spacing: float) -> float:
-    """Σ s² W of a fully wetted P1: the kernel integrated over x > face, y > 0 (a fine midpoint rule)."""
-    h = 2.0 * spacing
-    n = 400
-    c = (np.arange(n) + 0.5) / n * h
-    gx, gy = np.meshgrid(c, np.concatenate([-c[::-1], c]), indexing="ij")
-    keep = gy + P1[1] > 0.0
-    w = cubic_w_np(np.hypot(gx, gy), h, 2)
-    return float((w * keep).sum() * (h / n) ** 2)
-
-
 def sensor_p1(x: np.ndarray, p: np.ndarray, spacing: float, wet: float) -> float:
-    """P1 [Pa] from one frame's particles (positions [m], their own pressures [Pa])."""
-    h = 2.0 * spacing
-    d = np.hypot(x[:, 0] - P1[0], x[:, 1] - P1[1])
-    m = (d < h) & (x[:, 0] > P1[0])
-    w = spacing**2 * cubic_w_np(d[m], h, 2)
-    carried = p[m] + 1000.0 * 9.81 * (x[m, 1] - P1[1])
-    return float((w * carried).sum() / max(float(w.sum()), wet)) if m.any() else 0.0
+    """P1 [Pa] from one frame's particles (positions [m], their own pressures [Pa]): the 3D
+    validation's sensor (:func:`warp_pcisph.validation.spheric2.sensor_pressure`) in 2D."""
+    return S.sensor_pressure(x, p, P1_POINT, (1.0, 0.0, 0.0), spacing, 1000.0, (0.0, -9.81, 0.0), wet, dim=2)
 
 
 def run(spacing: float, threads: int | None, box: bool = False) -> dict:
@@ -71,7 +55,9 @@ def run(spacing: float, threads: int | None, box: bool = False) -> dict:
     if box:
         sc.add_obstacle_box(*BOX)
     sim = sc.build(threads=threads)
-    wet = wet_sum(spacing)
+    # the fully wetted fraction: the disc in front of the face, inside the tank, outside the box
+    wet = S.wet_fraction(P1_POINT, (1.0, 0.0, 0.0), spacing, tank=((0.0, 0.0, -1.0), (3.22, 1.0, 1.0)),
+                         solids=(((*BOX[0], -1.0), (*BOX[1], 1.0)),), dim=2)
     rows = []
 
     def frame(f):

@@ -71,8 +71,8 @@ PHI_WET = 0.5
 (the continuum value; the initial lattice gives 0.50 to within 0.1 %)."""
 
 
-def _kernel_weights(positions: np.ndarray, point, spacing: float, mask=None) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the particles within the support h = 2 s of ``point`` and their W [1/m^3]."""
+def _kernel_weights(positions: np.ndarray, point, spacing: float, mask=None, dim: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the particles within the support h = 2 s of ``point`` and their W [1/m^dim]."""
     h = 2.0 * spacing
     d = positions - np.asarray(point, dtype=np.float64)
     near = (np.abs(d) < h).all(axis=1)
@@ -80,7 +80,7 @@ def _kernel_weights(positions: np.ndarray, point, spacing: float, mask=None) -> 
         near &= mask
     idx = np.nonzero(near)[0]
     r = np.sqrt((d[idx] ** 2).sum(axis=1))
-    return idx, cubic_w_np(r, h)
+    return idx, cubic_w_np(r, h, dim)
 
 
 def fluid_fraction_line(positions: np.ndarray, x: float, z: float, ys: np.ndarray, spacing: float) -> np.ndarray:
@@ -123,34 +123,35 @@ def water_height(positions: np.ndarray, x: float, z: float, spacing: float, floo
     return float((0.5 * (phi[1:] + phi[:-1]) * np.diff(ys)).sum())
 
 
-def wet_fraction(point, normal, spacing: float, tank=TANK, solids=(BOX,), fine: int = 8) -> float:
+def wet_fraction(point, normal, spacing: float, tank=TANK, solids=(BOX,), fine: int = 8, dim: int = 3) -> float:
     """Fluid fraction [1] at ``point`` if water filled every place it can reach around it.
 
     That is the integral of W(|x - x_s|, h = 2 s) over the part of the support that lies
     inside the tank, outside the ``solids`` and in front of the face ((x - x_s) . n >= 0),
     by the midpoint rule on cells of side s / ``fine``. It is 1/2 on a flat wall and less
     where another wall cuts the support (P1, 0.021 m above the floor: 0.48 at s = 0.02 m, 0.37 at 0.05 m).
+    ``dim`` = 2: the support is a disc in the plane z = ``point``'s z (boxes keep their z extent).
     """
     h = 2.0 * spacing
     c = spacing / fine
     k = (np.arange(-int(round(h / c)), int(round(h / c))) + 0.5) * c
-    gx, gy, gz = np.meshgrid(k, k, k, indexing="ij")
+    gx, gy, gz = np.meshgrid(k, k, k if dim == 3 else np.zeros(1), indexing="ij")
     x = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1) + np.asarray(point, dtype=np.float64)
     keep = (x - np.asarray(point, dtype=np.float64)) @ np.asarray(normal, dtype=np.float64) >= 0.0
     keep &= ((x > np.asarray(tank[0])) & (x < np.asarray(tank[1]))).all(axis=1)
     for lo, hi in solids:
         keep &= ~((x > np.asarray(lo)) & (x < np.asarray(hi))).all(axis=1)
     r = np.sqrt(((x[keep] - np.asarray(point, dtype=np.float64)) ** 2).sum(axis=1))
-    return float(c**3 * cubic_w_np(r, h).sum())
+    return float(c**dim * cubic_w_np(r, h, dim).sum())
 
 
 def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, spacing: float,
-                    rest_density: float, gravity, wet: float = PHI_WET) -> float:
+                    rest_density: float, gravity, wet: float = PHI_WET, dim: int = 3) -> float:
     """Gauge pressure [Pa] at ``point`` on a solid face with outward ``normal``.
 
     p_s = sum_j V_j W_sj (p_j + rho0 g . (x_s - x_j)) / max(phi_s, wet), over the fluid
     particles j within the support h = 2 s of the sensor and in front of the face
-    ((x_j - x_s) . n >= 0), V_j = s^3 and phi_s = sum_j V_j W_sj the fluid fraction at the
+    ((x_j - x_s) . n >= 0), V_j = s^dim and phi_s = sum_j V_j W_sj the fluid fraction at the
     sensor. Each particle's pressure is carried to the sensor with the hydrostatic
     gradient (the wall-pressure extrapolation of Adami et al. 2012, J. Comput. Phys. 231, for a wall at rest).
 
@@ -165,12 +166,12 @@ def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, 
     p = np.asarray(positions, dtype=np.float64)
     xs = np.asarray(point, dtype=np.float64)
     front = (p - xs) @ np.asarray(normal, dtype=np.float64) >= 0.0
-    idx, w = _kernel_weights(p, xs, spacing, front)
+    idx, w = _kernel_weights(p, xs, spacing, front, dim)
     if idx.size == 0:
         return 0.0
     g = np.asarray(gravity, dtype=np.float64)
     carried = np.asarray(pressure, dtype=np.float64)[idx] + rest_density * ((xs - p[idx]) @ g)
-    vw = spacing**3 * w
+    vw = spacing**dim * w
     return float((vw * carried).sum() / max(float(vw.sum()), wet))
 
 
