@@ -259,21 +259,27 @@ def _paddle(duration):
     return s
 
 
+def _whole_and_resumed(make, split: float, path):
+    """(positions, velocities, boundary positions) of an uninterrupted run of ``make()`` and of the
+    same run checkpointed at ``split`` [s] and resumed to its end."""
+    out = []
+    for stop in (None, split):
+        sim = make().build(threads=1)
+        if stop is not None:
+            sim.run(duration=stop)
+            sim.save_checkpoint(path)
+            sim.close()
+            sim = Simulation.resume(path)
+        sim.run()
+        out.append((sim.positions(), sim.velocities(), sim.model.boundary_x.numpy()))
+        sim.close()
+    return out
+
+
 def test_a_resumed_moving_scene_is_bit_identical(tmp_path):
-    whole = _paddle(0.4).build(threads=1)
-    whole.run()
-    x, v = whole.positions(), whole.velocities()
-    bx = whole.model.boundary_x.numpy()
-    whole.close()
-    first = _paddle(0.4).build(threads=1)
-    first.run(duration=0.2)
-    first.save_checkpoint(tmp_path / "p.checkpoint")
-    first.close()
-    resumed = Simulation.resume(tmp_path / "p.checkpoint")
-    resumed.run()
-    assert np.array_equal(resumed.positions(), x) and np.array_equal(resumed.velocities(), v)
-    assert np.array_equal(resumed.model.boundary_x.numpy(), bx)
-    resumed.close()
+    (x, v, bx), (rx, rv, rbx) = _whole_and_resumed(lambda: _paddle(0.4), 0.2, tmp_path / "p.checkpoint")
+    assert np.array_equal(rx, x) and np.array_equal(rv, v)
+    assert np.array_equal(rbx, bx)
 
 
 def test_a_checkpoint_refuses_a_python_callable(tmp_path, capsys, monkeypatch):
@@ -408,18 +414,8 @@ def _rocking_mesh(duration):
 def test_a_resumed_rotating_mesh_is_bit_identical(tmp_path):
     """A checkpoint stores a mesh obstacle (its numpy arrays) and its motion; the resumed run's positions
     and boundary equal the uninterrupted run's."""
-    whole = _rocking_mesh(0.3).build(threads=1)
-    whole.run()
-    x, bx = whole.positions(), whole.model.boundary_x.numpy()
-    whole.close()
-    first = _rocking_mesh(0.3).build(threads=1)
-    first.run(duration=0.15)
-    first.save_checkpoint(tmp_path / "m.checkpoint")
-    first.close()
-    resumed = Simulation.resume(tmp_path / "m.checkpoint")
-    resumed.run()
-    assert np.array_equal(resumed.positions(), x) and np.array_equal(resumed.model.boundary_x.numpy(), bx)
-    resumed.close()
+    (x, _, bx), (rx, _, rbx) = _whole_and_resumed(lambda: _rocking_mesh(0.3), 0.15, tmp_path / "m.checkpoint")
+    assert np.array_equal(rx, x) and np.array_equal(rbx, bx)
 
 
 def test_usd_motion_needs_a_usd_source():
