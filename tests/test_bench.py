@@ -21,7 +21,7 @@ def test_bench_quick_runs_and_writes_json(tmp_path):
     assert [r["method"] for r in data["rows"][2:4]] == ["pcisph", "wcsph"]
     assert [r["threads"] for r in data["rows"][:2]] == [1, 2]
     assert any(c.startswith("scaling_") for c in cases)
-    assert cases[-3:] == ["dam_break_2d", "wcsph_vs_pcisph_2d", "wcsph_vs_pcisph_2d"]
+    assert cases[-4:] == ["dam_break_2d", "dam_break_2d_a0.1", "wcsph_vs_pcisph_2d", "wcsph_vs_pcisph_2d"]
     for r in data["rows"]:
         assert "error" not in r, r
         assert r["steps"] > 0 and r["wall_s"] > 0 and r["fluid_particles"] > 0
@@ -29,7 +29,7 @@ def test_bench_quick_runs_and_writes_json(tmp_path):
     pci = data["rows"][0]
     assert pci["mean_iterations"] >= 3 and pci["max_compression_pct"] <= 1.0 + 1e-6
     assert set(data["ratios"]) >= {"threads_speedup", "pcisph_over_wcsph_speedup", "scaling_max_over_min_time_per_particle_step",
-                                   "pcisph_over_wcsph_speedup_2d"}
+                                   "pcisph_over_wcsph_speedup_2d", "dam_break_2d_a0.1_over_a0.3_wall_per_simulated_s"}
     assert "| case |" in proc.stdout  # the table header
 
 

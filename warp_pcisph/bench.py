@@ -9,10 +9,14 @@ Cases (all run in the same invocation, so their ratios are comparable on a share
   max compression also stays near 1 %, Δt from the CFL rule with the speed of sound),
   against PCISPH at the same spacing (0.03 m by default, see DEFAULT_WCSPH_SPACING).
 * ``scaling``: time per particle-step of a block of water at rest from ~10k to ~1M particles.
-* ``dam_break_2d``: the true 2D dam break of the validation (Martin & Moyce's column, a = 0.1 m,
-  2a high) at a/s = 100 (20,000 particles) for 1 s with PCISPH, and PCISPH against WCSPH over
-  the collapse (``--wcsph-2d-duration``) at a stiffness whose max compression also stays
-  near 1 % (``--wcsph-2d-stiffness``).
+* ``dam_break_2d``: the true 2D dam break of the validation (Martin & Moyce's column, a wide
+  and 2a high, in a tank 8a long) at a/s = 100 (20,000 particles) for 1 s with PCISPH: at
+  a = 0.3 m (``--a-2d``; the column 0.6 m high, the height of the canonical dam break), and
+  at the validation's a = 0.1 m (row ``dam_break_2d_a0.1``). A simulated second costs
+  more on the smaller column: at a fixed a/s every step covers the same fraction of
+  √(a/g), so a second is √3 times as many steps at a = 0.1 m. Then PCISPH against WCSPH
+  over the collapse of the a = 0.1 m column (``--wcsph-2d-duration``) at a stiffness whose
+  max compression also stays near 1 % (``--wcsph-2d-stiffness``).
 
 The side-by-side with SPlisHSPlasH needs a source checkout (its headless driver lives in
 ``../shared/anchors/splishsplash``): ``python tools/bench_splishsplash.py``.
@@ -47,6 +51,9 @@ DEFAULT_WCSPH_2D_STIFFNESS = 280.0
 0.15 s collapse of the 2D column at a/s = 100 (20,000 particles, s = 1 mm, threads 1) PCISPH holds
 0.860 %; WCSPH at k = 190 / 280 / 330 / 1000 reaches 1.25 / 0.849 / 0.728 / 0.40 % (6,753 steps at
 k = 280 against PCISPH's 1,658). c0 = sqrt(280) = 16.7 m/s, about 8x the collapse's fastest flow."""
+DEFAULT_A_2D = 0.3
+"""Column width a [m] of the 2D 1-second case: 2a = 0.6 m, the water height of the canonical
+dam break (3D benchmark) and of the built-in ``dam_break_2d`` scene."""
 DEFAULT_WCSPH_SPACING = 0.03
 """Spacing [m] of the WCSPH comparison: at 1 % WCSPH needs ~20 us steps, which at 0.02 m would
 take about 25 minutes; PCISPH runs at the same spacing in the same benchmark for the ratio."""
@@ -100,7 +107,8 @@ def run_case(spec: dict) -> dict:
     elif kind == "dam2d":
         from .validation.cases import DAM_A, dam_break_scene
 
-        sc = dam_break_scene(DAM_A / spec["a_over_s"], dim=2)
+        a = spec.get("a", DAM_A)
+        sc = dam_break_scene(a / spec["a_over_s"], a=a, dim=2)
         sc.duration, sc.method, sc.wcsph.stiffness = spec["duration"], spec["method"], spec["stiffness"]
     else:
         sc = _dam_break_scene(spec["spacing"], spec["duration"], spec["method"], spec["stiffness"])
@@ -156,6 +164,8 @@ def run_case(spec: dict) -> dict:
         "peak_rss_mib": peak,
         "bytes_per_particle": (peak - rss0) * 2**20 / n_all,
     }
+    if kind == "dam2d":
+        row["column_width_m"] = a
     sim.close()
     return row
 
@@ -181,6 +191,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wcsph-spacing", type=float, default=DEFAULT_WCSPH_SPACING, help="spacing of the WCSPH comparison [m]")
     p.add_argument("--sizes", default="10000,100000,1000000", help="particle counts of the scaling case")
     p.add_argument("--aos-2d", type=float, default=100.0, help="a/s of the 2D dam break (default 100: 20,000 particles)")
+    p.add_argument("--a-2d", type=float, default=DEFAULT_A_2D, help=f"column width a of the 2D 1-second case [m] (default {DEFAULT_A_2D:g}: 0.6 m high)")
     p.add_argument("--duration-2d", type=float, default=1.0, help="simulated time of the 2D PCISPH run [s] (default 1)")
     p.add_argument("--wcsph-2d-duration", type=float, default=0.15, help="simulated time of the 2D PCISPH/WCSPH pair [s]")
     p.add_argument("--wcsph-2d-stiffness", type=float, default=DEFAULT_WCSPH_2D_STIFFNESS, help="2D WCSPH k = c0^2 [m^2/s^2]")
@@ -197,7 +208,7 @@ def _check(args) -> list[str]:
     inputs.positive("--duration", args.duration)
     inputs.positive("--wcsph-stiffness", args.wcsph_stiffness)
     inputs.positive("--wcsph-spacing", args.wcsph_spacing)
-    for name in ("aos_2d", "duration_2d", "wcsph_2d_duration", "wcsph_2d_stiffness"):
+    for name in ("aos_2d", "a_2d", "duration_2d", "wcsph_2d_duration", "wcsph_2d_stiffness"):
         inputs.positive("--" + name.replace("_", "-"), getattr(args, name))
     if args.threads is not None:
         inputs.threads("--threads", args.threads)
@@ -224,7 +235,7 @@ def _fmt(v, digits=3) -> str:
 
 COLUMNS = [
     ("case", "case"), ("method", "method"), ("threads", "thr"), ("fluid_particles", "fluid"), ("boundary_particles", "bnd"),
-    ("steps", "steps"), ("mean_dt_ms", "dt ms"), ("mean_iterations", "iter"), ("max_compression_pct", "max comp %"),
+    ("steps", "steps"), ("mean_dt_ms", "dt ms"), ("mean_iterations", "iter"), ("unconverged_steps", "unconv."), ("max_compression_pct", "max comp %"),
     ("step_max_compression_mean_pct", "step max comp, mean %"), ("mean_compression_pct", "mean comp %"), ("wall_s", "wall s"), ("wall_per_simulated_s", "wall/sim s"),
     ("wall_per_step_ms", "ms/step"), ("ns_per_particle_step", "ns/particle-step"), ("pairs_per_s", "pairs/s"),
     ("peak_rss_mib", "peak MiB"), ("bytes_per_particle", "B/particle"),
@@ -314,10 +325,19 @@ def run_bench(args) -> int:
 
 
 def _bench_2d(args, threads: int, quick: bool, emit, ratios: dict) -> None:
-    """The 2D rows: PCISPH for ``--duration-2d``, then PCISPH and WCSPH over the collapse."""
+    """The 2D rows: PCISPH for ``--duration-2d`` at a = ``--a-2d`` and at the validation's
+    a = 0.1 m, then PCISPH and WCSPH over the collapse of the a = 0.1 m column."""
+    from .validation.cases import DAM_A
+
     aos = 10.0 if quick else args.aos_2d
-    base = {"kind": "dam2d", "a_over_s": aos, "threads": threads, "stiffness": args.wcsph_2d_stiffness}
-    emit(_child({**base, "name": "dam_break_2d", "method": "pcisph", "duration": 0.05 if quick else args.duration_2d}, args.timeout))
+    base = {"kind": "dam2d", "a_over_s": aos, "a": DAM_A, "threads": threads, "stiffness": args.wcsph_2d_stiffness}
+    second = {**base, "method": "pcisph", "duration": 0.05 if quick else args.duration_2d}
+    big = _child({**second, "name": "dam_break_2d", "a": args.a_2d}, args.timeout)
+    emit(big)
+    small = _child({**second, "name": f"dam_break_2d_a{DAM_A:g}"}, args.timeout)
+    emit(small)
+    if "error" not in big and "error" not in small:
+        ratios[f"dam_break_2d_a{DAM_A:g}_over_a{args.a_2d:g}_wall_per_simulated_s"] = small["wall_per_simulated_s"] / big["wall_per_simulated_s"]
     dur = 0.02 if quick else args.wcsph_2d_duration
     pci = _child({**base, "name": "wcsph_vs_pcisph_2d", "method": "pcisph", "duration": dur}, args.timeout)
     emit(pci)
