@@ -14,7 +14,7 @@ Cases (all run in the same invocation, so their ratios are comparable on a share
   a = 0.3 m (``--a-2d``; the column 0.6 m high, the height of the canonical dam break), and
   at the validation's a = 0.1 m (row ``dam_break_2d_a0.1``). A simulated second costs
   more on the smaller column: at a fixed a/s every step covers the same fraction of
-  √(a/g), so a second is √3 times as many steps at a = 0.1 m. Then PCISPH against WCSPH
+  √(a/g), so a second is about √3 times as many steps at a = 0.1 m. Then PCISPH against WCSPH
   over the collapse of the a = 0.1 m column (``--wcsph-2d-duration``) at a stiffness whose
   max compression also stays near 1 % (``--wcsph-2d-stiffness``).
 
