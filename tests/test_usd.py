@@ -380,7 +380,10 @@ def test_sigint_leaves_exactly_finished_frames(tmp_path):
     closed = [ln for ln in out.splitlines() if ln.startswith("closed")]
     written = int(closed[0].split()[1])
     printed = len(seen) + sum(ln.startswith("frame") for ln in out.splitlines())
-    assert written == printed >= 4  # every write_frame that returned, and nothing else
+    # the file holds every frame whose write_frame returned and nothing else; the writer prints
+    # "frame k" after the return, so an interrupt that lands between the two leaves one frame
+    # written but not printed (a race of this test's writer, not of the exporter)
+    assert 4 <= printed <= written <= printed + 1
     _check_frames(path, written)
 
 
