@@ -6,20 +6,23 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "warp_pcisph"
 
-# The core, bottom to top: a module may import only modules of its own or a lower layer.
-LAYERS = [
-    {"errors", "version", "quiet", "inputs", "frame", "sph_kernels", "parallel", "filelock", "meshes", "mesh_shapes", "motion", "sizes"},
-    {"neighbors", "boundary", "mesh_boundary", "mesh_escape", "moving_boundary", "sources", "stats", "timestep", "settle", "checkpoint",
-     "surface", "surface.mesh", "surface.field", "surface.extract", "surface.smoothing", "surface.reconstructor"},
-    {"model", "solvers.kernels"},
-    {"solvers.base"},
-    {"solvers.pcisph", "solvers.wcsph"},
-    {"solvers"},
-    {"simulation"},
-    {"scene"},
-    {"scene_scripts"},
-]
-# Above the core: export, validation, bench, cli and the package's __init__ may import any core module.
+# Packages (and the few top-level modules), bottom to top: a module may import modules of its
+# own package and of packages of a lower rank, never of a package of its rank or above. A new
+# module in an existing package needs no edit here; a new package or top-level module does.
+RANKS = {
+    "errors": 0, "version": 0,
+    "util": 1,
+    "geometry": 2, "sph": 2,
+    "boundary": 3, "surface": 3,
+    "solvers": 4,
+    "sim": 5,
+    "motion": 6, "mesh_shapes": 6, "export": 6,
+    "validation": 7,
+    "cli": 8,
+    "__main__": 9, "": 9,
+    "scenes": 10, "data": 10,
+}
+MAX_TOP_LEVEL_MODULES = 8
 MAX_FILE_LINES = 400
 MAX_FUNCTION_LINES = 80
 
@@ -92,24 +95,27 @@ def test_no_import_cycle():
             visit(node, [node])
 
 
-def test_core_modules_import_only_lower_layers():
-    graph = _graph()
-    layer_of = {m: k for k, layer in enumerate(LAYERS) for m in layer}
-    for mod, deps in graph.items():
-        if mod not in layer_of:
-            continue
+def _rank(module: str) -> int:
+    return RANKS[module.split(".")[0]]
+
+
+def test_packages_import_only_lower_ranks():
+    for mod, deps in _graph().items():
+        top = mod.split(".")[0]
         for dep in deps:
-            assert dep in layer_of, f"core module {mod} imports {dep}, which is above the core"
-            assert layer_of[dep] <= layer_of[mod], f"{mod} (layer {layer_of[mod]}) imports {dep} (layer {layer_of[dep]})"
+            if dep.split(".")[0] == top and top:
+                continue  # inside one package
+            assert _rank(dep) < _rank(mod), f"{mod} (rank {_rank(mod)}) imports {dep} (rank {_rank(dep)})"
 
 
-def test_every_core_module_has_a_layer():
-    core_prefixes = ("solvers",)
-    mods = set(_modules())
-    layered = set().union(*LAYERS)
-    above = {m for m in mods if m.split(".")[0] in ("export", "validation", "scenes", "data") or m in ("", "cli", "bench", "__main__")}
-    missing = sorted(m for m in mods - layered - above if m.startswith(core_prefixes) or "." not in m)
-    assert not missing, f"modules without a layer in this test (add them to LAYERS or to the layers above): {missing}"
+def test_every_package_has_a_rank():
+    missing = sorted({m.split(".")[0] for m in _modules()} - set(RANKS))
+    assert not missing, f"packages or top-level modules without a rank in this test: {missing}"
+
+
+def test_few_top_level_modules():
+    top = sorted(p.name for p in PKG.glob("*.py"))
+    assert len(top) <= MAX_TOP_LEVEL_MODULES, f"{len(top)} modules at the top of warp_pcisph/: {top}"
 
 
 def test_file_and_function_sizes():

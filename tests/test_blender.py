@@ -20,7 +20,7 @@ if importlib.util.find_spec("bpy") is None:
 pytest.importorskip("pxr")
 from pxr import Usd  # noqa: E402
 
-from warp_pcisph.export.schema import FLUID_POINTS_PATH, SURFACE_PATH  # noqa: E402
+from warp_pcisph.export.schema import FLUID_POINTS_PATH, SURFACE_PATH
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -87,7 +87,7 @@ def test_blender_imports_a_packed_file_with_every_frame(run_usd):
 
 
 def test_blender_imports_a_2d_run(tmp_path):
-    """Issue 13: a 2D run opens in Blender with its particles in the z = 0 plane and every frame."""
+    """A 2D run opens in Blender with its particles in the z = 0 plane and every frame."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "dam_break_2d", "--spacing", "0.03", "--duration",
                            "0.15", "--fps", "20", "--threads", "1", "--quiet", "--out", "d2.usd"],
@@ -114,7 +114,7 @@ def make_scene():
 
 
 def test_blender_imports_a_run_whose_particle_count_grows(tmp_path):
-    """Issue 12: with an emitter every frame has its own count (480, 492, 504, 516); Blender shows each frame's points."""
+    """With an emitter every frame has its own count (480, 492, 504, 516); Blender shows each frame's points."""
     (tmp_path / "jet.py").write_text(JET)
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "jet.py", "--threads", "1", "--quiet", "--surface", "--out", "jet.usd"],

@@ -1,4 +1,4 @@
-"""Checkpoint and resume (issue 11): a resumed run's frames are bit-identical to an uninterrupted run's."""
+"""Checkpoint and resume: a resumed run's frames are bit-identical to an uninterrupted run's."""
 
 from __future__ import annotations
 

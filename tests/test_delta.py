@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 
 from warp_pcisph.solvers.pcisph import pcisph_delta_dt2
-from warp_pcisph.sph_kernels import cubic_w_np
+from warp_pcisph.sph.kernels import cubic_w_np
 
 
 def _brute_force_delta_dt2(s, h, mass, rho0):

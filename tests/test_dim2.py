@@ -12,7 +12,7 @@ import pytest
 
 import warp_pcisph as wps
 from warp_pcisph.solvers.pcisph import pcisph_delta_dt2, prototype_neighbors
-from warp_pcisph.sph_kernels import cubic_w_np, kernel_norms
+from warp_pcisph.sph.kernels import cubic_w_np, kernel_norms
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -164,8 +164,9 @@ def test_2d_particle_estimate_matches_the_built_scene():
         sc.spacing = 0.02
         sc.validate()
         est = sc.estimate()
-        model = sc.build(threads=1).model
-        assert (est["fluid"], est["boundary"]) == (model.fluid_count, model.boundary_count)
+        sim = sc.build(threads=1)
+        assert (est["fluid"], est["boundary"]) == (sim.model.fluid_count, sim.boundary.count)
+        sim.close()
 
 
 def test_2d_escape_into_a_static_obstacle_is_tallied():

@@ -1,4 +1,4 @@
-"""Issue 11: every fault gets a clear answer, and no run reports success on wrong results.
+"""Every fault gets a clear answer, and no run reports success on wrong results.
 
 Most cases call the command line in this process (``cli.main``), which is fast; the ones
 about signals, native output or resource limits run it in a subprocess.
@@ -20,7 +20,7 @@ import pytest
 
 from warp_pcisph import InputError, Scene, SimulationDiverged
 from warp_pcisph.cli import main
-from warp_pcisph.stats import StepStats
+from warp_pcisph.util.stats import StepStats
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--spacing", "0.1", "--duration", "0.2", "--fps", "10", "--threads", "1", "--quiet"]
@@ -260,7 +260,7 @@ def test_particle_count_is_estimated_and_refused_before_allocating(capsys):
     sc = _small_scene()
     est = sc.estimate()
     sim = sc.build(threads=1)
-    assert (est["fluid"], est["boundary"]) == (sim.model.fluid_count, sim.model.boundary_count)
+    assert (est["fluid"], est["boundary"]) == (sim.model.fluid_count, sim.boundary.count)
     sim.close()
     sc.max_particles = 100
     with pytest.raises(InputError, match="max_particles = 100"):
@@ -268,7 +268,7 @@ def test_particle_count_is_estimated_and_refused_before_allocating(capsys):
 
 
 def test_memory_above_what_is_available_is_refused(monkeypatch):
-    import warp_pcisph.scene as scene_mod
+    import warp_pcisph.sim.scene as scene_mod
 
     monkeypatch.setattr(scene_mod, "available_memory", lambda: 10 * 2**20)
     with pytest.raises(InputError, match="GiB is available"):
@@ -279,8 +279,8 @@ def test_boundary_sampling_uses_surface_memory_only():
     """Same points, same order as the former whole-volume grid, without allocating the volume."""
     import tracemalloc
 
-    from warp_pcisph.boundary import _axis_samples, sample_box_surface, surface_sample_count
-    from warp_pcisph.frame import Box
+    from warp_pcisph.boundary.sampling import _axis_samples, sample_box_surface, surface_sample_count
+    from warp_pcisph.util.frame import Box
 
     def volume_version(lo, hi, s):
         axes = [_axis_samples(float(lo[d]), float(hi[d]), s) for d in range(3)]
@@ -456,7 +456,7 @@ def test_scene_name_is_a_plain_file_name(tmp_path, capsys, monkeypatch):
 
 
 def test_pcisph_options_are_validated():
-    """The solver's options (issue 10 replaced min_relaxation, which defect 12 found unchecked, with these)."""
+    """The solver's options are checked where they enter, naming the field."""
     for field, bad in (("warm_start", 1.0), ("warm_start", -0.1), ("warm_start", "0.5"), ("warm_start", float("nan")),
                        ("delta", "diagonal"), ("force_density", 1000.0)):
         sc = _small_scene()

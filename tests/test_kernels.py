@@ -5,7 +5,7 @@ import pytest
 import warp as wp
 
 from warp_pcisph.solvers.pcisph import prototype_neighbors
-from warp_pcisph.sph_kernels import cubic_grad_w, cubic_grad_w_2d, cubic_grad_w_np, cubic_w, cubic_w_2d, cubic_w_np
+from warp_pcisph.sph.kernels import cubic_grad_w, cubic_grad_w_2d, cubic_grad_w_np, cubic_w, cubic_w_2d, cubic_w_np
 
 
 @wp.kernel

@@ -1,4 +1,4 @@
-"""Triangle-mesh geometry (issue 12, static part): reading, placing, refusing bad meshes,
+"""Triangle-mesh geometry (static meshes): reading, placing, refusing bad meshes,
 boundary sampling, fills, the escape test, and runs with numbers against the box geometry."""
 
 import struct
@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 import warp_pcisph as wps
-from warp_pcisph import mesh_boundary as MB
-from warp_pcisph import mesh_escape as ME
-from warp_pcisph import meshes
-from warp_pcisph.boundary import obstacle_layer_box, sample_box_surface, wall_layer_offset
-from warp_pcisph.frame import Box
-from warp_pcisph.mesh_shapes import box_mesh, cylinder_mesh, sphere_mesh, write_obj
+from warp_pcisph.boundary import mesh_sampling as MB
+from warp_pcisph.boundary import escape as ME
+from warp_pcisph.geometry import meshes
+from warp_pcisph.boundary.sampling import obstacle_layer_box, sample_box_surface, wall_layer_offset
+from warp_pcisph.util.frame import Box
+from warp_pcisph.geometry.shapes import box_mesh, cylinder_mesh, sphere_mesh, write_obj
 
 
 def _write_stl(path, pts, tris, binary):
@@ -289,9 +289,9 @@ def test_water_at_rest_in_a_cylinder_mesh_is_as_quiet_as_the_box_tank(at_rest_pa
 
 def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(at_rest_pair):
     (_, box_speed, box_p99, box_esc, _, box_ratios), (sim, speed, p99, esc, late, ratios) = at_rest_pair
-    # measured (mean speed over the 16 frames of the last 0.5 s of 2 s), before issue 10's solver:
+    # measured (mean speed over the 16 frames of the last 0.5 s of 2 s), with the published PCISPH and boundary model (Config.paper()):
     # box tank 0.0086 m/s, cylinder 0.0103 m/s; fastest 1 %: 0.035 / 0.044 m/s (sqrt(g H) = 1.4 m/s);
-    # with it: box 0.0038 m/s, cylinder 0.0083 m/s; with the denser mesh sampling (0.6 s) cylinder 0.0073 m/s;
+    # with the default model: box 0.0038 m/s, cylinder 0.0083 m/s; with the denser mesh sampling (0.6 s) cylinder 0.0073 m/s;
     # both scenes settled before t = 0 (Scene.settle): box 0.0012 / 0.0067, cylinder 0.0018 / 0.0119 m/s
     assert speed < 0.005 and box_speed < 0.005
     assert p99 < 0.03 and box_p99 < 0.03
@@ -347,7 +347,7 @@ def test_a_surge_does_not_cross_a_slanted_thin_wall(device):
     assert max(past) < 0.0 and max(r.escaped for r in recs) == 0
 
 # -- command line ----------------------------------------------------------------------------------
-HEAD = "from warp_pcisph import Scene\nfrom warp_pcisph.mesh_shapes import box_mesh\ndef make_scene():\n    s = Scene(spacing=0.05)\n"
+HEAD = "from warp_pcisph import Scene\nfrom warp_pcisph.geometry.shapes import box_mesh\ndef make_scene():\n    s = Scene(spacing=0.05)\n"
 BAD_SCRIPTS = [
     ("    s.set_container_mesh((box_mesh((0,0,0),(1,1,1))[0], box_mesh((0,0,0),(1,1,1))[1][2:]))\n",
      "container_mesh: mesh 'mesh' is not closed"),

@@ -1,4 +1,4 @@
-"""Moving obstacles (issue 12): a paddle pushes water, nothing crosses it, bad motions are refused,
+"""Moving obstacles: a paddle pushes water, nothing crosses it, bad motions are refused,
 USD animation is followed and written, checkpoints resume a moving scene bit for bit."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 
 import warp_pcisph as wps
 from warp_pcisph import InputError, Simulation
-from warp_pcisph.motion import Oscillation, Rocking, Sweep, UsdMotion, quat_matrix, transform
+from warp_pcisph.geometry.motion import Oscillation, Rocking, Sweep, UsdMotion, quat_matrix, transform
 
 from test_hardening import one_line, run_main
 
@@ -103,7 +103,7 @@ def test_escape_is_tested_where_the_obstacle_is():
     x[0] = keep
     sim.close()
 
-    from warp_pcisph.mesh_shapes import box_mesh
+    from warp_pcisph.geometry.shapes import box_mesh
 
     m = wps.Scene(name="rot", spacing=0.04, duration=0.25, fps=4.0)
     m.set_tank((0, 0, 0), (1, 0.6, 0.6))
@@ -202,9 +202,9 @@ def test_a_usd_animated_obstacle_follows_its_time_samples(tmp_path):
     motion = s.motions["obstacle_meshes[0]"]
     assert isinstance(motion, UsdMotion) and motion.times == (0.0, 1.0)
     sim = s.build(threads=1)
-    rest = sim.model.boundary_positions[sim.model.moving_first:].astype(np.float64)
+    rest = sim.boundary.positions[sim.boundary.moving_first:].astype(np.float64)
     sim.run()
-    now = sim.model.boundary_x.numpy()[sim.model.moving_first:].astype(np.float64)
+    now = sim.boundary.x.numpy()[sim.boundary.moving_first:].astype(np.float64)
     sim.close()
     prim = UsdGeom.Xformable(stage.GetPrimAtPath("/Rig/Cube"))
     m0 = np.asarray(prim.ComputeLocalToWorldTransform(Usd.TimeCode(0)))
@@ -271,7 +271,7 @@ def _whole_and_resumed(make, split: float, path):
             sim.close()
             sim = Simulation.resume(path)
         sim.run()
-        out.append((sim.positions(), sim.velocities(), sim.model.boundary_x.numpy()))
+        out.append((sim.positions(), sim.velocities(), sim.boundary.x.numpy()))
         sim.close()
     return out
 
@@ -308,14 +308,14 @@ def test_a_checkpoint_refuses_a_python_callable(tmp_path, capsys, monkeypatch):
 
 def test_static_scenes_take_no_moving_path():
     """A scene without motions builds no MovingBoundary: its kernels get moving_first = -1 and the
-    density prediction reads the same boundary array as the lists (bit-identical to main: checked by
-    running the obstacle and dam_break scenes 0.05 s at threads=1 against main, docs/architecture.md)."""
+    density prediction reads the same boundary array as the lists (``tools/regress_positions.py``
+    compares the built-in scenes' positions bit for bit between two revisions)."""
     s = wps.load_scene("obstacle")
     s.spacing, s.duration = 0.08, 0.05
     sim = s.build(threads=1)
-    assert sim.solver.moving is None and sim.solver._moving_first == -1
-    assert sim.solver.neighbors.lists.boundary_x_pred is sim.model.boundary_x
-    assert sim.geometry.motions == () and len(sim.geometry.boundary_positions) == sim.model.boundary_count
+    assert sim.boundary.mover is None and sim.boundary.data.moving_first == -1 and not sim.boundary.moving
+    assert sim.boundary.data.x_pred is sim.boundary.x
+    assert sim.geometry.motions == () and len(sim.geometry.boundary_positions) == sim.boundary.count
     sim.close()
 
 
@@ -336,7 +336,7 @@ def test_the_viscosity_sees_the_wall_velocity():
     for friction in (True, False):
         sim = _lid(0.3).build(threads=1)
         if not friction:
-            sim.solver._moving_first = -1  # the kernels' switch for the moving walls' viscosity
+            sim.boundary.data.moving_first = -1  # the kernels' switch for the moving walls' viscosity
         sim.run()
         x, u = sim.positions(), sim.velocities()
         means.append(float(u[x[:, 1] > 0.06, 0].mean()))
@@ -348,15 +348,15 @@ def test_the_viscosity_sees_the_wall_velocity():
 def test_rigid_volumes_do_not_change_as_bodies_move():
     """ψ_b per rigid set: the paddle's volumes are those of its own samples, which moving does not change
     (recomputed at the moved positions: equal within 2e-6 relative); the static ones those of the static set."""
-    from warp_pcisph.boundary import boundary_volumes
-    from warp_pcisph.motion import pose
+    from warp_pcisph.boundary.sampling import boundary_volumes
+    from warp_pcisph.geometry.motion import pose
 
     s = wps.load_scene("paddle")
     s.spacing = 0.04
     sim = s.build(threads=1)
     m = sim.model
-    b = m.moving_bodies[0]
-    psi = m.boundary_psi.numpy()
+    b = sim.boundary.bodies[0]
+    psi = sim.boundary.psi.numpy()
     moved = transform(b.rest, b.center, *pose("p", b.motion, 0.6)).astype(np.float32)
     again = boundary_volumes(wp_array(moved), m.grid_dims, m.h, m.device, 3).numpy()
     assert np.abs(again / psi[b.first:] - 1).max() < 2e-6
@@ -391,7 +391,7 @@ def test_pcisph_predicts_the_density_with_the_boundary_where_the_step_leaves_it(
     for aware in (True, False):
         sim = push_scene(Sweep(velocity=(0.5, 0.0, 0.0))).build(threads=1)
         if not aware:
-            sim.solver.neighbors.lists.boundary_x_pred = sim.model.boundary_x
+            sim.boundary.data.x_pred = sim.boundary.x
         rho = []
         sim.add_step_callback(lambda rec: rho.append(float(sim.density().max())))
         sim.run()
@@ -402,7 +402,7 @@ def test_pcisph_predicts_the_density_with_the_boundary_where_the_step_leaves_it(
 
 
 def _rocking_mesh(duration):
-    from warp_pcisph.mesh_shapes import box_mesh
+    from warp_pcisph.geometry.shapes import box_mesh
 
     s = wps.Scene(name="rockmesh", spacing=0.04, duration=duration, fps=20.0)
     s.set_tank((0, 0, 0), (1, 0.6, 0.4))
@@ -419,7 +419,7 @@ def test_a_resumed_rotating_mesh_is_bit_identical(tmp_path):
 
 
 def test_usd_motion_needs_a_usd_source():
-    from warp_pcisph.mesh_shapes import box_mesh
+    from warp_pcisph.geometry.shapes import box_mesh
 
     s = wps.Scene(name="x", spacing=0.04)
     s.set_tank((0, 0, 0), (1, 1, 1))
@@ -441,11 +441,11 @@ def test_a_moving_obstacle_with_an_emitter_is_hashed_where_it_is():
     n0 = sim.state.particle_count
     sim.run()
     sim._refresh()
-    n, first = sim.state.particle_count, sim.model.moving_first
+    n, first = sim.state.particle_count, sim.boundary.moving_first
     assert n > n0 and sim.summary().max_escaped == 0
     pts = sim.solver.neighbors.points.numpy()
-    assert np.array_equal(pts[n + first : n + sim.model.boundary_count], sim.model.boundary_x.numpy()[first:])
-    assert np.allclose(sim.model.boundary_x.numpy()[first:], sim.model.boundary_positions[first:] + (0.1 * 0.3, 0, 0), atol=1e-6)
+    assert np.array_equal(pts[n + first : n + sim.boundary.count], sim.boundary.x.numpy()[first:])
+    assert np.allclose(sim.boundary.x.numpy()[first:], sim.boundary.positions[first:] + (0.1 * 0.3, 0, 0), atol=1e-6)
     sim.close()
 
 
@@ -455,10 +455,10 @@ def test_settling_before_t0_holds_the_obstacle_still():
     s = push_scene(Sweep(velocity=(V, 0.0, 0.0)), duration=0.1)
     s.settle.duration = 0.05
     sim = s.build(threads=1)
-    first = sim.model.moving_first
-    assert np.array_equal(sim.model.boundary_x.numpy()[first:], sim.model.boundary_positions[first:])
-    assert sim.solver.moving.time == 0.0 and sim.settle_steps > 0
+    first = sim.boundary.moving_first
+    assert np.array_equal(sim.boundary.x.numpy()[first:], sim.boundary.positions[first:])
+    assert sim.boundary.time == 0.0 and sim.settle_steps > 0
     sim.run()
-    moved = sim.model.boundary_x.numpy()[first:] - sim.model.boundary_positions[first:]
+    moved = sim.boundary.x.numpy()[first:] - sim.boundary.positions[first:]
     assert np.allclose(moved, (V * 0.1, 0.0, 0.0), atol=1e-6) and sim.summary().max_escaped == 0
     sim.close()

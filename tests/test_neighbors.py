@@ -50,7 +50,7 @@ def _assert_equal_lists(got, ref, x, other, h):
 def test_lists_match_brute_force_at_negative_coordinates(device):
     sim = _scene().build(threads=1)
     x = _jitter(sim)
-    xb = sim.model.boundary_positions.astype(np.float64)
+    xb = sim.boundary.positions.astype(np.float64)
     assert x[:, 0].min() < -0.4 and x[:, 1].min() < -0.25  # really in negative space
     lf, lb = _lists(sim)
     rf, rb = _brute(x.astype(np.float64), xb, sim.model.h)
@@ -73,7 +73,7 @@ def test_reordering_keeps_ids_and_lists(device):
     np.testing.assert_array_equal(sim.positions(), before)  # same particle, same place
     x = sim.state.x.numpy()
     lf, lb = _lists(sim)
-    rf, rb = _brute(x.astype(np.float64), sim.model.boundary_positions.astype(np.float64), sim.model.h)
+    rf, rb = _brute(x.astype(np.float64), sim.boundary.positions.astype(np.float64), sim.model.h)
     _assert_equal_lists(lf, rf, x, x.astype(np.float64), sim.model.h)
 
 

@@ -1,8 +1,9 @@
 """Physical behaviour with numbers: a tank at rest stays at rest; dam breaks stay bounded.
 
-"Before" numbers come from the same scenes with the pre-issue-10 model switched back on
-(:func:`_paper_model`: mirrored boundary pressure, Akinci's volumes at the tank's edges, the
-prototype δ, no stiffness cap, ρ_i² in the pressure force, ν = 0.01, no artificial viscosity).
+"Paper" numbers come from the same scenes with the published models (:func:`_paper_model`:
+``SolverPCISPH.Config.paper()``, the prototype δ, no stiffness cap, ρ_i² in the pressure force;
+``BoundaryConfig.paper()``, the mirrored boundary pressure and Akinci's volumes at the tank's edges;
+ν = 0.01 and no artificial viscosity).
 """
 
 import dataclasses
@@ -11,17 +12,14 @@ import numpy as np
 import pytest
 
 import warp_pcisph as wps
-from warp_pcisph.boundary import _plane, _wall_offset_unit, wall_pressure_gain
-from warp_pcisph.sph_kernels import cubic_grad_w_np
+from warp_pcisph.boundary.sampling import BoundaryConfig, _plane, _wall_offset_unit, wall_pressure_gain
+from warp_pcisph.sph.kernels import cubic_grad_w_np
 
 
 def _paper_model(sc):
-    """The model before issue 10 (the relaxation halving it also had is gone)."""
-    sc.boundary.pressure = "mirror"
-    sc.boundary.corner_volumes = False
-    sc.pcisph.delta = "prototype"
-    sc.pcisph.stiffness_cap = False
-    sc.pcisph.force_density = "particle"
+    """The published PCISPH and boundary particles, with the viscosity that calibrated the surge front."""
+    sc.boundary = BoundaryConfig.paper()
+    sc.pcisph = wps.SolverPCISPH.Config.paper(eta=sc.pcisph.eta, error=sc.pcisph.error)
     sc.viscosity = 0.01
     sc.artificial_viscosity = 0.0
     return sc
@@ -77,7 +75,7 @@ def test_hydrostatic_tank_stays_at_rest(hydrostatic):
 
 def test_hydrostatic_single_frame_pressure(hydrostatic):
     """One frame's pressure field (the primvar: Frame.pressure) against rho0 g (H - y): measured at
-    most 2.29 % over the frames of the last 0.5 s (issue 10's target 3 %). The particles' own
+    most 2.29 % over the frames of the last 0.5 s (the target: 3 %). The particles' own
     pressures scatter 7.4 % (13.1-13.5 % with the paper's model): their layer means are within
     1.5 %, and what is left follows each particle's compression in the settled arrangement, a
     static pattern that the fit through each neighbourhood removes and a time average does not."""

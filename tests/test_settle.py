@@ -1,6 +1,6 @@
 """Settling before t = 0 (``Scene.settle``): the fluid starts in the cold-started PCISPH's own equilibrium.
 
-Numbers from ``tools/tank_study.py`` and docs/physics_log_issue10.md ("Settling", 2026-12-13).
+Numbers from ``tools/tank_study.py`` and docs/theory.md ("Settling and the fluid at rest").
 """
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ STEPS = (1e-5, 1e-4, 1e-3, None)
 
 
 def test_settled_tank_start_does_not_depend_on_the_step(settled_start_speeds):
-    """Issue 10's step-independence target, met by the scene's settling: measured dt = 1e-5 / 1e-4 /
+    """The step-independence target, met by the scene's settling: measured dt = 1e-5 / 1e-4 /
     1e-3 s / adaptive: 7.82 / 6.90 / 6.73 / 6.67 mm/s (cold start 149 / 148 / 135 / 108 mm/s). The last 0.05 s of settling
     run at the fixed step (``settle.tail``); without that tail the state settled at the adaptive step
     started at 18.9 / 18.1 / 14.4 / 4.7 mm/s (4 s of settling)."""

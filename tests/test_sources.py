@@ -1,4 +1,4 @@
-"""Emitters and sinks (issue 12): particle counts that change, ids that are never reused, mass accounted for."""
+"""Emitters and sinks: particle counts that change, ids that are never reused, mass accounted for."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 import warp_pcisph as wps
 from warp_pcisph import InputError, Scene, Simulation
-from warp_pcisph.sources import layer_offsets
+from warp_pcisph.sim.sources import layer_offsets
 
 from test_hardening import one_line, run_main
 
@@ -234,7 +234,7 @@ def test_an_emitter_under_water_does_not_overlap_the_pool():
     """A nozzle 0.1 m under a pool's surface: points of a layer closer than OVERLAP s to the water
     there are not emitted. Placed anyway (before), the overlaps compressed the pool by tens of per
     cent: 97 of 610 steps unconverged and a particle at 118 m/s within 0.5 s (measured)."""
-    from warp_pcisph.sources import OVERLAP, layer_offsets, layers_due
+    from warp_pcisph.sim.sources import OVERLAP, layer_offsets, layers_due
 
     s = 0.03
     sc = Scene(name="submerged", spacing=s, duration=0.5, fps=10.0)

@@ -152,7 +152,7 @@ def test_measured_curves_pass_and_noisy_or_late_pressure_fails():
     bad, _ = SM.spheric2_metrics(_fake_run(jumpy), ref)
     assert not _by_name(bad, "P1 total variation").passed
     assert _by_name(bad, "P1 total variation").value > 10
-    late, _ = SM.spheric2_metrics(_fake_run(_measured(shift=0.06)), ref)  # issue 10: the surge 60 ms late
+    late, _ = SM.spheric2_metrics(_fake_run(_measured(shift=0.06)), ref)  # the surge 60 ms late
     assert not _by_name(late, "|P1 peak time").passed
     assert _by_name(late, "P1 arrival").value == pytest.approx(0.06, abs=0.003)
 
@@ -204,9 +204,9 @@ def test_quick_spheric2_runs_and_reads_every_probe(quick):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 10: P1 at the impact alternates between frames (the water bounces off the box face) and the surge "
-    "arrives late. Quick (0.05 m): main 3e9ddca P1 peak 43.2 kPa at 0.505 s, total variation 14.9x the measured; "
-    "branch physics 76c6a94: 54.7 kPa at 0.530 s, 15.0x. Remove this mark when the solver passes."))
+    "known gap: P1 at the impact alternates between frames (the water bounces off the box face) and the surge "
+    "arrives late; at the quick spacing (0.05 m) the P1 peak is 43.2 kPa at 0.505 s and its total variation "
+    "14.9x the measured one (docs/validation.md, SPHERIC Test 2). Remove this mark when the solver passes."))
 def test_quick_spheric2_pressure_metrics(quick):
     _, report, _ = quick
     failed = [m for m in report["metrics"] if m["case"] == "spheric2" and not m["passed"]]

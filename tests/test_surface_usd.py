@@ -19,12 +19,12 @@ import pytest
 pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom, UsdValidation  # noqa: E402
 
-from warp_pcisph.export.cache import mesh_cache, pack  # noqa: E402
-from warp_pcisph.export.info import describe, format_description  # noqa: E402
-from warp_pcisph.export.schema import FLUID_PATH, FLUID_POINTS_PATH, SURFACE_PATH  # noqa: E402
-from warp_pcisph.export.usd import UsdExporter  # noqa: E402
-from warp_pcisph.frame import Box, Frame, SceneGeometry  # noqa: E402
-from warp_pcisph.surface import SurfaceReconstructor, boundary_edge_count, mesh_volume  # noqa: E402
+from warp_pcisph.export.cache import mesh_cache, pack
+from warp_pcisph.export.info import describe, format_description
+from warp_pcisph.export.schema import FLUID_PATH, FLUID_POINTS_PATH, SURFACE_PATH
+from warp_pcisph.export.usd import UsdExporter
+from warp_pcisph.util.frame import Box, Frame, SceneGeometry
+from warp_pcisph.surface import SurfaceReconstructor, boundary_edge_count, mesh_volume
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 S = 0.02

@@ -17,11 +17,11 @@ import pytest
 pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
 
-from warp_pcisph.errors import InputError  # noqa: E402
-from warp_pcisph.export.info import describe, format_description  # noqa: E402
-from warp_pcisph.export.schema import FLUID_PATH  # noqa: E402
-from warp_pcisph.export.usd import UsdExporter, check_output_path, speed_colors  # noqa: E402
-from warp_pcisph.frame import Box, Frame, SceneGeometry  # noqa: E402
+from warp_pcisph.errors import InputError
+from warp_pcisph.export.info import describe, format_description
+from warp_pcisph.export.schema import FLUID_PATH
+from warp_pcisph.export.usd import UsdExporter, check_output_path, speed_colors
+from warp_pcisph.util.frame import Box, Frame, SceneGeometry
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 FPS = 25.0
@@ -411,7 +411,7 @@ MEMORY = textwrap.dedent(
     import numpy as np
     sys.path.insert(0, {repo!r})
     from warp_pcisph.export.usd import UsdExporter
-    from warp_pcisph.frame import Box, Frame, SceneGeometry
+    from warp_pcisph.util.frame import Box, Frame, SceneGeometry
     n, frames = 5000, {frames}
     geom = SceneGeometry("m", Box((0, 0, 0), (1, 1, 1)), (), 0.01, np.zeros((0, 3), np.float32), 30.0)
     rng = np.random.default_rng(0)

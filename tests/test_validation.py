@@ -56,14 +56,12 @@ def quick(tmp_path_factory, device):
 
 
 # -- the quick validation ---------------------------------------------------------------------
-WATER_FAILS = pytest.mark.xfail(strict=False, reason=(
-    "issue 10: with the library's water viscosity (nu = 1e-6 + artificial viscosity alpha = 0.1, no "
-    "calibration) the quick validation fails metrics it passed at nu = 0.01: fine-run surge MAE "
-    "0.209 (<= 0.2), max error 0.575 (<= 0.5), front change ratio 0.513 (<= 0.5) - the fine front runs "
-    "ahead of the experiment toward the inviscid limit (gate release, docs/validation.md) - and the "
-    "tank's late/early kinetic energy 0.28 (<= 0.25; 0.23-0.31 across builds that differ only in "
-    "rounding). All are near their tolerance. Decided (issue 10, second session): the tolerances stay, these are the "
-    "model's differences from the experiment (docs/validation.md: a release delay plus a faster front)"))
+WATER_FAILS = pytest.mark.xfail(strict=True, reason=(
+    "known gaps against the experiments, kept as the model's, not hidden by a calibration: with water's "
+    "viscosity (nu = 1e-6 + artificial viscosity alpha = 0.1) the quick validation misses the fine-run surge "
+    "MAE 0.209 (<= 0.2), max error 0.575 (<= 0.5), front change ratio 0.513 (<= 0.5): the fine front runs ahead "
+    "of the experiment toward the inviscid limit (gate release, docs/validation.md); and the tank's late/early "
+    "kinetic energy 0.28 (<= 0.25). The tolerances stay; a change that meets them must remove this mark."))
 
 
 @WATER_FAILS
@@ -112,8 +110,8 @@ def test_quick_hydrostatic_metrics(quick):
     assert all(abs(b["rho"] / V.RHO0 - 1) <= V.TOL["density_dev"] for b in bins)
 
 
-def test_quick_surge_front_meets_the_issue_10_target(quick):
-    """Issue 10's target with the default (water) viscosity and no time shift: MAE of Z/a <= 0.15
+def test_quick_surge_front_meets_its_target(quick):
+    """The surge-front target with the default (water) viscosity and no time shift: MAE of Z/a <= 0.15
     at the medium level, improving from coarse to medium (measured 0.204 -> 0.115)."""
     _, report, _ = quick
     d = report["cases"]["surge_front"]
@@ -229,7 +227,7 @@ def test_doubled_gravity_fails_hydrostatic(device):
 
 def test_invisible_walls_fail_conservation(device):
     """Catches a dropped boundary term: with psi_b = 0 the walls add no density and no pressure force."""
-    run = V.run_hydrostatic(0.02, device=device, duration=0.3, configure=lambda sim: sim.model.boundary_psi.zero_(),
+    run = V.run_hydrostatic(0.02, device=device, duration=0.3, configure=lambda sim: sim.boundary.psi.zero_(),
                             log=lambda *_: None)
     metrics, _ = V.conservation_metrics([("broken", run)], None)
     escaped = _by_name(metrics, "broken: escaped")[0]
@@ -238,7 +236,7 @@ def test_invisible_walls_fail_conservation(device):
 
 def test_weak_pcisph_factor_fails_incompressibility(device):
     """Catches a wrong PCISPH scaling factor (delta 20x too small): many iterations (measured: mean
-    22.5, at most 94). Before issue 10 some steps also stalled at max_iterations (17 of 395); with
+    22.5, at most 94). With the published PCISPH (Config.paper()) some steps also stalled at max_iterations (17 of 395); with
     the per-particle delta and the hydrostatic wall pressure none does (0 of 359)."""
 
     def weaken(sim):

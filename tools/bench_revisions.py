@@ -27,7 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run_case(tree: Path, spec: dict, timeout: float) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    cmd = [sys.executable, "-m", "warp_pcisph.bench", "--child", json.dumps(spec)]
+    module = "warp_pcisph.cli.bench" if (tree / "warp_pcisph" / "cli" / "bench.py").exists() else "warp_pcisph.bench"  # older trees
+    cmd = [sys.executable, "-m", module, "--child", json.dumps(spec)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree, timeout=timeout)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BENCH_ROW ")]
     if proc.returncode != 0 or not lines:

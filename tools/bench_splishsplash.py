@@ -4,7 +4,7 @@
 Needs a source checkout with ``../shared/anchors/splishsplash`` (SPlisHSPlasH's headless
 driver; its README has the setup command), so it lives here and not in the installed
 ``warp-pcisph bench``. For each thread count (1 and all cores) it runs our PCISPH dam
-break (``warp_pcisph.bench`` case ``dam_break``) and SPlisHSPlasH 2.19 PCISPH
+break (``warp_pcisph.cli.bench`` case ``dam_break``) and SPlisHSPlasH 2.19 PCISPH
 (maxError 1 %) timed with ``--light`` (solver only), then one SPlisHSPlasH run with its
 per-step statistics for its compression; prints one table and the wall-time ratios and
 writes JSON. "max comp %" is the largest per-step max compression over converged steps;
@@ -25,7 +25,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from warp_pcisph import bench
+from warp_pcisph.cli import bench
 
 
 def find_anchor(explicit: str | None) -> Path | None:
@@ -88,7 +88,7 @@ def run_splishsplash(anchor: Path, threads: int, stop_at: float, timeout: float,
 
 
 def main(argv=None) -> int:
-    from warp_pcisph.parallel import default_thread_count
+    from warp_pcisph.sph.launcher import default_thread_count
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=None, help="thread count of the 'all threads' runs (default: every core)")

@@ -91,7 +91,7 @@ def _worker(kind: str, n: int, frames: int, folder: str) -> dict:
     out = pathlib.Path(folder) / f"{kind}_{n}.usd"
     if kind == "ours":
         from warp_pcisph.export.usd import UsdExporter
-        from warp_pcisph.frame import Box, Frame, SceneGeometry
+        from warp_pcisph.util.frame import Box, Frame, SceneGeometry
 
         geom = SceneGeometry("bench", Box((0, 0, 0), (1, 1, 1)), (), RADIUS, np.zeros((0, 3), np.float32), FPS)
     else:

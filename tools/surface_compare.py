@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import warp as wp  # noqa: E402
 
-from warp_pcisph.surface import SurfaceReconstructor, boundary_edge_count, mesh_volume  # noqa: E402
+from warp_pcisph.surface import SurfaceReconstructor, boundary_edge_count, mesh_volume
 
 
 @wp.kernel

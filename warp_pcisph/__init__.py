@@ -17,14 +17,14 @@ from .version import __version__
 # Everything else is imported on first use (PEP 562), so that ``warp_pcisph.cli`` can install
 # its signal handlers before Warp and its native libraries load.
 _LAZY = {
-    "Box": "frame", "Frame": "frame", "SceneGeometry": "frame",
-    "Scene": "scene", "builtin_scenes": "scene_scripts", "load_scene": "scene_scripts",
-    "Simulation": "simulation",
+    "Box": "util.frame", "Frame": "util.frame", "SceneGeometry": "util.frame",
+    "Scene": "sim.scene", "builtin_scenes": "sim.scripts", "load_scene": "sim.scripts",
+    "Simulation": "sim.simulation",
     "METHODS": "solvers", "SolverPCISPH": "solvers", "SolverWCSPH": "solvers",
-    "RunSummary": "stats", "StepRecord": "stats", "StepStats": "stats",
-    "TimeStepConfig": "timestep",
-    "SettleConfig": "settle",
-    "TriMesh": "meshes",
+    "RunSummary": "util.stats", "StepRecord": "util.stats", "StepStats": "util.stats",
+    "TimeStepConfig": "sim.timestep",
+    "SettleConfig": "sim.settle",
+    "TriMesh": "geometry.meshes",
 }
 
 

@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="compare with experiments and exact solutions; writes a report and plots")
     add_validation_arguments(v)
 
-    from ..bench import add_arguments as add_bench_arguments
+    from .bench import add_arguments as add_bench_arguments
 
     b = sub.add_parser("bench", help="benchmarks: tables and JSON (dam break, WCSPH, scaling, SPlisHSPlasH)")
     add_bench_arguments(b)
@@ -58,7 +58,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_scenes(args) -> int:
-    from ..scene_scripts import builtin_scenes
+    from ..sim.scripts import builtin_scenes
 
     names = builtin_scenes()
     width = max(len(n) for n in names)
@@ -97,7 +97,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from ..bench import run_bench
+    from .bench import run_bench
 
     return run_bench(args)
 
@@ -116,7 +116,7 @@ def _init_warp_quietly() -> None:
 
     import warp as wp
 
-    from ..quiet import captured_fd2
+    from ..util.quiet import captured_fd2
 
     if os.environ.get("WARP_PCISPH_VERBOSE", "") in ("", "0"):
         wp.config.log_level = 40

@@ -9,13 +9,13 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import inputs
+from ..util import inputs
 from ..errors import EXIT_DIVERGED, EXIT_OK, InputError, OutputError, SimulationDiverged
 from . import signals
 from .surface import fps_note, reconstructor, run_surface_arguments, surface_settings
 
 # flags that change the scene or its outputs: a resumed run takes them from its checkpoint
-SCENE_FLAGS = ("spacing", "fps", "method", "eta", "error", "dt", "max_particles", "out", "stats")
+SCENE_FLAGS = ("spacing", "fps", "method", "eta", "error", "dt", "max_particles", "out", "stats", "set")
 SCENE_SWITCHES = ("no_out", "usd_boundary", "usd_points", "allow_escape", "no_points_twin", "surface",
                   "surface_cell", "surface_iso", "surface_smoothing")
 
@@ -43,7 +43,8 @@ class Outputs:
 
 
 def _scene_from_args(args):
-    from ..scene_scripts import load_scene
+    from ..sim.options import set_setting
+    from ..sim.scripts import load_scene
 
     scene = load_scene(args.scene or "dam_break")
     scene.check_configs()  # the overrides below write into them
@@ -59,12 +60,14 @@ def _scene_from_args(args):
         scene.time.dt = args.dt
     if args.allow_escape:
         scene.allow_escape = True
+    for key, value in args.set or ():
+        set_setting(scene, key, value)
     scene.validate()
     return scene
 
 
 def _outputs(args, scene_name: str) -> Outputs:
-    from ..checkpoint import SUFFIX
+    from ..sim.checkpoint import SUFFIX
     from ..export.usd import check_output_path
 
     out = None
@@ -80,7 +83,7 @@ def _outputs(args, scene_name: str) -> Outputs:
     stats = inputs.writable_file("--stats", args.stats) if args.stats is not None else None
     if stats is not None and out is not None:
         from ..export.schema import frames_dir_for
-        from ..filelock import lock_path
+        from ..util.filelock import lock_path
 
         taken = {out.resolve(): "--out", lock_path(out).resolve(): "the output's lock file"}
         if ckpt is not None:
@@ -163,9 +166,15 @@ def cmd_run(args) -> int:
     if args.resume is not None:
         return _resume(args)
     scene = _scene_from_args(args)
+    if args.settings:
+        from ..sim.options import settings
+
+        for key, value in settings(scene).items():
+            print(f"{key} = {','.join(f'{v:g}' for v in value) if isinstance(value, tuple) else value}")
+        return EXIT_OK
     outputs = _outputs(args, scene.name)
     if outputs.checkpoint is not None:
-        from ..checkpoint import check_storable
+        from ..sim.checkpoint import check_storable
 
         check_storable(scene)
     signals.check()
@@ -174,8 +183,8 @@ def cmd_run(args) -> int:
 
 
 def _resume(args) -> int:
-    from .. import checkpoint
-    from ..simulation import Simulation
+    from ..sim import checkpoint
+    from ..sim.simulation import Simulation
 
     for flag in SCENE_FLAGS + SCENE_SWITCHES:
         if getattr(args, flag, None) not in (None, False):
@@ -184,7 +193,7 @@ def _resume(args) -> int:
     try:
         meta = sim.checkpoint_meta
         if args.scene is not None:
-            from ..scene_scripts import load_scene
+            from ..sim.scripts import load_scene
 
             if checkpoint.fingerprint(load_scene(args.scene)) != meta["fingerprint"]:
                 raise InputError(f"scene: {args.scene!r} is not the scene checkpoint '{args.resume}' was written from")
@@ -290,6 +299,7 @@ def _drive(sim, args, o: Outputs, append_until, stats_offset, duration) -> int:
 
 def run_arguments(r) -> None:
     """The flags of ``run`` (added to its sub-parser)."""
+    from ..sim.options import parse_assignment
     from ..solvers import METHODS
 
     r.add_argument("scene", nargs="?", default=None, help="built-in scene name or path to a scene script (default: dam_break)")
@@ -300,6 +310,9 @@ def run_arguments(r) -> None:
     r.add_argument("--eta", type=inputs.positive_float_arg, help="PCISPH density error threshold (fraction, 0.01 = 1 %%)")
     r.add_argument("--error", choices=["max", "mean"], help="PCISPH stopping rule: max or mean compression")
     r.add_argument("--dt", type=inputs.positive_float_arg, help="fixed time step [s] (default: adaptive CFL)")
+    r.add_argument("--set", action="append", type=parse_assignment, metavar="KEY=VALUE",
+                   help="set any scene setting by its dotted name, e.g. pcisph.eta=0.005 or settle.duration=0 (repeatable; --settings lists them)")
+    r.add_argument("--settings", action="store_true", help="print every setting of the scene (after the flags above) and exit")
     r.add_argument("--stats", metavar="FILE.jsonl", help="write one JSON object per time step")
     r.add_argument("--out", metavar="FILE.usd", help="USD output (.usd/.usdc binary, .usda text); default SCENE.usd")
     r.add_argument("--no-out", action="store_true", help="write no USD file")

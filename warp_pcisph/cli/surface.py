@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from .. import inputs
+from ..util import inputs
 from ..errors import EXIT_OK, InputError
 
 SURFACE_DEFAULTS = {"cell": 0.5, "iso": 0.6, "smoothing": 10}
@@ -43,7 +43,7 @@ def surface_settings(args) -> dict | None:
 
 def reconstructor(spacing: float, cell: float, iso: float, smoothing: int, threads, device: str = "cpu"):
     """A :class:`~warp_pcisph.surface.SurfaceReconstructor`; a bad parameter is an :class:`InputError`."""
-    from ..parallel import default_thread_count
+    from ..sph.launcher import default_thread_count
     from ..surface import SurfaceReconstructor
 
     try:

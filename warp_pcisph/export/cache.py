@@ -1,6 +1,6 @@
 """Working on a finished particle cache: read its frames back, mesh it, pack it into one file.
 
-* :func:`read_frames` yields :class:`~warp_pcisph.frame.Frame` objects from a stage written
+* :func:`read_frames` yields :class:`~warp_pcisph.util.frame.Frame` objects from a stage written
   by :class:`~warp_pcisph.export.usd.UsdExporter`, opening one frame layer at a time.
 * :func:`mesh_cache` writes a new stage with the particles and the free-surface mesh of
   every frame (``warp-pcisph surface``).
@@ -17,9 +17,9 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from .. import inputs
+from ..util import inputs
 from ..errors import InputError
-from ..frame import Box, Frame, SceneGeometry
+from ..util.frame import Box, Frame, SceneGeometry
 from .schema import BOUNDARY_PATH, FLUID_PATH, OBSTACLES_PATH, SUFFIXES, TANK_PATH, pxr
 
 
@@ -127,7 +127,7 @@ def read_frames(stage, fluid) -> Iterator[Frame]:
 
 def mesh_cache(src, out, reconstructor, *, points_twin: bool = True, progress=None) -> int:
     """Write ``out``: the particles of ``src`` plus the free surface of every frame; returns frames written."""
-    from .usd import UsdExporter  # noqa: PLC0415
+    from .usd import UsdExporter
 
     stage, fluid = open_cache(src)
     _, _, _, UsdGeom, _ = pxr()

@@ -10,7 +10,7 @@ import os
 import pathlib
 import shutil
 
-from .. import inputs
+from ..util import inputs
 from ..errors import InputError, OutputError
 from .schema import FRAME_FILE_RE, SUFFIXES, frame_file_name, frames_dir_for, pxr
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..frame import Frame
+from ..util.frame import Frame
 from .colormap import speed_colors
 from .schema import FLUID_PATH, FLUID_POINTS_PATH, SURFACE_PATH, pxr
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..frame import Box, SceneGeometry
+from ..util.frame import Box, SceneGeometry
 from .colormap import srgb_to_linear
 from .schema import CONTAINER_PATH, LOOKS_PATH, OBSTACLES_PATH, TANK_PATH, pxr
 
@@ -145,7 +145,7 @@ def animate(prim, motion) -> None:
 
 
 def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = None, motion=None):
-    """A placed :class:`~warp_pcisph.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in customData),
+    """A placed :class:`~warp_pcisph.geometry.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in customData),
     animated with ``motion`` (:func:`animate`; then its points are about the motion's centre)."""
     _, _, _, UsdGeom, Vt = pxr()
     prim = UsdGeom.Mesh.Define(stage, path)

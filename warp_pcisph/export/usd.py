@@ -32,9 +32,10 @@ import time
 import numpy as np
 
 from ..errors import InputError, OutputError
-from ..filelock import OutputLock
-from ..frame import Frame, SceneGeometry
-from . import files, layers
+from ..util.filelock import OutputLock
+from ..util.frame import Frame, SceneGeometry
+from . import files
+from . import layers
 from .colormap import VIRIDIS, speed_colors
 from .files import NAME_RESERVE, check_output_path
 from .schema import BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FLUID_POINTS_PATH, FRAME_TEMPLATE

@@ -1,73 +1,95 @@
-"""What the SPH solvers share: scratch arrays, the neighbour search, integration, tallies.
+"""What the SPH solvers share: the step in SPlisHSPlasH's order, scratch arrays, integration, the tally.
 
-A solver is built as ``SolverX(model, launcher, SolverX.Config(...))``; each solver class
-owns its ``Config`` dataclass (with ``validate()``) and registers in
-:data:`warp_pcisph.solvers.METHODS`.
+A solver is built as ``SolverX(model, boundary, launcher, SolverX.Config(...))``; each solver
+class owns its ``Config`` dataclass (with ``validate()``) and registers in
+:data:`warp_pcisph.solvers.METHODS`. It does SPH only: emitters, sinks, moving bodies and
+settling are the :class:`~warp_pcisph.sim.simulation.Simulation`'s, and walls act through the
+boundary model (:class:`~warp_pcisph.boundary.base.Boundary`) whose Warp functions its kernels call.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Callable, ClassVar
 
-import numpy as np
 import warp as wp
 
-from ..moving_boundary import MovingBoundary
-from ..neighbors import NeighborSearch
-from ..parallel import Launcher
-from ..stats import StepStats
+from ..boundary.tally import TALLY_COLUMNS, read_tally, tally_init, tally_state
+from ..sph.launcher import Launcher
+from ..sph.neighbors import NeighborSearch
+from ..sph.state import Field
+from ..util.stats import StepStats
 from . import kernels as K
+
+
+@dataclass
+class Control:
+    """The step's inputs from outside the fluid: where the boundary is at the step's end.
+
+    Attributes:
+        end_time: ``end_time(dt, halvings) -> t_end`` [s], the time a step of ``dt`` [s] (after
+            ``halvings`` retries) ends at; moving bodies are placed there before the pressure solve.
+            ``None``: they hold still where they are (settling before t = 0).
+    """
+
+    end_time: Callable[[float, int], float] | None = None
 
 
 class SolverBase:
     """Shared machinery. Subclasses implement :meth:`_pressure_solve`.
 
-    ``step(state, dt)`` advances ``state`` in place by ``dt`` seconds, in the order of
-    SPlisHSPlasH's time step: neighbour lists (once), density, non-pressure forces, the
-    method's pressure solve, integration.
+    ``step(state, control, dt)`` advances ``state`` in place by ``dt`` seconds, in the order of
+    SPlisHSPlasH's time step: neighbour lists (once), density, non-pressure forces, the method's
+    pressure solve, integration with the step tally. The state is updated in place rather than
+    into a second state: the neighbour lists, the cell order and the solver's scratch arrays all
+    refer to its rows, and a second copy of every field would double the memory per particle.
+
+    Args:
+        model: the built :class:`~warp_pcisph.sim.model.Model`.
+        boundary: the scene's :class:`~warp_pcisph.boundary.base.Boundary`.
+        launcher: chunked launcher.
+        pressure_factor: the adaptive step is this times :meth:`max_dt` (``time.pressure_factor``) [1].
     """
 
     name = "base"
+    state_fields: ClassVar[tuple[Field, ...]] = ()
+    """Per-particle fields the method keeps from one step to the next, beyond the core ones
+    (:data:`~warp_pcisph.sph.state.CORE_FIELDS`); the state moves, emits and checkpoints them."""
+    checkpoint_scalars: ClassVar[tuple[str, ...]] = ("fluid_height",)
+    """Attributes carried from one step to the next that a checkpoint saves and restores
+    (the fluid height of the last tally sets PCISPH's stiffness cap)."""
+    bound_field = "time.pressure_factor"
+    """The input the method's step bound (:meth:`max_dt`) follows, for error messages."""
+    bound_text = "the solver's pressure bound"
+    """The method's step bound in words, for error messages."""
 
-    def __init__(self, model, launcher: Launcher):
+    def __init__(self, model, boundary, launcher: Launcher, pressure_factor: float = 1.0):
         self.model = model
+        self.boundary = boundary
         self.launcher = launcher
+        self.pressure_factor = float(pressure_factor)
         d = model.device
         n = model.capacity
-        self.neighbors = NeighborSearch(model, launcher)
-        self.moving = MovingBoundary(model) if model.moving_bodies else None
-        """Places the moving obstacles' boundary particles every step (``None`` in a static scene)."""
-        if self.moving is not None:
-            self.neighbors.lists.boundary_x_pred = self.moving.boundary_x_pred
-            self.neighbors.moving = (self.moving.first, self.moving.count)
-        self._moving_first = model.moving_first if self.moving is not None else -1
-        self._boundary_v = self.moving.boundary_v if self.moving is not None else wp.zeros(1, dtype=wp.vec3, device=d)
+        self.neighbors = NeighborSearch(model, boundary, launcher)
+        self.kernels = K.boundary_kernels(type(boundary))
         self.a_nonp = wp.zeros(n, dtype=wp.vec3, device=d)
         self.a_p = wp.zeros(n, dtype=wp.vec3, device=d)
         self.x_pred = wp.zeros(n, dtype=wp.vec3, device=d)
         self.rho_pred = wp.zeros(n, dtype=wp.float32, device=d)
         self.p_field = wp.zeros(n, dtype=wp.float32, device=d)
         """The pressure field of the last :meth:`pressure_field` (frames only; never read by a step)."""
-        self.delta_scale = wp.ones(n, dtype=wp.float32, device=d)
-        """PCISPH's δ_i / δ per particle for the step's positions (all 1 unless ``diag_factor`` > 0)."""
-        self.diag_factor = 0.0
+        sinks = model.sink_lo.shape[0] > 0
+        self.keep = wp.zeros(n if sinks else 0, dtype=wp.int32, device=d)
+        """Per particle, 1 to keep, 0 when it ended the step in a sink (written by the integration; only with sinks)."""
         self.err_partial = launcher.reduction_array(2)
-        self.tally_partial = launcher.reduction_array(K.TALLY_COLUMNS)
-        init = np.zeros(self.tally_partial.shape, dtype=np.float32)
-        init[:, K.TALLY_TOP] = init[:, K.TALLY_NEG_BOTTOM] = -np.finfo(np.float32).max
-        self._tally_init = wp.array(init, dtype=wp.float32, device=d)
-        g = np.asarray(model.gravity, dtype=np.float64)
-        self.gravity_norm = float(np.linalg.norm(g))
-        self._up = wp.vec3(*(-g / self.gravity_norm)) if self.gravity_norm > 0 else wp.vec3(0.0, 1.0, 0.0)
-        hydrostatic = model.boundary_pressure == "hydrostatic"
-        self.wall_gravity = model.gravity_wp if hydrostatic else wp.vec3(0.0, 0.0, 0.0)
-        self.rest_density_force = 0
+        self.tally_partial = launcher.reduction_array(TALLY_COLUMNS)
+        self._tally_init = tally_init(self.tally_partial)
+        self.gravity_norm = model.gravity_norm
         self.alpha_ch = 0.0
         self.fluid_height = 0.0
-        self.bound_factor = 1.0
-        """``time.pressure_factor``, set by the simulation: the adaptive step is this times :meth:`max_dt`."""
-        self._lo = wp.vec3(*model.escape_lo)
-        self._hi = wp.vec3(*model.escape_hi)
+        self.rest_density_force = 0
+        """1: ρ0 in place of ρ_i in the pressure force's p/ρ² (a method's choice; 0 here)."""
 
     def _set_sound_speed(self, c: float) -> None:
         """The speed of sound c [m/s] of the artificial viscosity: α c h (``Scene.artificial_viscosity``)."""
@@ -84,6 +106,7 @@ class SolverBase:
         if reorder:
             self.neighbors.reorder(state)
         if self.neighbors.update(state):
+            self.boundary.add_density(state, self.neighbors.lists, self.launcher)
             self._after_density(state)
 
     def pressure_field(self, state) -> wp.array:
@@ -97,28 +120,37 @@ class SolverBase:
         """
         self.prepare(state)
         self.launcher.launch(K.pressure_field, state.particle_count,
-                             [state.x, state.p, self.neighbors.lists, self.model.h, int(self.model.dim == 2), self.p_field])
+                             [state.x, state.p, self.neighbors.lists, int(self.model.dim == 2), self.p_field])
         return self.p_field
 
     def _after_density(self, state) -> None:
         """Hook run once the density of new positions is known."""
 
+    def _nonpressure_kernel(self):
+        """The non-pressure kernel the method launches (with its per-particle hook, if any)."""
+        return self.kernels.nonpressure
+
+    def _hook(self) -> tuple[float, wp.array]:
+        """(factor, output) of the non-pressure kernel's per-particle hook (none by default)."""
+        return 0.0, self.rho_pred
+
     def _nonpressure(self, state, dt: float) -> None:
         m = self.model
+        factor, out = self._hook()
         self.launcher.launch(
-            K.compute_nonpressure_accel,
+            self._nonpressure_kernel(),
             state.particle_count,
-            [state.x, state.v, state.rho, self.neighbors.lists, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass, m.rest_density, m.h, dt,
-             self.diag_factor, m.wall_gain, self._moving_first, self._boundary_v, self.a_nonp, self.x_pred, self.delta_scale],
+            [state.x, state.v, state.rho, self.neighbors.lists, self.boundary.data, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass,
+             m.rest_density, dt, factor, self.a_nonp, self.x_pred, out],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
         m = self.model
         self.launcher.launch(
-            K.compute_pressure_accel,
+            self.kernels.pressure_accel,
             state.particle_count,
-            [state.x, state.v, rho, p, self.a_nonp, self.neighbors.lists, m.mass, m.rest_density, self.rest_density_force,
-             m.wall_gain, self.wall_gravity, dt, self.a_p, self.x_pred],
+            [state.x, state.v, rho, p, self.a_nonp, self.neighbors.lists, self.boundary.data, m.mass, m.rest_density,
+             self.rest_density_force, dt, self.a_p, self.x_pred],
         )
 
     def _read_errors(self, n: int) -> tuple[float, float]:
@@ -126,58 +158,50 @@ class SolverBase:
         e = self.err_partial.numpy()
         return float(e[:, K.ERR_MAX].max()), float(e[:, K.ERR_SUM].sum()) / max(n, 1)
 
-    def _integrate(self, state, dt: float) -> tuple[float, float, int, int]:
-        m = self.model
+    def _integrate(self, state, dt: float) -> tuple[float, float, int, int, int]:
         wp.copy(self.tally_partial, self._tally_init)
-        self.launcher.launch(
-            K.integrate,
-            state.particle_count,
-            [self.a_nonp, self.a_p, dt, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, m.moving_tally,
-             m.sink_lo, m.sink_hi, state.x, state.v, self.neighbors.keep, self.tally_partial],
-        )
+        self.launcher.launch(K.integrate, state.particle_count,
+                             [self.a_nonp, self.a_p, dt, self.boundary.tally, state.x, state.v, self.keep, self.tally_partial])
         state.version += 1
         return self._read_tally()
 
     def tally(self, state) -> tuple[float, float, int, int]:
         """(max speed [m/s], fluid height [m], escaped, non-finite) of ``state`` without stepping."""
-        m = self.model
         wp.copy(self.tally_partial, self._tally_init)
-        self.launcher.launch(
-            K.tally_state,
-            state.particle_count,
-            [state.x, state.v, self._lo, self._hi, self._up, m.obstacle_core_lo, m.obstacle_core_hi, m.mesh_tally, m.moving_tally,
-             m.sink_lo, m.sink_hi, self.neighbors.keep, self.tally_partial],
-        )
+        self.launcher.launch(tally_state, state.particle_count, [state.x, state.v, self.boundary.tally, self.keep, self.tally_partial])
         return self._read_tally()[:4]
 
     def _read_tally(self) -> tuple[float, float, int, int, int]:
         """(max speed, fluid height, escaped, non-finite, in a sink) of the last tally: the step's one host read."""
-        t = self.tally_partial.numpy()
-        height = max(0.0, float(t[:, K.TALLY_TOP].max()) + float(t[:, K.TALLY_NEG_BOTTOM].max()))
-        self.fluid_height = height
-        return (float(t[:, K.TALLY_VMAX].max()), height, int(round(t[:, K.TALLY_ESCAPED].sum())), int(round(t[:, K.TALLY_NONFINITE].sum())),
-                int(round(t[:, K.TALLY_REMOVED].sum())))
+        out = read_tally(self.tally_partial)
+        self.fluid_height = out[1]
+        return out
 
     # -- the step ------------------------------------------------------------------------
-    def step(self, state, dt: float, reorder: bool = False, retries: int = 0, clock=None) -> StepStats:
+    def step(self, state, control: Control | None, dt: float, reorder: bool = False, retries: int = 0) -> StepStats:
         """Advance ``state`` in place by ``dt`` [s], or by less: see ``retries``.
 
         Args:
+            control: where the boundary is at the step's end (:class:`Control`); ``None``: moving
+                bodies hold still.
+            reorder: sort the particles by grid cell first.
             retries: when the pressure solve does not converge, halve the step and solve again,
                 up to this many times. Nothing has moved before integration, so a retry reuses
                 the step's neighbour lists. The returned ``dt`` is the step actually taken.
-            clock: ``clock(dt, halvings) -> t_end`` [s], the time the step ends at; moving
-                obstacles are placed for it. ``None``: they hold still where they are (settling
-                before t = 0, :func:`~warp_pcisph.settle.settle`, steps without a clock).
+
+        The boundary's moving bodies are predicted at the step's end but not committed there:
+        the caller commits them (:meth:`~warp_pcisph.boundary.base.Boundary.commit`) and removes
+        the particles the step left in a sink (:attr:`keep`, ``StepStats.removed``).
         """
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt: must be > 0 and finite, got {dt!r}")
         self.prepare(state, reorder=reorder)
+        end_time = control.end_time if control is not None else None
         total = 0
         halved = 0
         while True:
-            if self.moving is not None:
-                self.moving.predict(clock(dt, halved) if clock is not None else self.moving.time, dt)
+            if self.boundary.moving:
+                self.boundary.predict(end_time(dt, halved) if end_time is not None else self.boundary.time, dt)
             self._nonpressure(state, dt)
             iterations, converged, err_max, err_mean = self._pressure_solve(state, dt)
             total += iterations
@@ -186,16 +210,7 @@ class SolverBase:
             dt *= 0.5
             halved += 1
         vmax, height, escaped, nonfinite, removed = self._integrate(state, dt)
-        if self.moving is not None:
-            self.moving.commit()
-        if removed:  # particles in a sink: the survivors move together (in order), the count drops
-            self.neighbors.compact(state, removed)
         return StepStats(dt, total, converged, err_max, err_mean, vmax, height, escaped, nonfinite, halved, removed)
-
-    def place_moving(self, t: float) -> None:
-        """Put moving obstacles where they are at time ``t`` [s] (a resumed run); nothing in a static scene."""
-        if self.moving is not None:
-            self.moving.place(t)
 
     def _pressure_solve(self, state, dt: float) -> tuple[int, bool, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -203,16 +218,6 @@ class SolverBase:
     def signal_speed(self, max_speed: float) -> float:
         """Speed the CFL rule divides by [m/s]."""
         return max_speed
-
-    def checkpoint_arrays(self) -> dict[str, wp.array]:
-        """The solver's arrays that carry over from one step to the next (a checkpoint saves and
-        restores them, in storage order). None by default: scratch arrays are rewritten every step.
-        A solver that keeps state between steps returns it here (name -> array)."""
-        return {}
-
-    checkpoint_scalars = ("fluid_height",)
-    """Attributes carried from one step to the next that a checkpoint saves and restores
-    (the fluid height of the last tally sets PCISPH's stiffness cap)."""
 
     def step_problem(self, stats: StepStats) -> str | None:
         """Why a finished step's result is wrong for this method (the run then stops as diverged), or None."""

@@ -29,19 +29,19 @@ over the step's neighbour list and one small host read of the per-chunk error re
 As in SPlisHSPlasH (``SimulationDataPCISPH::init``), the method owns its precomputation:
 the scaling factor δ of a prototype particle (:func:`pcisph_delta_dt2`).
 """
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
-from .. import inputs
+import functools
+
 from ..errors import InputError
-from ..neighbors import NeighborLists
-from ..parallel import Launcher
-from ..sph_kernels import cubic_grad_w_np
+from ..sph.kernels import cubic_grad_w_np
+from ..sph.launcher import Launcher
+from ..sph.neighbors import NeighborLists
+from ..util import inputs
 from . import kernels as K
 from .base import SolverBase
 
@@ -75,40 +75,60 @@ def pcisph_delta_dt2(spacing: float, h: float, mass: float, rest_density: float,
     return -1.0 / (beta_over_dt2 * denom)
 
 
-@wp.kernel
-def update_pressure_pcisph(
-    offset: int,
-    chunk: int,
-    x_pred: wp.array(dtype=wp.vec3),
-    nl: NeighborLists,
-    mass: float,
-    rho0: float,
-    h: float,
-    delta: float,
-    delta_within: float,
-    knee: float,
-    scale: wp.array(dtype=wp.float32),
-    p_in: wp.array(dtype=wp.float32),
-    # outputs
-    rho_pred: wp.array(dtype=wp.float32),
-    p: wp.array(dtype=wp.float32),
-    partial: wp.array2d(dtype=wp.float32),
-):
-    """PCISPH correction: rho* at x*, p = p_in + scale_i δ(rho* - rho0) clamped >= 0; reduces the compression.
+@functools.cache
+def pcisph_kernels(boundary_cls):
+    """PCISPH's kernels for one boundary model class: ``update_pressure`` and the non-pressure pass
+    with the per-particle diagonal (``nonpressure``)."""
+    Data = boundary_cls.Data
+    density_at = K.boundary_kernels(boundary_cls).density_at
+    gradients = boundary_cls.density_gradients
 
-    δ(e) = ``delta_within`` e for the error e up to ``knee`` [kg/m^3] and ``delta`` beyond it
-    (the paper: ``delta_within`` = ``delta``); ``scale`` holds δ_i / δ
-    (:func:`~warp_pcisph.solvers.kernels.diagonal_scale`).
-    """
-    i = wp.tid() + offset
-    r = K.density_at(i, x_pred, nl, mass, rho0, h)
-    rho_pred[i] = r
-    err = r - rho0
-    dp = delta_within * wp.min(err, knee) + delta * wp.max(err - knee, 0.0)
-    p[i] = wp.max(p_in[i] + scale[i] * dp, 0.0)
-    c = wp.max(err / rho0, 0.0)
-    wp.atomic_max(partial, chunk, K.ERR_MAX, c)
-    wp.atomic_add(partial, chunk, K.ERR_SUM, c)
+    @wp.func
+    def diagonal_scale(i: int, xi: wp.vec3, sf: wp.vec3, s2: float, nl: NeighborLists, bd: Data, rho0: float, diag_factor: float):
+        """min(1, 1 / (2 δ A_ii)) from the fluid sums sf = Σ_j m ∇W_ij, s2 = Σ_j |m ∇W_ij|² and the boundary.
+
+        A_ii = -∂ρ*_i/∂p_i = (Δt²/ρ0²) (D_i · G_i + s2), D_i = sf + D_b (how x_i moves ρ_i), G_i = sf + G_b
+        (how p_i moves x_i), with the boundary's (D_b, G_b) (``density_gradients``); ``diag_factor`` = 2 δΔt².
+        """
+        db, gb = gradients(i, xi, rho0, nl, bd)
+        a = diag_factor * (wp.dot(sf + db, sf + gb) + s2) / (rho0 * rho0)
+        return 1.0 / wp.max(a, 1.0)
+
+    @wp.kernel(module="unique")
+    def update_pressure_pcisph(
+        offset: int,
+        chunk: int,
+        x_pred: wp.array(dtype=wp.vec3),
+        nl: NeighborLists,
+        bd: Data,
+        mass: float,
+        rho0: float,
+        delta: float,
+        delta_within: float,
+        knee: float,
+        scale: wp.array(dtype=wp.float32),
+        p_in: wp.array(dtype=wp.float32),
+        # outputs
+        rho_pred: wp.array(dtype=wp.float32),
+        p: wp.array(dtype=wp.float32),
+        partial: wp.array2d(dtype=wp.float32),
+    ):
+        """PCISPH correction: rho* at x*, p = p_in + scale_i δ(rho* - rho0) clamped >= 0; reduces the compression.
+
+        δ(e) = ``delta_within`` e for the error e up to ``knee`` [kg/m^3] and ``delta`` beyond it
+        (the paper: ``delta_within`` = ``delta``); ``scale`` holds δ_i / δ (the diagonal scale).
+        """
+        i = wp.tid() + offset
+        r = density_at(i, x_pred, nl, bd, mass, rho0)
+        rho_pred[i] = r
+        err = r - rho0
+        dp = delta_within * wp.min(err, knee) + delta * wp.max(err - knee, 0.0)
+        p[i] = wp.max(p_in[i] + scale[i] * dp, 0.0)
+        c = wp.max(err / rho0, 0.0)
+        wp.atomic_max(partial, chunk, K.ERR_MAX, c)
+        wp.atomic_add(partial, chunk, K.ERR_SUM, c)
+
+    return update_pressure_pcisph, K.nonpressure_kernel(boundary_cls, diagonal_scale)
 
 
 @wp.kernel
@@ -124,9 +144,11 @@ class SolverPCISPH(SolverBase):
     """PCISPH pressure solver.
 
     Args:
-        model: the built :class:`~warp_pcisph.model.Model`.
+        model: the built :class:`~warp_pcisph.sim.model.Model`.
+        boundary: the scene's :class:`~warp_pcisph.boundary.base.Boundary`.
         launcher: chunked launcher.
         config: η, stopping norm and iteration bounds (:class:`SolverPCISPH.Config`).
+        pressure_factor: ``time.pressure_factor``: the adaptive step is this times :meth:`max_dt` [1].
 
     Attributes:
         delta_dt2: δ Δt^2 of the prototype particle [m^2] (:func:`pcisph_delta_dt2`).
@@ -163,6 +185,13 @@ class SolverPCISPH(SolverBase):
         p = 0) [1]. A one-mode model of the iteration (docs/validation.md) is unstable above
         0.5 for deep (slowly converging) modes; measured: 0.6 already grew a bounce in the tank."""
 
+        @classmethod
+        def paper(cls, **overrides) -> "SolverPCISPH.Config":
+            """Solenthaler & Pajarola's PCISPH as published: one prototype δ for every particle, δ ∝ 1/Δt²
+            for every error (no stiffness cap), ρ_i² in the pressure force; the other fields at their
+            defaults unless given. For comparisons: the defaults' departures are measured in docs/theory.md."""
+            return cls(**{"delta": "prototype", "stiffness_cap": False, "force_density": "particle", **overrides})
+
         def validate(self) -> None:
             """Raise :class:`InputError` naming the first bad field (prefixed ``pcisph.``)."""
             inputs.positive("pcisph.eta", self.eta)
@@ -180,8 +209,8 @@ class SolverPCISPH(SolverBase):
             if not 0.0 <= w < 1.0:
                 raise InputError(f"pcisph.warm_start: must be in [0, 1), got {self.warm_start!r}")
 
-    def __init__(self, model, launcher: Launcher, config: "SolverPCISPH.Config | None" = None):
-        super().__init__(model, launcher)
+    def __init__(self, model, boundary, launcher: Launcher, config: "SolverPCISPH.Config | None" = None, pressure_factor: float = 1.0):
+        super().__init__(model, boundary, launcher, pressure_factor)
         self.config = config or SolverPCISPH.Config()
         c = self.config
         self.delta_dt2 = pcisph_delta_dt2(model.spacing, model.h, model.mass, model.rest_density, model.dim)
@@ -190,12 +219,24 @@ class SolverPCISPH(SolverBase):
         self._p_best = wp.zeros(n, dtype=wp.float32, device=model.device)
         self._p_prev = wp.zeros(n, dtype=wp.float32, device=model.device)
         self._prev_version = -1
-        if c.delta == "particle":  # the non-pressure pass also writes delta_scale
-            self.diag_factor = 2.0 * self.delta_dt2
+        self._update_kernel, self._nonpressure_pcisph = pcisph_kernels(type(boundary))
+        self.delta_scale = wp.ones(n, dtype=wp.float32, device=model.device)
+        """δ_i / δ per particle for the step's positions (all 1 unless ``delta = "particle"``)."""
+        self.diag_factor = 2.0 * self.delta_dt2 if c.delta == "particle" else 0.0
+        """2 δΔt² when the non-pressure pass writes :attr:`delta_scale` (``delta = "particle"``), else 0."""
         self.rest_density_force = 1 if c.force_density == "rest" else 0
         # speed of sound of the artificial viscosity: 10x the free-fall speed sqrt(2 g H0) of the
         # initial fluid height (Monaghan's c >= 10 v_max, the 1 % compression of a weakly compressible fluid)
         self._set_sound_speed(10.0 * math.sqrt(2.0 * self.gravity_norm * model.initial_height))
+
+    bound_field = "pcisph.eta"
+    bound_text = "the solver's pressure bound (for PCISPH: pcisph.eta, pcisph.min_iterations and the depth of the water)"
+
+    def _nonpressure_kernel(self):
+        return self._nonpressure_pcisph
+
+    def _hook(self):
+        return self.diag_factor, self.delta_scale
 
     unconverged_limit = (10.0, 0.05)
     """An unconverged step whose compression (by the stopping norm) exceeds max(10 η, 5 %) ends the run."""
@@ -217,8 +258,9 @@ class SolverPCISPH(SolverBase):
 
         Each step starts from p = 0, and k Jacobi-like corrections p += δ ρ_err build at
         most p ≈ k δ ρ0 c from a compression c. Holding a column of height H at rest needs
-        ρ0 |g| H at its bottom, so the compression left after the minimum k iterations is
-        c = |g| H Δt² / (k δΔt²). Requiring c <= η gives Δt <= sqrt(k η δΔt² / (|g| H)).
+        ρ0 g H at its bottom (g the magnitude of gravity), so the compression left after the
+        minimum k iterations is c = g H Δt² / (k δΔt²). Requiring c <= η gives
+        Δt <= sqrt(k η δΔt² / (g H)).
         Beyond it the iteration count grows with Δt² (and with the depth in particle
         layers), so larger steps only cost more; deep columns then stall at max_iterations
         and blow up (docs/validation.md, "Time step"). With a warm start w the first iterate
@@ -235,13 +277,14 @@ class SolverPCISPH(SolverBase):
     def delta_within(self, delta: float) -> float:
         """δ [m²/s²] for the part of the error within η: ``delta``, capped by ``stiffness_cap``.
 
-        The cap is δ at the depth bound's step, Δt_b = ``bound_factor`` × :meth:`max_dt` of the
-        current fluid height: δΔt²/Δt_b² = |g| H / (k η ``bound_factor``²).
+        The cap is δ at the depth bound's step, Δt_b = f × :meth:`max_dt` of the current fluid
+        height (f = ``pressure_factor``, ``time.pressure_factor``): δΔt²/Δt_b² = g H / (k η f²),
+        g the magnitude of gravity.
         """
         if not self.config.stiffness_cap or self.gravity_norm <= 0.0:
             return delta
         c = self.config
-        cap = (1.0 - c.warm_start) * self.gravity_norm * max(self.fluid_height, self.model.spacing) / (c.min_iterations * c.eta * self.bound_factor**2)
+        cap = (1.0 - c.warm_start) * self.gravity_norm * max(self.fluid_height, self.model.spacing) / (c.min_iterations * c.eta * self.pressure_factor**2)
         return min(delta, cap)
 
     def _correct(self, state, delta: float, delta_within: float, p_in, p_out) -> tuple[float, float]:
@@ -249,9 +292,9 @@ class SolverPCISPH(SolverBase):
         m = self.model
         self.err_partial.zero_()
         self.launcher.launch(
-            update_pressure_pcisph,
+            self._update_kernel,
             state.particle_count,
-            [self.x_pred, self.neighbors.lists, m.mass, m.rest_density, m.h, delta, delta_within, self.config.eta * m.rest_density,
+            [self.x_pred, self.neighbors.lists, self.boundary.data, m.mass, m.rest_density, delta, delta_within, self.config.eta * m.rest_density,
              self.delta_scale, p_in, self.rho_pred, p_out, self.err_partial],
         )
         return self._read_errors(state.particle_count)

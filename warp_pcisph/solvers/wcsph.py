@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .. import inputs
-from ..parallel import Launcher
+from ..util import inputs
+from ..sph.launcher import Launcher
 from . import kernels as K
 from .base import SolverBase
 
@@ -44,12 +44,15 @@ class SolverWCSPH(SolverBase):
     """WCSPH pressure from the Tait equation.
 
     Args:
-        model: the built :class:`~warp_pcisph.model.Model`.
+        model: the built :class:`~warp_pcisph.sim.model.Model`.
+        boundary: the scene's :class:`~warp_pcisph.boundary.base.Boundary`.
         launcher: chunked launcher.
         config: stiffness k [m^2/s^2] and exponent γ (:class:`SolverWCSPH.Config`).
     """
 
     name = "wcsph"
+    bound_field = "wcsph"
+    bound_text = "the solver's pressure bound"
 
     @dataclass
     class Config:
@@ -65,8 +68,8 @@ class SolverWCSPH(SolverBase):
             inputs.positive("wcsph.stiffness", self.stiffness)
             inputs.positive("wcsph.gamma", self.gamma)
 
-    def __init__(self, model, launcher: Launcher, config: "SolverWCSPH.Config | None" = None):
-        super().__init__(model, launcher)
+    def __init__(self, model, boundary, launcher: Launcher, config: "SolverWCSPH.Config | None" = None, pressure_factor: float = 1.0):
+        super().__init__(model, boundary, launcher, pressure_factor)
         self.config = config or SolverWCSPH.Config()
         self._set_sound_speed(math.sqrt(self.config.stiffness))
 

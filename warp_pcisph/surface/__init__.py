@@ -13,7 +13,7 @@ frame to size the outputs):
    for a lone particle. This is splashsurf's normalisation (V = m / rho_i); it keeps a
    surface around drops and thin sheets, which ``normalize=False`` (V = s^3) loses.
 3. **Colour field.** Every particle adds ``V_i W(|x - x_i|, h)`` (cubic spline of
-   :mod:`warp_pcisph.sph_kernels`, support ``h = support * spacing``, default 2 s as in
+   :mod:`warp_pcisph.sph.kernels`, support ``h = support * spacing``, default 2 s as in
    the solver) to the nodes within its support; the same pass accumulates the
    speed-weighted field and the unnormalised fluid fraction.
 4. **Marching cubes** on the cells the iso level crosses (case tables of Lorensen &

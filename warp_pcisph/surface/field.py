@@ -12,7 +12,7 @@ import math
 import numpy as np
 import warp as wp
 
-from ..sph_kernels import cubic_w
+from ..sph.kernels import cubic_w
 
 BLOCK = 8  # nodes per block along each axis
 BLOCK_SHIFT = 3

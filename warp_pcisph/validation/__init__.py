@@ -40,12 +40,7 @@ Tolerances and what they catch are listed in ``docs/validation.md``; every metri
 stated tolerance and a pass/fail.
 """
 
-from .cases import (  # the scenes' constants are part of the package's interface
-    DAM_A, DAM_DEPTH_LAYERS, DAM_LEVELS, DAM_T_END, DAM_TANK_LENGTH, DAM_Z_LIMIT, ETA, FRONT_BAND, FRONT_MIN_NEIGHBORS,
-    FRONT_RADIUS, FULL_SPACING, G, HYD_AVERAGE_FROM, HYD_DEPTH, HYD_DURATION, HYD_SKIP_SURFACE_LAYERS, HYD_WIDTH,
-    QUICK_SPACING, REFERENCE_SERIES, RHO0, VISCOSITY, RunData, dam_break_scene, hydrostatic_scene, run_dam_break,
-    run_hydrostatic, surge_front,
-)
+from .cases import DAM_A, DAM_DEPTH_LAYERS, DAM_LEVELS, DAM_T_END, DAM_TANK_LENGTH, DAM_Z_LIMIT, ETA, FRONT_BAND, FRONT_MIN_NEIGHBORS, FRONT_RADIUS, FULL_SPACING, G, HYD_AVERAGE_FROM, HYD_DEPTH, HYD_DURATION, HYD_SKIP_SURFACE_LAYERS, HYD_WIDTH, QUICK_SPACING, REFERENCE_SERIES, RHO0, VISCOSITY, RunData, dam_break_scene, hydrostatic_scene, run_dam_break, run_hydrostatic, surge_front
 from .driver import CASE_LIST, CASES, RUNS, Case, RunOptions, add_arguments, run_validation
 from .metrics import TOL, Metric, compression_metrics, conservation_metrics, front_change, front_errors, hydrostatic_metrics, surge_metrics
 from .reference import kleefsman_path, load_kleefsman, load_martin_moyce, reference_path

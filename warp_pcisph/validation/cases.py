@@ -18,8 +18,8 @@ G = 9.81
 RHO0 = 1000.0
 VISCOSITY = 1e-6
 """Kinematic viscosity of the validation scenes [m^2/s]: water's, the library default
-(``Scene.viscosity``; tests/test_validation.py checks that they agree). Until issue 10 it was
-0.01, a calibration of the surge front; the validation now runs the library's own model."""
+(``Scene.viscosity``; tests/test_validation.py checks that they agree). The validation runs
+the library's own model, not a viscosity calibrated to the surge front (0.01 m^2/s)."""
 ETA = 0.01
 """PCISPH compression bound of the validation runs [1]."""
 # -- surge front set-up --------------------------------------------------------------------
@@ -119,7 +119,7 @@ def _frame_recorder(run: RunData, spacing: float, front: bool):
 def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0, dim: int = 3):
     """Martin & Moyce's column (a wide, 2a high) in a tank 8a long: a quasi-2D slab
     ``DAM_DEPTH_LAYERS`` spacings deep between free-slip walls, or (``dim=2``) a true 2D run."""
-    from ..scene import Scene
+    from ..sim.scene import Scene
 
     t_end = DAM_T_END * math.sqrt(a / (2 * G))
     depth = DAM_DEPTH_LAYERS * spacing if dim == 3 else 0.0
@@ -133,7 +133,7 @@ def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0
 
 def hydrostatic_scene(spacing: float, gravity_scale: float = 1.0, duration: float = HYD_DURATION, dim: int = 3):
     """A pool HYD_DEPTH deep at rest in a tank HYD_WIDTH wide (3D: square; 2D: a rectangle)."""
-    from ..scene import Scene
+    from ..sim.scene import Scene
 
     sc = Scene(name="validation_hydrostatic" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing, viscosity=VISCOSITY,
                rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=duration, fps=30.0)

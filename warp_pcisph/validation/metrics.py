@@ -12,12 +12,12 @@ from .cases import DAM_A, DAM_LEVELS, DAM_Z_LIMIT, G, HYD_AVERAGE_FROM, HYD_DEPT
 # -- tolerances ------------------------------------------------------------------------------
 TOL = {
     "surge_mae": 0.2,  # mean |Z/a - Z_ref/a| on the fine run
-    "surge2d_mae": 0.1,  # the same for the fine (a/s = 100) true 2D run (issue 13's target)
+    "surge2d_mae": 0.1,  # the same for the fine (a/s = 100) true 2D run
     "surge_max_err": 0.5,  # largest |error| of Z/a at any reference time (fine run)
     "surge_refine_gain": 0.0,  # MAE(medium) - MAE(coarse) <= 0: refining from 2M to M improves the agreement
     "surge_convergence_ratio": 0.5,  # |Z(M/2) - Z(M)| / |Z(M) - Z(2M)| <= 0.5: at least first-order convergence
     "pressure_l2": 0.15,  # relative L2 error of binned p below the surface layers
-    "frame_pressure_l2": 0.03,  # the last frame's pressure field, particle by particle, below the top 3 layers (issue 10)
+    "frame_pressure_l2": 0.03,  # the last frame's pressure field, particle by particle, below the top 3 layers
     "pressure_slope": 0.10,  # |dp/dy / (-rho0 g) - 1| of a linear fit
     "density_dev": 0.01,  # max |rho_bin / rho0 - 1| below the surface layers
     "rest_speed": 0.02,  # late RMS speed / sqrt(2 g H)

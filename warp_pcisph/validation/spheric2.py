@@ -30,7 +30,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from ..sph_kernels import cubic_w_np
+from ..sph.kernels import cubic_w_np
 from .cases import Configure, RunData, _frame_recorder, timed_run
 
 # -- geometry (metres) ------------------------------------------------------------------------------
@@ -176,7 +176,7 @@ def sensor_pressure(positions: np.ndarray, pressure: np.ndarray, point, normal, 
 
 
 def read_probes(frame, spacing: float, rest_density: float, gravity, wet: dict | None = None) -> dict[str, float]:
-    """Every height probe [m] and pressure sensor [Pa] of one :class:`~warp_pcisph.frame.Frame`.
+    """Every height probe [m] and pressure sensor [Pa] of one :class:`~warp_pcisph.util.frame.Frame`.
 
     ``wet`` maps sensors to their :func:`wet_fraction` (computed here when not given). Sensors
     average the particles' own pressures (``frame.particle_pressure`` where the frame has them),
@@ -196,7 +196,7 @@ def spheric2_scene(spacing: float, duration: float):
 
     Nothing else is changed: material, solver and time step are the library's defaults.
     """
-    from ..scene_scripts import load_scene
+    from ..sim.scripts import load_scene
 
     sc = load_scene("spheric2")
     sc.spacing = float(spacing)

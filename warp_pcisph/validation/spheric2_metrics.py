@@ -12,13 +12,13 @@ box filter the width of a frame, which also averages out the sensors' +-50 Pa no
 - **P1's smoothness**: the total variation of P1 over t <= :data:`SMOOTH_WINDOW`,
   sum_k |P1(t_k+1) - P1(t_k)|, divided by that of the measured 5 ms series (24.4 kPa over
   0-1 s). A curve with one impact peak and a slow decay, like the measurement, gives a
-  ratio near 1; frame-to-frame jumps of the size the issue shows (20 -> 0.3 -> 10 kPa)
+  ratio near 1; frame-to-frame jumps of the size the 2 cm run shows (20 -> 0.3 -> 10 kPa)
   give a ratio of 10 or more. The largest single frame-to-frame jump relative to the
   measured peak is reported beside it (the measured 5 ms series: 3.6 kPa, 0.32).
 - P1's arrival (first frame above 1 kPa; measured 0.394 s), P2's peak and the mean
   absolute error of every sensor are reported without a tolerance.
 
-Tolerances (:data:`TOL_FULL`) are issue 10's targets, for the full run (spacing <= 0.02
+Tolerances (:data:`TOL_FULL`) are the targets for the full run (spacing <= 0.02
 m, 1.5 s). ``--quick`` (spacing 0.05 m, 0.6 s) uses :data:`TOL_QUICK`, looser, because at
 0.05 m the box is 3 spacings high and the kernel (support 0.1 m) averages a sensor over
 most of the face; the quick case shows that the run, the probes and the comparison work
@@ -33,7 +33,7 @@ from .metrics import Metric
 from .spheric2 import HEIGHT_PROBES, PRESSURE_SENSORS
 
 HEIGHT_WINDOW = 1.5
-"""Heights are compared over 0 <= t <= 1.5 s (issue 10) [s]."""
+"""Heights are compared over 0 <= t <= 1.5 s [s]."""
 IMPACT_WINDOW = 0.6
 """P1's first impact peak is the largest P1 over t <= 0.6 s [s]."""
 SMOOTH_WINDOW = 1.0

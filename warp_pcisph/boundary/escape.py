@@ -7,7 +7,7 @@ near the surface, where the kernel asks the mesh with a radius of a few spacings
 The labels come from blocks of 8^3 cells first, so the build's unbounded queries grow with
 the surface, not the volume (a 2,048-triangle sphere at s = 5 mm: 636k cells in 0.49 s
 instead of 2.7 s). Inside tests use ``wp.mesh_query_point_sign_normal`` (watertight,
-consistently oriented meshes: :func:`warp_pcisph.meshes.place` checks it).
+consistently oriented meshes: :func:`warp_pcisph.geometry.meshes.place` checks it).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import math
 import numpy as np
 import warp as wp
 
-from .meshes import TriMesh
+from ..geometry.meshes import TriMesh
 
 FAR = 1.0e6
 CELL = 1.0

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import inputs
-from .errors import InputError
+from ..util import inputs
+from ..errors import InputError
 
 MESH_SUFFIXES = (".obj", ".stl", ".usd", ".usda", ".usdc")
 

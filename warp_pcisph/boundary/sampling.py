@@ -33,10 +33,10 @@ from functools import lru_cache
 import numpy as np
 import warp as wp
 
-from . import inputs
-from .errors import InputError
-from .frame import Box
-from .sph_kernels import cubic_grad_w_np, cubic_w_n, cubic_w_np, kernel_norms
+from ..util import inputs
+from ..errors import InputError
+from ..util.frame import Box
+from ..sph.kernels import cubic_grad_w_np, cubic_w_n, cubic_w_np, kernel_norms
 
 
 BOUNDARY_PRESSURES = ("hydrostatic", "mirror")
@@ -46,6 +46,9 @@ BOUNDARY_PRESSURES = ("hydrostatic", "mirror")
 class BoundaryConfig:
     """How walls and obstacles act on the fluid (``Scene.boundary``)."""
 
+    model: str = "akinci2012"
+    """The boundary model, a key of :data:`warp_pcisph.boundary.MODELS`: ``"akinci2012"``, one
+    sampled layer of boundary particles (Akinci et al. 2012). The fields below are its options."""
     pressure: str = "hydrostatic"
     """Pressure of a boundary particle b seen from fluid particle i. ``"hydrostatic"``:
     p_b = max(p_i + ρ0 g·(x_b − x_i), 0), the fluid's pressure extrapolated to b with the
@@ -60,8 +63,16 @@ class BoundaryConfig:
     (:func:`tank_corner_factors`); False keeps Akinci's volumes there (corner particles start
     0.82 % over-dense, which a PCISPH step removes in one step: a kick growing as 1/Δt)."""
 
+    @classmethod
+    def paper(cls, **overrides) -> "BoundaryConfig":
+        """Akinci et al. 2012 as published: the mirrored boundary pressure p_b = p_i and Akinci's volumes
+        at the tank's edges and corners; the other fields at their defaults unless given."""
+        return cls(**{"pressure": "mirror", "corner_volumes": False, **overrides})
+
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad field (prefixed ``boundary.``)."""
+        if not isinstance(self.model, str):  # the name is checked against the registry by Scene.validate
+            raise InputError(f"boundary.model: expected a model name, got {self.model!r}")
         inputs.choice("boundary.pressure", self.pressure, BOUNDARY_PRESSURES)
         if not isinstance(self.corner_volumes, bool):
             raise InputError(f"boundary.corner_volumes: expected True or False, got {self.corner_volumes!r}")

@@ -13,7 +13,7 @@ A checkpoint is a NumPy ``.npz`` archive (read with ``allow_pickle=False``) hold
 
 It is written atomically (temp file in the same folder, fsync, ``os.replace``), so a
 checkpoint on disk is always a whole one. What is saved and restored is decided by
-:class:`~warp_pcisph.simulation.Simulation` (``save_checkpoint`` / ``resume``).
+:class:`~warp_pcisph.sim.simulation.Simulation` (``save_checkpoint`` / ``resume``).
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, OutputError
-from .version import __version__
+from ..errors import InputError, OutputError
+from ..sph.state import head
+from ..version import __version__
 
 MAGIC = "warp-pcisph checkpoint"
 FORMAT_VERSION = 1
@@ -43,10 +44,14 @@ _SAFE_NUMPY = {("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.multiarray
 
 
 class _SceneUnpickler(pickle.Unpickler):
-    """Only this library's dataclasses (Scene, Box, the Configs, TriMesh, the motions), plain built-in
+    """Only this library's dataclasses (Scene, Box, the Configs, TriMesh, the motions), the ``Config`` of a
+    solver registered in :data:`~warp_pcisph.solvers.METHODS` (its module already imported), plain built-in
     types and numpy arrays: a checkpoint cannot make the unpickler call anything else."""
 
     def find_class(self, module: str, name: str):
+        registered = _registered_config(module, name)
+        if registered is not None:
+            return registered
         if module == "warp_pcisph" or module.startswith("warp_pcisph."):
             obj = super().find_class(module, name)
             if isinstance(obj, type) and dataclasses.is_dataclass(obj):
@@ -56,6 +61,18 @@ class _SceneUnpickler(pickle.Unpickler):
                 or (module, name) in _SAFE_NUMPY:
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
+
+
+def _registered_config(module: str, name: str):
+    """The registered solver's ``Config`` class that ``module``.``name`` names, if its module is loaded; else None."""
+    import sys
+
+    from ..solvers import METHODS
+
+    obj = sys.modules.get(module)
+    for part in name.split("."):
+        obj = getattr(obj, part, None)
+    return obj if obj is not None and any(obj is cls.Config for cls in METHODS.values()) else None
 
 
 def fingerprint(scene) -> str:
@@ -68,12 +85,12 @@ def fingerprint(scene) -> str:
 
 def check_storable(scene) -> None:
     """Refuse (:class:`InputError`) a scene a checkpoint cannot store: a motion that is a Python callable
-    (a function, a lambda), not one of :mod:`warp_pcisph.motion`'s dataclasses. Its code is not data: the
+    (a function, a lambda), not one of :mod:`warp_pcisph.geometry.motion`'s dataclasses. Its code is not data: the
     restricted unpickler would have to run it, and a lambda or a scene script's function cannot be pickled."""
     for key, motion in getattr(scene, "motions", {}).items():
-        if not (dataclasses.is_dataclass(motion) and type(motion).__module__ == "warp_pcisph.motion"):
+        if not (dataclasses.is_dataclass(motion) and type(motion).__module__ == "warp_pcisph.geometry.motion"):
             raise InputError(f"{key}.motion: a checkpoint cannot store a Python callable ({motion!r}); give the obstacle one of "
-                             f"warp_pcisph.motion's Oscillation, Sweep, Rocking, or run without checkpoints")
+                             f"warp_pcisph.geometry.motion's Oscillation, Sweep, Rocking, or run without checkpoints")
 
 
 def write(path, arrays: dict[str, np.ndarray], meta: dict, scene) -> None:
@@ -133,3 +150,17 @@ def read(path) -> tuple[dict[str, np.ndarray], dict, object]:
     if not same:
         raise InputError(f"{label} is corrupt: its scene does not match its fingerprint")
     return data, meta, scene
+
+
+def restore_arrays(saved: dict, targets: dict, n: int, capacity: int) -> None:
+    """Copy each saved array into its target (``name -> wp.array``; the first ``n`` rows of those with
+    ``capacity`` rows); raise :class:`InputError` for one that is missing or of another shape or type."""
+    for key, arr in targets.items():
+        got = saved.get(key)
+        if arr.shape[0] == capacity:
+            arr = head(arr, n)
+        want = arr.numpy()
+        if got is None or got.shape != want.shape or got.dtype != want.dtype:
+            raise InputError(f"checkpoint: '{key}' is missing or does not match the scene "
+                             f"({None if got is None else got.shape} vs {want.shape})")
+        arr.assign(got)

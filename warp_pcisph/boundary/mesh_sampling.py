@@ -1,7 +1,7 @@
 """Boundary particles on triangle meshes and inside tests with ``wp.Mesh`` (Akinci et al. 2012).
 
-Where the samples go, as for the box walls of :mod:`warp_pcisph.boundary`: one layer at
-the spacing, :func:`~warp_pcisph.boundary.wall_layer_offset` (0.598 s) behind the surface,
+Where the samples go, as for the box walls of :mod:`warp_pcisph.boundary.sampling`: one layer at
+the spacing, :func:`~warp_pcisph.boundary.sampling.wall_layer_offset` (0.598 s) behind the surface,
 into the solid: inwards for an obstacle, outwards for a container (the water is inside
 it). The layer is the mesh with every vertex moved along its angle-weighted normal by the
 offset over the smallest cosine to its faces (a mitred offset: a box's corner moves by
@@ -15,8 +15,8 @@ density of the s-lattice on a flat face, so that the irregular set has no gap th
 forces its way through. ψ_b = 1/Σ W_bk then evens out what is left uneven.
 
 Inside tests use ``wp.mesh_query_point_sign_normal`` (watertight, consistently oriented
-meshes: :func:`warp_pcisph.meshes.place` checks it); the per-step escape test of closed
-meshes is :mod:`warp_pcisph.mesh_escape`.
+meshes: :func:`warp_pcisph.geometry.meshes.place` checks it); the per-step escape test of closed
+meshes is :mod:`warp_pcisph.boundary.escape`.
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ import math
 import numpy as np
 import warp as wp
 
-from .boundary import wall_layer_offset
-from .errors import InputError
-from .mesh_escape import label_grid, mesh_tally
-from .meshes import TriMesh
+from .sampling import wall_layer_offset
+from ..errors import InputError
+from .escape import label_grid, mesh_tally
+from ..geometry.meshes import TriMesh
 
 CULL_RADIUS = 0.6
 """Dart-throwing radius in spacings. At 0.765 s (the lattice's one sample per s^2) the largest gap
@@ -209,7 +209,7 @@ class MeshBoundary:
     Args:
         obstacles: obstacle meshes (closed or open sheets); the water stays outside. Those whose
             index is in ``moving`` keep their samples and escape entries apart (``moving_samples``,
-            ``moving_entries``: :mod:`warp_pcisph.moving_boundary` moves them).
+            ``moving_entries``: :mod:`warp_pcisph.boundary.moving` moves them).
         container: a closed mesh the water stays inside, or ``None`` (a box tank).
         fluids: closed meshes filled with water.
         spacing: s [m].

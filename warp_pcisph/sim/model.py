@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
-from .boundary import (boundary_volumes, fill_box, obstacle_layer_box, sample_boundaries, sample_tank, tank_corner_factors, tank_layer_box,
-                       wall_pressure_gain)
-from .errors import InputError
-from .frame import Box, ObstacleMotion, SceneGeometry
-from .mesh_boundary import MeshBoundary, signed_distances, wp_mesh
-from .motion import pose
-from .moving_boundary import moving_bodies, moving_tally, rigid_volumes
+from ..boundary.mesh_sampling import MeshBoundary, signed_distances, wp_mesh
+from ..boundary.moving import body_motions
+from ..boundary.sampling import fill_box, obstacle_layer_box, tank_layer_box
+from ..errors import InputError
+from ..geometry.motion import pose
+from ..sph.state import CORE_FIELDS, State
+from ..util.frame import Box, ObstacleMotion, SceneGeometry
 from .sources import emitted_total, emitter_height, layer_offsets
 
 
@@ -40,15 +39,15 @@ def _vec3_array(points, device) -> wp.array:
     return wp.array(points, dtype=wp.vec3, device=device) if len(points) else wp.zeros(0, dtype=wp.vec3, device=device)
 
 
-def _sampled(body, fps: float, frames: int, dim: int) -> ObstacleMotion:
-    poses = [pose(f"{body.field}.motion", body.motion, k / fps, dim) for k in range(frames)]
-    return ObstacleMotion(body.field, body.center.copy(), np.array([p[0] for p in poses]), np.array([p[1] for p in poses]))
+def _sampled(field: str, motion, center, fps: float, frames: int, dim: int) -> ObstacleMotion:
+    poses = [pose(f"{field}.motion", motion, k / fps, dim) for k in range(frames)]
+    return ObstacleMotion(field, np.array(center, dtype=np.float64), np.array([p[0] for p in poses]), np.array([p[1] for p in poses]))
 
 
 class Model:
     """Constants and static arrays of a built scene, on one Warp device.
 
-    Built from a validated :class:`~warp_pcisph.scene.Scene`; it copies what it needs and
+    Built from a validated :class:`~warp_pcisph.sim.scene.Scene`; it copies what it needs and
     keeps no reference to the scene.
 
     Attributes:
@@ -63,35 +62,27 @@ class Model:
         artificial_viscosity: α of the artificial viscosity [1].
         tank, obstacles: the scene's boxes [m] (with a container mesh, ``tank`` is its bounding box).
         obstacle_meshes, container_mesh: the scene's placed meshes
-            (:class:`~warp_pcisph.meshes.TriMesh`; ``container_mesh`` is ``None`` with a box tank).
+            (:class:`~warp_pcisph.geometry.meshes.TriMesh`; ``container_mesh`` is ``None`` with a box tank).
         mesh_tally: the escape data of the closed meshes
-            (:class:`~warp_pcisph.mesh_escape.MeshTally`, empty without meshes).
-        fluid_count / boundary_count: particle counts (``fluid_count``: the initial fluid).
+            (:class:`~warp_pcisph.boundary.escape.MeshTally`, empty without meshes).
+        fluid_count: the initial fluid particles.
         capacity: the length of every per-particle array: ``fluid_count`` plus what the
-            emitters add over the run (:func:`~warp_pcisph.sources.emitted_total`); equal to
+            emitters add over the run (:func:`~warp_pcisph.sim.sources.emitted_total`); equal to
             ``fluid_count`` without emitters.
-        emitters: the scene's :class:`~warp_pcisph.sources.Emitter` s.
+        emitters: the scene's :class:`~warp_pcisph.sim.sources.Emitter` s.
         sink_lo / sink_hi: per sink, its box [m] (2D: z from -s to s); a fluid particle
             whose centre ends a step inside one is removed.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).
-        boundary_positions / boundary_x: boundary particle centres [m] (numpy / Warp).
-        boundary_psi: boundary particle volumes ψ_b [m^3], shape (boundary_count,) (with moving
-            obstacles: per rigid set, :func:`~warp_pcisph.moving_boundary.rigid_volumes`), with the
-            tank's edges and corners scaled by :func:`~warp_pcisph.boundary.tank_corner_factors`
-            when ``Scene.boundary.corner_volumes``.
-        boundary_pressure: ``Scene.boundary.pressure`` (``"hydrostatic"`` or ``"mirror"``).
+        meshes: the scene's meshes on the device (:class:`~warp_pcisph.boundary.mesh_sampling.MeshBoundary`:
+            their samples, fills and escape data).
+        motions: ``(field, motion, center)`` of each moving obstacle, boxes then meshes
+            (:func:`~warp_pcisph.boundary.moving.body_motions`).
+        up: the unit vector against gravity (heights are x · up); gravity_norm: |g| [m/s^2].
         initial_height: extent of the initial fluid along -gravity, plus one spacing [m].
-        wall_gain: κ, the factor on the boundary pressure term (see
-            :func:`~warp_pcisph.boundary.wall_pressure_gain`) [1].
         escape_lo / escape_hi: a fluid particle outside this box (through the tank's
             boundary layer) has left the tank [m].
         obstacle_core_lo / obstacle_core_hi: per static obstacle box, the box through its boundary
             layer; a fluid particle inside one has entered the obstacle [m].
-        moving_bodies: the moving obstacles (:class:`~warp_pcisph.moving_boundary.MovingBody`), empty
-            in a static scene; their boundary particles are ``moving_first`` onwards, and the solver's
-            :class:`~warp_pcisph.moving_boundary.MovingBoundary` moves them in ``boundary_x`` every step
-            (``boundary_positions`` keeps t = 0).
-        moving_tally: the escape test of the moving bodies (:class:`~warp_pcisph.moving_boundary.MovingTally`).
     """
 
     def __init__(self, scene, device):
@@ -124,16 +115,9 @@ class Model:
         self.sink_lo = _vec3_array([(b.lo[0], b.lo[1], b.lo[2] if zlo is None else zlo) for b in sinks], device)
         self.sink_hi = _vec3_array([(b.hi[0], b.hi[1], b.hi[2] if zhi is None else zhi) for b in sinks], device)
 
-        moving = {k for k in range(len(self.obstacles)) if f"obstacles[{k}]" in getattr(scene, "motions", {})}
-        static = tuple(ob for k, ob in enumerate(self.obstacles) if k not in moving)
-        bx = sample_boundaries(self.tank, static, s, dim, walls=self.container_mesh is None)
-        bx = np.concatenate([bx, meshes.boundary_points], axis=0)
-        self.moving_first = len(bx)
-        self.moving_bodies = moving_bodies(scene, s, dim, meshes, self.moving_first)
-        bx = np.concatenate([bx] + [b.rest for b in self.moving_bodies], axis=0)
-        self.moving_tally = moving_tally(self.moving_bodies, [meshes.moving_entries[k] for k in sorted(meshes.moving_entries)], device)
-        self.boundary_positions = bx
-        self.boundary_count = int(bx.shape[0])
+        motions = getattr(scene, "motions", {})
+        static = tuple(ob for k, ob in enumerate(self.obstacles) if f"obstacles[{k}]" not in motions)
+        self.motions = body_motions(scene)
         layer = tank_layer_box(self.tank, s, dim)
         if self.container_mesh is not None:  # the mesh test decides; this box only has to hold the layer
             layer = Box(*meshes.outer_box(self.tank.lo, self.tank.hi))
@@ -149,20 +133,9 @@ class Model:
         self.obstacle_core_lo = _vec3_array([(*c.lo[:2], c.lo[2] if zlo is None else zlo) for c in cores], device)
         self.obstacle_core_hi = _vec3_array([(*c.hi[:2], c.hi[2] if zhi is None else zhi) for c in cores], device)
 
-        self.boundary_x = _vec3_array(bx, device)
-        if self.moving_bodies:  # each rigid set on its own, so that moving does not change any volume
-            self.boundary_psi = rigid_volumes(bx, self.moving_first, self.moving_bodies, self.grid_dims, self.h, device, dim)
-        else:
-            self.boundary_psi = boundary_volumes(self.boundary_x, self.grid_dims, self.h, device, dim)
-        if scene.boundary.corner_volumes and self.boundary_count and self.container_mesh is None:
-            n_tank = len(sample_tank(self.tank, s, dim))
-            psi = self.boundary_psi.numpy().astype(np.float64)
-            psi[:n_tank] *= tank_corner_factors(self.tank, s, bx[:n_tank], psi[:n_tank], self.rest_density, dim)
-            self.boundary_psi.assign(psi.astype(np.float32))
-        self.boundary_pressure = str(scene.boundary.pressure)
-        self.wall_gain = wall_pressure_gain(dim)
         g = np.asarray(self.gravity, dtype=np.float64)
-        up = -g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else np.array([0.0, 1.0, 0.0])
+        self.gravity_norm = float(np.linalg.norm(g))
+        self.up = up = -g / self.gravity_norm if self.gravity_norm > 0 else np.array([0.0, 1.0, 0.0])
         heights = fluid.astype(np.float64) @ up
         self.initial_height = float(heights.max() - heights.min()) + s if len(heights) else s
         if emitters:  # the fall of the emitted water sets the speeds as the initial column's height does
@@ -175,82 +148,33 @@ class Model:
         c = self.container_mesh
         self.tank: Box = scene.tank if c is None else Box(c.lo, c.hi)
         moving = {k for k in range(len(self.obstacle_meshes)) if f"obstacle_meshes[{k}]" in getattr(scene, "motions", {})}
-        self._mesh_boundary = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device, moving)
-        self.mesh_tally = self._mesh_boundary.tally
-        return self._mesh_boundary
+        self.meshes = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device, moving)
+        self.mesh_tally = self.meshes.tally
+        return self.meshes
 
     @property
     def particle_radius(self) -> float:
         """Half the spacing [m]."""
         return 0.5 * self.spacing
 
-    def geometry(self, fps: float, frames: int = 1) -> SceneGeometry:
-        """The description exporters need, moving obstacles sampled at ``frames`` frame times k / ``fps``."""
+    def geometry(self, fps: float, frames: int = 1, boundary_positions=None) -> SceneGeometry:
+        """The description exporters need, moving obstacles sampled at ``frames`` frame times k / ``fps``;
+        ``boundary_positions``: the boundary model's static particles [m] (:meth:`~warp_pcisph.boundary.base.Boundary.export_points`)."""
         return SceneGeometry(
             name=self.name,
             dim=self.dim,
             tank=self.tank,
             obstacles=self.obstacles,
             particle_radius=self.particle_radius,
-            boundary_positions=self.boundary_positions[: self.moving_first],
+            boundary_positions=np.zeros((0, 3), np.float32) if boundary_positions is None else boundary_positions,
             fps=float(fps),
             obstacle_meshes=self.obstacle_meshes,
             container_mesh=self.container_mesh,
-            motions=tuple(_sampled(b, fps, frames, self.dim) for b in self.moving_bodies),
+            motions=tuple(_sampled(f, mo, c, fps, frames, self.dim) for f, mo, c in self.motions),
         )
 
-    def state(self) -> "State":
-        """A new state at rest at the sampled initial positions, ids 0..n-1, arrays of :attr:`capacity` rows."""
-        n = self.fluid_count
-        c = self.capacity
-        d = self.device
-        x = np.zeros((c, 3), dtype=np.float32)
-        x[:n] = self.initial_positions
-        return State(
-            x=wp.array(x, dtype=wp.vec3, device=d),
-            v=wp.zeros(c, dtype=wp.vec3, device=d),
-            ids=wp.array(np.arange(c, dtype=np.int32), dtype=wp.int32, device=d),
-            rho=wp.full(c, self.rest_density, dtype=wp.float32, device=d),
-            p=wp.zeros(c, dtype=wp.float32, device=d),
-            active=n,
-            next_id=n,
-        )
-
-
-@dataclass
-class State:
-    """Per-particle arrays that change every step, in storage order (sorted by grid cell).
-
-    Arrays have the model's ``capacity`` rows; the first ``active`` are the fluid particles
-    (every per-particle launch runs over them), the rest is room for emitters.
-
-    Attributes:
-        x: positions [m], shape (n,), vec3.
-        v: velocities [m/s], shape (n,), vec3.
-        ids: stable particle id of each storage slot, shape (n,), int32.
-        rho: density at ``x`` [kg/m^3] (valid once computed for the current positions).
-        p: pressure of the last pressure solve [Pa].
-        version: bumped whenever ``x`` changes, so derived data know when they are stale.
-        active: particles present (storage rows 0..active-1); None: all rows.
-        next_id: the id the next emitted particle gets (ids are never reused).
-    """
-
-    x: wp.array
-    v: wp.array
-    ids: wp.array
-    rho: wp.array
-    p: wp.array
-    version: int = 0
-    active: int | None = None
-    next_id: int | None = None
-
-    def __post_init__(self):
-        if self.active is None:
-            self.active = self.x.shape[0]
-        if self.next_id is None:
-            self.next_id = self.active
-
-    @property
-    def particle_count(self) -> int:
-        """Particles present (the launches' count)."""
-        return self.active
+    def state(self, fields=()) -> State:
+        """A new state at rest at the sampled initial positions, ids 0..n-1, arrays of :attr:`capacity` rows,
+        with the core fields and ``fields`` (:class:`~warp_pcisph.sph.state.Field` s a solver adds)."""
+        return State.allocate(self.capacity, CORE_FIELDS + tuple(fields), self.device, self.initial_positions, self.rest_density,
+                              self.fluid_count)

@@ -36,7 +36,7 @@ class ObstacleMotion:
         center: c, the point it turns about [m], shape (3,).
         translations: T at frame k (time k / fps) [m], shape (frames, 3).
         rotations: the unit quaternion (x, y, z, w) at frame k, shape (frames, 4); a point X0 of the
-            obstacle as placed is at c + R(q_k) (X0 - c) + T_k (:mod:`warp_pcisph.motion`).
+            obstacle as placed is at c + R(q_k) (X0 - c) + T_k (:mod:`warp_pcisph.geometry.motion`).
     """
 
     target: str
@@ -58,7 +58,7 @@ class SceneGeometry:
         boundary_positions: the static boundary particles' centres [m], shape (m, 3), float32
             (a moving obstacle's move with it and are not among them).
         fps: frames per second of the run [1/s].
-        obstacle_meshes: placed obstacle meshes (:class:`~warp_pcisph.meshes.TriMesh`: ``name``,
+        obstacle_meshes: placed obstacle meshes (:class:`~warp_pcisph.geometry.meshes.TriMesh`: ``name``,
             ``points`` [m], ``triangles``).
         container_mesh: the mesh that holds the water instead of the tank's walls, or ``None``
             (then ``tank`` is its bounding box).

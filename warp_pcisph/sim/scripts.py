@@ -11,7 +11,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from .errors import InputError
+from ..errors import InputError
 from .scene import Scene
 
 

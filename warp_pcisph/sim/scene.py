@@ -20,16 +20,17 @@ import copy
 import math
 from dataclasses import dataclass, field
 
-from . import inputs
-from .boundary import BoundaryConfig, fill_count, obstacle_layer_box, surface_sample_count, tank_layer_box
-from .errors import InputError
-from .frame import Box, Vec3
-from .mesh_boundary import SAMPLES_PER_S2
-from .meshes import TriMesh, check_scene_meshes, place_mesh
-from .motion import attach, check_scene_motions, motion_arg, usd_motion_arg
-from .solvers import METHODS, SolverPCISPH, SolverWCSPH
+from ..util import inputs
+from ..boundary import MODELS as BOUNDARY_MODELS
+from ..boundary.sampling import BoundaryConfig, fill_count, obstacle_layer_box, surface_sample_count, tank_layer_box
+from ..errors import InputError
+from ..util.frame import Box, Vec3
+from ..boundary.mesh_sampling import SAMPLES_PER_S2
+from ..geometry.meshes import TriMesh, check_scene_meshes, place_mesh
+from ..geometry.motion import attach, check_scene_motions, motion_arg, usd_motion_arg
+from ..solvers import METHODS, SolverPCISPH, SolverWCSPH
 from .settle import SettleConfig
-from .sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, approx as _approx, available_memory, gib as _gib
+from ..util.sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, approx as _approx, available_memory, gib as _gib
 from .sources import Emitter, check_sources, emitted_total, make_emitter
 from .simulation import Simulation
 from .timestep import TimeStepConfig
@@ -57,12 +58,12 @@ class Scene:
     """ρ0 [kg/m^3]."""
     viscosity: float = 1e-6
     """Kinematic viscosity ν of the Morris viscosity term [m^2/s]; the default is water's
-    (20 °C). Until issue 10 it was 0.01 m^2/s (SPlisHSPlasH's "Standard" viscosity), 10^4 x
-    water's, a calibration of the surge front (docs/validation.md)."""
+    (20 °C). SPlisHSPlasH's "Standard" viscosity, 0.01 m^2/s, is 10^4 x water's: a calibration of
+    the surge front, not water (docs/validation.md)."""
     artificial_viscosity: float = 0.1
     """α of Monaghan's artificial viscosity (Monaghan 1992), on approaching pairs only [1]:
-    Π_ij = −α c h (u_ij·x_ij) / ((|x_ij|² + 0.01 h²) ρ0) (ρ0 in place of Monaghan's mean
-    density), with c the method's speed of sound (PCISPH: 10 sqrt(2 |g| H0), 10x the
+    Π_ij = −α c h (u_ij·x_ij) / ((r_ij² + 0.01 h²) ρ0) (ρ0 in place of Monaghan's mean
+    density), with c the method's speed of sound (PCISPH: 10 sqrt(2 g H0), 10x the
     free-fall speed of the initial fluid height H0, Monaghan's rule for a weakly compressible
     fluid held to 1 %; WCSPH: sqrt(k)). It acts like a viscosity α c h / 10 that vanishes
     with the spacing; 0 turns it off. Measured (docs/validation.md): without it the water at
@@ -77,11 +78,11 @@ class Scene:
     wcsph: SolverWCSPH.Config = field(default_factory=SolverWCSPH.Config)
     """Options of :class:`~warp_pcisph.solvers.SolverWCSPH`."""
     boundary: BoundaryConfig = field(default_factory=BoundaryConfig)
-    """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.BoundaryConfig`)."""
+    """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.sampling.BoundaryConfig`)."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)
-    """Time step rule (:class:`~warp_pcisph.timestep.TimeStepConfig`)."""
+    """Time step rule (:class:`~warp_pcisph.sim.timestep.TimeStepConfig`)."""
     settle: SettleConfig = field(default_factory=SettleConfig)
-    """Settling into the solver's equilibrium before t = 0 (:class:`~warp_pcisph.settle.SettleConfig`)."""
+    """Settling into the solver's equilibrium before t = 0 (:class:`~warp_pcisph.sim.settle.SettleConfig`)."""
     duration: float = 1.0
     """Simulated time [s]."""
     fps: float = 30.0
@@ -103,7 +104,7 @@ class Scene:
     emitters: list[Emitter] = field(default_factory=list)
     sinks: list[Box] = field(default_factory=list)
     motions: dict = field(default_factory=dict)
-    """Motions by obstacle field name (``"obstacles[0]"``), set by ``motion=`` (:mod:`warp_pcisph.motion`)."""
+    """Motions by obstacle field name (``"obstacles[0]"``), set by ``motion=`` (:mod:`warp_pcisph.geometry.motion`)."""
 
     # -- geometry -----------------------------------------------------------------------
     def set_tank(self, lo: Vec3, hi: Vec3) -> "Scene":
@@ -119,7 +120,7 @@ class Scene:
     def add_obstacle_box(self, lo: Vec3, hi: Vec3, *, motion=None) -> "Scene":
         """A solid box (2D: rectangle) inside the tank [m], static or moved by ``motion``: a callable
         ``motion(t [s]) -> (translation [m], quaternion (x, y, z, w))`` about its centre, the identity at
-        t = 0 (:mod:`warp_pcisph.motion`: the convention; ``Oscillation``, ``Sweep``, ``Rocking``)."""
+        t = 0 (:mod:`warp_pcisph.geometry.motion`: the convention; ``Oscillation``, ``Sweep``, ``Rocking``)."""
         field, box = f"obstacles[{len(self.obstacles)}]", self._box_arg("obstacle", lo, hi)
         attach(self.motions, field, motion_arg(f"{field}.motion", motion, self._dim()))
         self.obstacles.append(box)
@@ -139,7 +140,7 @@ class Scene:
             name: a label (default: the file's stem).
             motion: as :meth:`add_obstacle_box`'s, about the centre of the mesh's bounding box; or
                 ``"usd"`` for a USD source: the prim's animated transform (time codes to seconds by
-                the stage's timeCodesPerSecond; :func:`warp_pcisph.motion.read_usd_motion`).
+                the stage's timeCodesPerSecond; :func:`warp_pcisph.geometry.motion.read_usd_motion`).
         """
         field = f"obstacle_meshes[{len(self.obstacle_meshes)}]"
         mesh = place_mesh(self, field, source, translate, rotate_deg, scale, name)
@@ -167,7 +168,7 @@ class Scene:
         return self
 
     def add_emitter(self, center, direction, radius, speed, *, start=0.0, stop=None, shape="circle") -> "Scene":
-        """Water entering through a disc (``"circle"``) or a square, on the lattice of the spacing (:mod:`warp_pcisph.sources`).
+        """Water entering through a disc (``"circle"``) or a square, on the lattice of the spacing (:mod:`warp_pcisph.sim.sources`).
 
         Args:
             center: the disc's centre [m], inside the tank (its particles at least s/2 from the walls).
@@ -203,8 +204,19 @@ class Scene:
         return int(math.floor(self.duration * self.fps + 1e-9)) + 1
 
     def solver_config(self):
-        """The options of the selected method: the scene field named after it."""
+        """The options of the selected method: ``scene.<method>`` (a field for the built-in methods,
+        the registered method's default ``Config`` on first use for any other)."""
         return getattr(self, self.method)
+
+    def __getattr__(self, name: str):
+        """``scene.<method>`` for a registered method without a field of its own: its ``Config``, made
+        on first use and kept with the scene (so a new solver needs no edit here)."""
+        if name.startswith("_") or name not in METHODS:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        configs = self.__dict__.setdefault("_method_configs", {})
+        if name not in configs:
+            configs[name] = METHODS[name].Config()
+        return configs[name]
 
     def estimate(self) -> dict:
         """Particle counts and memory of the built scene, from the geometry alone (nothing is allocated).
@@ -289,6 +301,7 @@ class Scene:
         if not isinstance(self.boundary, BoundaryConfig):
             raise InputError(f"boundary: expected a BoundaryConfig, got {self.boundary!r}")
         self.boundary.validate()
+        inputs.choice("boundary.model", self.boundary.model, tuple(BOUNDARY_MODELS))
         self.gravity = inputs.point("gravity", self.gravity, self.dim)
 
     def _validate_geometry(self) -> None:
@@ -331,7 +344,7 @@ class Scene:
         check_sources(self, tank)
 
     def build(self, device: str | None = "cpu", threads: int | None = None):
-        """Validate, sample particles and return a ready :class:`~warp_pcisph.simulation.Simulation`.
+        """Validate, sample particles and return a ready :class:`~warp_pcisph.sim.simulation.Simulation`.
 
         The simulation works on a copy: later edits to this scene do not reach it.
 

@@ -8,7 +8,7 @@ including all PCISPH iterations (list loops run about 6x faster than repeated ha
 queries, ``../shared/design/warp_cpu_performance.md``). Kernels receive them as one
 :class:`NeighborLists` struct.
 
-Kernels follow :mod:`warp_pcisph.parallel`'s convention (``offset``, ``chunk`` first);
+Kernels follow :mod:`warp_pcisph.sph.launcher`'s convention (``offset``, ``chunk`` first);
 parameters after the ``# outputs`` comment are written.
 """
 
@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .parallel import Launcher
-from .sph_kernels import cubic_grad_factor_n, cubic_w_n, kernel_norms
+from .launcher import Launcher
+from .kernels import cubic_grad_factor_n, cubic_w_n, kernel_norms
+from .state import head
 
 # columns of the list build's per-chunk reduction
 NBR_MAX_FLUID = 0
@@ -27,9 +28,10 @@ NBR_MAX_BOUNDARY = 1
 
 @wp.struct
 class NeighborLists:
-    """The step's neighbour lists and the boundary particles they point into.
+    """The step's neighbour lists: fluid neighbours, and the boundary samples hashed with them.
 
-    ``fluid_grad`` / ``boundary_grad`` hold each pair's kernel-gradient factor g with
+    ``boundary[...]`` indexes the boundary model's samples (:attr:`~warp_pcisph.boundary.base.Boundary.sample_x`);
+    a model without samples has none. ``fluid_grad`` / ``boundary_grad`` hold each pair's kernel-gradient factor g with
     ∇W_ij = (x_i - x_j) g at the step's start positions (:func:`cubic_grad_factor`).
     """
 
@@ -41,15 +43,12 @@ class NeighborLists:
     boundary_grad: wp.array(dtype=wp.float32)
     boundary_count: wp.array(dtype=wp.int32)
     boundary_slots: int
-    boundary_x: wp.array(dtype=wp.vec3)
-    """Boundary particle centres [m] at the step's start."""
-    boundary_x_pred: wp.array(dtype=wp.vec3)
-    """Boundary particle centres at the step's end [m], where the density prediction sees them: the
-    same array as ``boundary_x`` unless obstacles move (:class:`~warp_pcisph.moving_boundary.MovingBoundary`)."""
     boundary_psi: wp.array(dtype=wp.float32)
-    """Boundary particle volumes ψ_b [m^dim]."""
+    """Volume ψ_b of each boundary sample [m^dim] (the boundary model's :attr:`~warp_pcisph.boundary.base.Boundary.sample_psi`)."""
+    h: float
+    """Support radius [m]."""
     w_norm: float
-    """Normalisation of W for the run's dimension (:func:`~warp_pcisph.sph_kernels.kernel_norms`)."""
+    """Normalisation of W for the run's dimension (:func:`~warp_pcisph.sph.kernels.kernel_norms`)."""
     g_norm: float
     """Normalisation of the gradient factor."""
 
@@ -112,132 +111,69 @@ def build_neighbor_lists(
     wp.atomic_max(partial, chunk, NBR_MAX_BOUNDARY, float(nb))
 
 
-@wp.kernel
-def reorder_by_cell(
-    offset: int,
-    chunk: int,
-    grid: wp.uint64,
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    ids: wp.array(dtype=wp.int32),
-    p: wp.array(dtype=wp.float32),
-    # outputs
-    x_out: wp.array(dtype=wp.vec3),
-    v_out: wp.array(dtype=wp.vec3),
-    ids_out: wp.array(dtype=wp.int32),
-    p_out: wp.array(dtype=wp.float32),
-):
-    """Gather particles into the hash grid's cell order, carrying the stable id and the last pressure (a warm start reads it)."""
-    i = wp.tid() + offset
-    src = wp.hash_grid_point_id(grid, i)
-    x_out[i] = x[src]
-    v_out[i] = v[src]
-    ids_out[i] = ids[src]
-    p_out[i] = p[src]
-
-
-@wp.kernel
-def compact_kept(
-    offset: int,
-    chunk: int,
-    keep: wp.array(dtype=wp.int32),
-    dest: wp.array(dtype=wp.int32),
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    ids: wp.array(dtype=wp.int32),
-    p: wp.array(dtype=wp.float32),
-    # outputs
-    x_out: wp.array(dtype=wp.vec3),
-    v_out: wp.array(dtype=wp.vec3),
-    ids_out: wp.array(dtype=wp.int32),
-    p_out: wp.array(dtype=wp.float32),
-):
-    """Moves each kept particle (``keep[i]`` = 1) to slot ``dest[i]``, the exclusive prefix sum of ``keep``."""
-    i = wp.tid() + offset
-    if keep[i] != 0:
-        k = dest[i]
-        x_out[k] = x[i]
-        v_out[k] = v[i]
-        ids_out[k] = ids[i]
-        p_out[k] = p[i]
-
-
-def head(a: wp.array, n: int) -> wp.array:
-    """The first ``n`` rows of ``a``: ``a`` itself when that is all of it (no view is made)."""
-    return a if n == a.shape[0] else a[:n]
-
-
 class NeighborSearch:
     """Fluid-fluid and fluid-boundary neighbour lists with a fixed number of slots per particle.
 
-    One hash grid holds the fluid particles followed by the boundary particles (the moving ones,
-    :attr:`moving`, copied in again at every update), so
-    a single query per fluid particle finds both kinds; its cell width equals the support
-    radius h, so a query visits 27 cells. The same pass stores each pair's kernel-gradient
-    factor and the density. Slots start at ``max_fluid`` / ``max_boundary`` and grow (with a
-    reallocation) when a particle has more neighbours; :attr:`grown` counts such events.
+    One hash grid holds the fluid particles followed by the boundary model's samples (the moving
+    ones, :attr:`moving`, copied in again at every update), so a single query per fluid particle
+    finds both kinds; its cell width equals the support radius h, so a query visits 27 cells.
+    The same pass stores each pair's kernel-gradient factor and the density. Slots start at
+    ``max_fluid`` / ``boundary.sample_slots`` and grow (with a reallocation) when a particle has
+    more neighbours; :attr:`grown` counts such events.
 
     Arrays have ``model.capacity`` rows; the state's first ``active`` particles are searched
-    (the boundary points follow them in the grid's point array, moved when the count changes).
+    (the samples follow them in the grid's point array, moved when the count changes).
 
     Args:
-        model: the :class:`~warp_pcisph.model.Model`.
+        model: the :class:`~warp_pcisph.sim.model.Model`.
+        boundary: the :class:`~warp_pcisph.boundary.base.Boundary` (its samples, if any).
         launcher: chunked launcher.
         max_fluid: initial fluid neighbour slots (a full lattice has 32 within h = 2 s).
-        max_boundary: initial boundary neighbour slots.
 
     Attributes:
         lists: the :class:`NeighborLists` struct the solver kernels take.
     """
 
-    def __init__(self, model, launcher: Launcher, max_fluid: int = 40, max_boundary: int = 32):
+    def __init__(self, model, boundary, launcher: Launcher, max_fluid: int = 40):
         self.model = model
         self.launcher = launcher
         self.device = model.device
         n = model.capacity
+        self.samples = boundary.sample_x
+        self.sample_count = int(self.samples.shape[0])
         self.grid = wp.HashGrid(*model.grid_dims, device=self.device)
         self.sort_grid = wp.HashGrid(*model.grid_dims, device=self.device)
-        self.points = wp.zeros(n + model.boundary_count, dtype=wp.vec3, device=self.device)
+        self.points = wp.zeros(n + self.sample_count, dtype=wp.vec3, device=self.device)
         self._boundary_at = -1
         self._points_view = (n, self.points)
         self._place_boundary(model.fluid_count)
         self.lists = NeighborLists()
         self.lists.fluid_count = wp.zeros(n, dtype=wp.int32, device=self.device)
         self.lists.boundary_count = wp.zeros(n, dtype=wp.int32, device=self.device)
-        self.lists.boundary_x = model.boundary_x
-        self.lists.boundary_x_pred = model.boundary_x
-        self.lists.boundary_psi = model.boundary_psi
+        self.lists.boundary_psi = boundary.sample_psi
+        self.lists.h = model.h
         self.lists.w_norm, self.lists.g_norm = kernel_norms(model.dim, model.h)
-        self._alloc_lists(n, int(max_fluid), int(max_boundary))
+        self._alloc_lists(n, int(max_fluid), int(boundary.sample_slots))
         self.partial = launcher.reduction_array(2)
         self.grown = 0
         self._version = -1
-        self.moving: tuple[int, int] | None = None
-        """``(first, count)`` of the boundary particles that move (set by the solver): copied from
-        ``model.boundary_x`` into the grid's points at every update."""
-        # buffers for reordering
-        self._x2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
-        self._v2 = wp.zeros(n, dtype=wp.vec3, device=self.device)
-        self._ids2 = wp.zeros(n, dtype=wp.int32, device=self.device)
-        self._p2 = wp.zeros(n, dtype=wp.float32, device=self.device)
-        sinks = model.sink_lo.shape[0] > 0
-        self.keep = wp.zeros(n if sinks else 0, dtype=wp.int32, device=self.device)
-        """Per particle, 1 to keep, 0 when it ended the step in a sink (written by the integration; only with sinks)."""
-        self._dest = wp.zeros(n if sinks else 0, dtype=wp.int32, device=self.device)
+        self.moving: tuple[int, int] | None = boundary.moving_samples
+        """``(first, count)`` of the samples that move: copied from the boundary's samples into the grid's points at every update."""
         self._views: dict = {}
 
     def _place_boundary(self, n: int) -> wp.array:
-        """The grid's points for ``n`` fluid particles: the boundary copied to rows n.. (when n changed), and the view of n + boundary rows."""
-        b = self.model.boundary_count
+        """The grid's points for ``n`` fluid particles: the samples copied to rows n.. (when n changed), and the view of n + sample rows."""
+        b = self.sample_count
         if n != self._boundary_at:
             if b:
-                wp.copy(self.points, self.model.boundary_x, dest_offset=n, count=b)
+                wp.copy(self.points, self.samples, dest_offset=n, count=b)
             self._boundary_at = n
             self._points_view = (n, head(self.points, n + b))
         return self._points_view[1]
 
-    def _head(self, a: wp.array, n: int) -> wp.array:
-        """:func:`head`, with the views kept while the count stays (no new view object per step)."""
+    def head(self, a: wp.array, n: int) -> wp.array:
+        """The first ``n`` rows of ``a`` (:func:`~warp_pcisph.sph.state.head`), with the views kept while the count stays
+        (no new view object per step)."""
         if n == a.shape[0]:
             return a
         key = (a.ptr, n)
@@ -248,27 +184,10 @@ class NeighborSearch:
             view = self._views[key] = a[:n]
         return view
 
-    def compact(self, state, removed: int) -> None:
-        """Drop the particles flagged in :attr:`keep` (``removed`` of them), keeping the others' order."""
-        n = state.particle_count
-        wp.utils.array_scan(self._head(self.keep, n), self._head(self._dest, n), inclusive=False)
-        self.launcher.launch(compact_kept, n, [self.keep, self._dest, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
-        self._swap(state)
-        state.active = n - removed
-
-    def _swap(self, state) -> None:
-        state.x, self._x2 = self._x2, state.x
-        state.v, self._v2 = self._v2, state.v
-        state.ids, self._ids2 = self._ids2, state.ids
-        state.p, self._p2 = self._p2, state.p
-        state.version += 1
-
     def reorder(self, state) -> None:
-        """Sort the state's particles by grid cell (x, v, ids and p move together)."""
-        n = state.particle_count
-        self.sort_grid.build(self._head(state.x, n), self.model.h)
-        self.launcher.launch(reorder_by_cell, n, [self.sort_grid.id, state.x, state.v, state.ids, state.p, self._x2, self._v2, self._ids2, self._p2])
-        self._swap(state)
+        """Sort the state's particles by grid cell (every permuted field of the state moves)."""
+        self.sort_grid.build(self.head(state.x, state.particle_count), self.model.h)
+        state.gather(self.sort_grid, self.launcher)
 
     def update(self, state) -> bool:
         """Build the lists and the density ``state.rho`` for the current positions.
@@ -284,7 +203,7 @@ class NeighborSearch:
             wp.copy(self.points, state.x, count=n)
         if self.moving is not None:  # where the boundary now starts: row n
             first, count = self.moving
-            wp.copy(self.points, m.boundary_x, dest_offset=n + first, src_offset=first, count=count)
+            wp.copy(self.points, self.samples, dest_offset=n + first, src_offset=first, count=count)
         self.grid.build(points, m.h)
         while True:
             self.partial.zero_()

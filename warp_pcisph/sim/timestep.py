@@ -2,7 +2,7 @@
 
 :class:`TimeStepConfig` holds the options (``Scene.time``); :func:`adaptive_dt` is the rule.
 The clock that shortens steps to land exactly on every frame time lives in
-:class:`~warp_pcisph.simulation.Simulation`. Measurements behind the defaults are in
+:class:`~warp_pcisph.sim.simulation.Simulation`. Measurements behind the defaults are in
 ``docs/validation.md`` ("Time step").
 """
 
@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import inputs
-from .errors import InputError
+from ..util import inputs
+from ..errors import InputError
 
 
 @dataclass

@@ -20,7 +20,7 @@ adds speed x area / s^3 particles per second into free space, and fewer where th
 in front of it is slower.
 
 A sink removes every fluid particle whose centre is inside its box at the end of a step
-(the integration kernel flags it; :meth:`~warp_pcisph.neighbors.NeighborSearch.compact`
+(the integration kernel flags it; :meth:`~warp_pcisph.sph.neighbors.NeighborSearch.compact`
 moves the survivors together). Ids are never reused: a new particle takes the next id.
 """
 
@@ -32,17 +32,17 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import inputs
-from .errors import InputError
-from .frame import Box, Vec3
-from .parallel import Launcher
+from ..util import inputs
+from ..errors import InputError
+from ..util.frame import Box, Vec3
+from ..sph.launcher import Launcher
 
 SHAPES = ("circle", "square")
 
 
 @dataclass(frozen=True)
 class Emitter:
-    """An inflow (see :meth:`Scene.add_emitter <warp_pcisph.scene.Scene.add_emitter>`).
+    """An inflow (see :meth:`Scene.add_emitter <warp_pcisph.sim.scene.Scene.add_emitter>`).
 
     Attributes:
         center: centre of the disc (square) [m].
@@ -335,6 +335,7 @@ class Sources:
                 if kept:
                     launcher.launch(place_layer, n, [state.active, state.next_id, tpl, self._keep, self._dest, shift, vel, self.rest_density,
                                                      state.x, state.v, state.ids, state.rho, state.p])
+                    state.init_rows(state.active, kept)  # the fields a solver adds
                 self._held_host[k, 1:] = self._held_host[k, :-1]
                 self._held_host[k, 0] = (state.next_id, state.next_id + kept)
                 state.active += kept

@@ -20,7 +20,7 @@ def captured_fd2(replay_on_error: bool = True):
     if os.environ.get("WARP_PCISPH_VERBOSE", "") not in ("", "0"):
         yield out
         return
-    from .errors import WarpPcisphError
+    from ..errors import WarpPcisphError
 
     sys.stderr.flush()
     saved = os.dup(2)

@@ -18,8 +18,8 @@ Cases (all run in the same invocation, so their ratios are comparable on a share
   over the collapse of the a = 0.1 m column (``--wcsph-2d-duration``) at a stiffness whose
   max compression also stays near 1 % (``--wcsph-2d-stiffness``).
 
-The side-by-side with SPlisHSPlasH needs a source checkout (its headless driver lives in
-``../shared/anchors/splishsplash``): ``python tools/bench_splishsplash.py``.
+The side-by-side with SPlisHSPlasH needs a source checkout with SPlisHSPlasH's headless
+driver beside it: ``python tools/bench_splishsplash.py`` (docs/performance.md).
 
 Every case runs in its own subprocess, so peak memory (ru_maxrss) is per case; bytes per
 particle are the growth of the resident set over the process before the scene was built,
@@ -37,8 +37,8 @@ import sys
 import time
 from pathlib import Path
 
-from . import inputs
-from .errors import EXIT_FAIL, EXIT_OK, InputError, OutputError
+from ..util import inputs
+from ..errors import EXIT_FAIL, EXIT_OK, InputError, OutputError
 
 CASES = ("dam_break", "wcsph", "scaling", "dam_break_2d")
 DEFAULT_WCSPH_STIFFNESS = 400_000.0
@@ -71,7 +71,7 @@ def _peak_rss_mib() -> float:
 
 # -- one case, in a child process ------------------------------------------------------------
 def _dam_break_scene(spacing: float, duration: float, method: str, stiffness: float):
-    from .scene_scripts import load_scene
+    from ..sim.scripts import load_scene
 
     sc = load_scene("dam_break")
     sc.spacing = spacing
@@ -84,7 +84,7 @@ def _dam_break_scene(spacing: float, duration: float, method: str, stiffness: fl
 
 
 def _block_scene(particles: int, spacing: float):
-    from .scene import Scene
+    from ..sim.scene import Scene
 
     side = max(2, round(particles ** (1 / 3)))
     length = side * spacing
@@ -105,7 +105,7 @@ def run_case(spec: dict) -> dict:
     if kind == "scaling":
         sc = _block_scene(spec["particles"], spec["spacing"])
     elif kind == "dam2d":
-        from .validation.cases import DAM_A, dam_break_scene
+        from ..validation.cases import DAM_A, dam_break_scene
 
         a = spec.get("a", DAM_A)
         sc = dam_break_scene(a / spec["a_over_s"], a=a, dim=2)
@@ -137,7 +137,7 @@ def run_case(spec: dict) -> dict:
         # list build + non-pressure forces + two loops per PCISPH iteration (WCSPH: one pressure loop)
         loops += 2 + (2 * r.iterations if r.iterations else 1)
     steps = len(timed)
-    n_all = sim.model.fluid_count + sim.model.boundary_count
+    n_all = sim.model.fluid_count + sim.boundary.count
     converged = [r.density_error_max for r in timed if r.converged]
     simulated = sum(r.dt for r in timed)
     peak = _peak_rss_mib()
@@ -146,7 +146,7 @@ def run_case(spec: dict) -> dict:
         "method": sc.method,
         "threads": sim.launcher.threads,
         "fluid_particles": sim.model.fluid_count,
-        "boundary_particles": sim.model.boundary_count,
+        "boundary_particles": sim.boundary.count,
         "steps": steps,
         "simulated_s": simulated,
         "mean_dt_ms": 1e3 * simulated / max(steps, 1),
@@ -171,7 +171,7 @@ def run_case(spec: dict) -> dict:
 
 
 def _child(spec: dict, timeout: float) -> dict:
-    cmd = [sys.executable, "-m", "warp_pcisph.bench", "--child", json.dumps(spec)]
+    cmd = [sys.executable, "-m", "warp_pcisph.cli.bench", "--child", json.dumps(spec)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BENCH_ROW ")]
     if proc.returncode != 0 or not lines:
@@ -255,7 +255,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def run_bench(args) -> int:
-    from .parallel import default_thread_count
+    from ..sph.launcher import default_thread_count
 
     cases = _check(args)
     threads = args.threads or default_thread_count()
@@ -327,7 +327,7 @@ def run_bench(args) -> int:
 def _bench_2d(args, threads: int, quick: bool, emit, ratios: dict) -> None:
     """The 2D rows: PCISPH for ``--duration-2d`` at a = ``--a-2d`` and at the validation's
     a = 0.1 m, then PCISPH and WCSPH over the collapse of the a = 0.1 m column."""
-    from .validation.cases import DAM_A
+    from ..validation.cases import DAM_A
 
     aos = 10.0 if quick else args.aos_2d
     base = {"kind": "dam2d", "a_over_s": aos, "a": DAM_A, "threads": threads, "stiffness": args.wcsph_2d_stiffness}

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import inputs
-from .errors import InputError
+from ..util import inputs
+from ..errors import InputError
 
 SETTLE_MODES = ("vertical", "free")
 
@@ -101,7 +101,7 @@ def _jitter(sim, cfg: SettleConfig) -> None:
 
 
 def settle(sim) -> int:
-    """Run ``sim.scene.settle`` on a freshly built :class:`~warp_pcisph.simulation.Simulation`; returns the steps taken.
+    """Run ``sim.scene.settle`` on a freshly built :class:`~warp_pcisph.sim.simulation.Simulation`; returns the steps taken.
 
     Steps use the adaptive rule, but with a fixed ``time.dt`` the last ``tail`` seconds use that
     step (:class:`SettleConfig`). They are not counted in the run's statistics; the clock stays at 0. A settling step that goes
@@ -115,6 +115,7 @@ def settle(sim) -> int:
     if cfg.jitter > 0.0:
         _jitter(sim, cfg)
     vertical = 1 if cfg.mode == "vertical" else 0
+    up = wp.vec3(*sim.model.up)
     x_hold = wp.zeros_like(state.x)
     fixed = sim.scene.time.dt
     tail = min(cfg.tail, cfg.duration) if fixed is not None and cfg.tail > 0.0 else 0.0
@@ -122,20 +123,20 @@ def settle(sim) -> int:
     while t < cfg.duration * (1.0 - 1e-9):
         in_tail = t >= (cfg.duration - tail) * (1.0 - 1e-9) and tail > 0.0
         left = cfg.duration - t
-        dt = min(float(fixed), left) if in_tail else min(min(sim._dt_bounds().values()), left - tail if tail > 0.0 else left)
+        dt = min(float(fixed), left) if in_tail else min(min(sim.dt_bounds().values()), left - tail if tail > 0.0 else left)
         if not (dt > 0.0 and math.isfinite(dt)):
             break
         keep = math.exp(-15.0 * dt / tail) if in_tail else 1.0 - cfg.damping
         if vertical:
             wp.copy(x_hold, state.x)
-        stats = solver.step(state, dt, reorder=False, retries=0 if in_tail else sim.scene.time.retries)
-        sim.launcher.launch(damp_settling, state.particle_count, [x_hold, solver._up, vertical, keep, state.x, state.v])
-        sim._check_divergence(stats, t - cfg.duration)  # a settling step's time is before t = 0
-        sim._max_speed, sim._fluid_height = stats.max_speed * keep, stats.fluid_height
+        stats = sim.advance(dt, None, reorder=False, retries=0 if in_tail else sim.scene.time.retries)
+        sim.launcher.launch(damp_settling, state.particle_count, [x_hold, up, vertical, keep, state.x, state.v])
+        sim.check_step(stats, t - cfg.duration)  # a settling step's time is before t = 0
+        sim.max_speed, sim.fluid_height = stats.max_speed * keep, stats.fluid_height
         t += stats.dt
         steps += 1
     state.v.zero_()
     state.version += 1  # the held positions moved after the step's tally: new lists and density
     solver.prepare(state)
-    sim._max_speed, sim._fluid_height, _, _ = solver.tally(state)
+    sim.max_speed, sim.fluid_height, _, _ = solver.tally(state)
     return steps

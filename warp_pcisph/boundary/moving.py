@@ -5,7 +5,7 @@ Each step [t0, t1] of the solver (:meth:`MovingBoundary.predict`, then :meth:`Mo
 - at the step's start the moving bodies' boundary particles are at X(t0) (the previous step's
   commit, or :meth:`MovingBoundary.place` at the start and on resume), and the neighbour search
   hashes them there with the fluid;
-- ``predict(t1, dt)``: X(t1) = c + R(q(t1)) (X0 - c) + T(t1) on the host (:func:`~warp_pcisph.motion.transform`),
+- ``predict(t1, dt)``: X(t1) = c + R(q(t1)) (X0 - c) + T(t1) on the host (:func:`~warp_pcisph.geometry.motion.transform`),
   the velocity v_b = (X(t1) - X(t0)) / Δt (a finite difference over the step, so that
   x_b + Δt v_b = X(t1): the PCISPH density prediction sees the boundary where the step leaves
   it), and the escape test's world-to-body transforms at t1;
@@ -15,7 +15,7 @@ Each step [t0, t1] of the solver (:meth:`MovingBoundary.predict`, then :meth:`Mo
 Host to device: the moving particles' positions (twice) and velocities, a few thousand vec3 per
 step, from preallocated host buffers into preallocated device arrays (no allocation per step).
 Static boundary particles never move; a scene without moving obstacles has no
-:class:`MovingBoundary` and its steps do exactly what they did before.
+:class:`MovingBoundary`.
 
 ψ_b (:func:`rigid_volumes`): computed once, per rigid set: the static boundary among itself, each
 moving body among its own particles (as SPlisHSPlasH computes Akinci volumes per boundary
@@ -24,7 +24,7 @@ the tank's particles under the paddle scene's paddle would change by up to 48 % 
 away (the paddle's own by 0.35 %); the price is that where a body touches a wall, both count
 in full (docs/architecture.md, "Moving obstacles", has the numbers).
 
-Boundary particles of moving bodies come after every static one (``Model.moving_first``), body
+Boundary particles of moving bodies come after every static one (``AkinciBoundary.moving_first``), body
 after body, so that the kernels tell them apart by index.
 """
 
@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .boundary import boundary_volumes, obstacle_layer_box, sample_box_surface, sample_rect_outline
-from .mesh_escape import MeshTally, mesh_escaped_one, mesh_tally
-from .motion import body_center, box_corners, pose, quat_matrix, transform
+from .sampling import boundary_volumes, obstacle_layer_box, sample_box_surface, sample_rect_outline
+from .escape import MeshTally, mesh_escaped_one, mesh_tally
+from ..geometry.motion import body_center, box_corners, pose, quat_matrix, transform
 
 
 @dataclass
@@ -47,7 +47,7 @@ class MovingBody:
     Attributes:
         field: its scene field name (``"obstacles[0]"``, ``"obstacle_meshes[1]"``).
         motion: the callable ``motion(t) -> (translation, quaternion)``.
-        center: c, the point it turns about [m] (:func:`~warp_pcisph.motion.body_center`).
+        center: c, the point it turns about [m] (:func:`~warp_pcisph.geometry.motion.body_center`).
         rest: its boundary particles at t = 0 [m], (m, 3) float32.
         first: index of its first boundary particle in the model's boundary arrays.
         core: ``(lo, hi)`` of a box body's core (the box through its layer) [m], or ``None`` for a mesh.
@@ -107,12 +107,25 @@ def moving_tally(bodies, mesh_entries, device) -> MovingTally:
     return mv
 
 
+def body_motions(scene) -> list[tuple[str, object, np.ndarray]]:
+    """``(field, motion, center)`` of the scene's moving obstacles, boxes then meshes (the order of :func:`moving_bodies`)."""
+    motions = getattr(scene, "motions", {})
+    out = []
+    for k, ob in enumerate(scene.obstacles):
+        if f"obstacles[{k}]" in motions:
+            out.append((f"obstacles[{k}]", motions[f"obstacles[{k}]"], body_center(box_corners(ob.lo, ob.hi))))
+    for k, mesh in enumerate(scene.obstacle_meshes):
+        if f"obstacle_meshes[{k}]" in motions:
+            out.append((f"obstacle_meshes[{k}]", motions[f"obstacle_meshes[{k}]"], body_center(mesh.points)))
+    return out
+
+
 def moving_bodies(scene, spacing: float, dim: int, meshes, first: int) -> list[MovingBody]:
     """The scene's moving obstacles, boxes then meshes, their boundary particles numbered from ``first``.
 
-    A box is sampled as a static one (:func:`~warp_pcisph.boundary.sample_box_surface` of its
+    A box is sampled as a static one (:func:`~warp_pcisph.boundary.sampling.sample_box_surface` of its
     layer box); its core in 2D spans z = ±s (a 2D particle lies at z = 0). A mesh's samples and
-    escape entry are those ``meshes`` (:class:`~warp_pcisph.mesh_boundary.MeshBoundary`) kept aside.
+    escape entry are those ``meshes`` (:class:`~warp_pcisph.boundary.mesh_sampling.MeshBoundary`) kept aside.
     """
     motions = getattr(scene, "motions", {})
     bodies: list[MovingBody] = []
@@ -138,7 +151,7 @@ def moving_bodies(scene, spacing: float, dim: int, meshes, first: int) -> list[M
 
 def rigid_volumes(bx: np.ndarray, first: int, bodies, grid_dims, h: float, device, dim: int) -> wp.array:
     """Akinci volumes ψ_b [m^dim] of the boundary ``bx``: the static particles (``bx[:first]``) among
-    themselves, each moving body's among its own (:func:`~warp_pcisph.boundary.boundary_volumes`)."""
+    themselves, each moving body's among its own (:func:`~warp_pcisph.boundary.sampling.boundary_volumes`)."""
     sets = [bx[:first]] + [b.rest for b in bodies]
     parts = [boundary_volumes(wp.array(np.asarray(x, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device), grid_dims, h, device, dim)
              for x in sets]
@@ -156,23 +169,27 @@ class MovingBoundary:
     """The per-step placement of the moving bodies' boundary particles (see the module doc).
 
     Args:
-        model: the :class:`~warp_pcisph.model.Model` (``moving_bodies``, ``boundary_x``, ``moving_tally``).
+        bodies: the moving bodies (:func:`moving_bodies`), their samples numbered from ``first``.
+        dim: 2 or 3.
+        x: every boundary sample's centre [m] (the moving ones are rewritten in place).
+        first: the first moving sample.
+        tally: the escape test's :class:`MovingTally` (its transforms follow the bodies).
 
     Attributes:
-        boundary_v: v_b of the moving particles [m/s] (index b - ``first``), over the step being solved.
-        boundary_x_pred: every boundary particle at the step's end [m] (static ones as ``boundary_x``).
+        v: v_b of the moving samples [m/s] (index b - ``first``), over the step being solved.
+        x_pred: every boundary sample at the step's end [m] (static ones as ``x``).
     """
 
-    def __init__(self, model):
-        self.bodies = model.moving_bodies
-        self.dim = model.dim
-        self.device = d = model.device
-        self.first = model.moving_first
-        self.count = m = model.boundary_count - self.first
-        self.boundary_x = model.boundary_x
-        self.tally = model.moving_tally
-        self.boundary_v = wp.zeros(m, dtype=wp.vec3, device=d)
-        self.boundary_x_pred = wp.clone(model.boundary_x)
+    def __init__(self, bodies, dim: int, device, x: wp.array, first: int, tally: MovingTally):
+        self.bodies = bodies
+        self.dim = dim
+        self.device = d = device
+        self.first = first
+        self.count = m = x.shape[0] - first
+        self.boundary_x = x
+        self.tally = tally
+        self.v = wp.zeros(m, dtype=wp.vec3, device=d)
+        self.x_pred = wp.clone(x)
         pinned = d.is_cuda
         self._stage_x = wp.zeros(m, dtype=wp.vec3, device="cpu", pinned=pinned)
         self._stage_v = wp.zeros(m, dtype=wp.vec3, device="cpu", pinned=pinned)
@@ -212,24 +229,24 @@ class MovingBoundary:
         self._x1[:] = self._x0
         self._tally_at(poses)
         self._stage_v.numpy()[:] = 0.0
-        wp.copy(self.boundary_v, self._stage_v)
-        self._upload_x(self._x0, (self.boundary_x, self.boundary_x_pred))
+        wp.copy(self.v, self._stage_v)
+        self._upload_x(self._x0, (self.boundary_x, self.x_pred))
         self.time = float(t)
 
     def predict(self, t1: float, dt: float) -> None:
-        """The step to ``t1`` [s] of length ``dt`` [s]: X(t1) into ``boundary_x_pred``, v_b, the escape transforms at t1."""
+        """The step to ``t1`` [s] of length ``dt`` [s]: X(t1) into ``x_pred``, v_b, the escape transforms at t1."""
         poses = self._poses(t1)
         self._positions(poses, self._x1)
         self._tally_at(poses)
         np.divide(self._x1 - self._x0, dt, out=self._stage_v.numpy(), casting="same_kind")
-        wp.copy(self.boundary_v, self._stage_v)
-        self._upload_x(self._x1, (self.boundary_x_pred,))
+        wp.copy(self.v, self._stage_v)
+        self._upload_x(self._x1, (self.x_pred,))
         self._t1 = float(t1)
 
     def commit(self) -> None:
         """After integration: the moving particles move to X(t1) (the neighbour search's next update hashes them there)."""
         self._x0, self._x1 = self._x1, self._x0
-        wp.copy(self.boundary_x, self.boundary_x_pred, dest_offset=self.first, src_offset=self.first, count=self.count)
+        wp.copy(self.boundary_x, self.x_pred, dest_offset=self.first, src_offset=self.first, count=self.count)
         self.time = self._t1
 
     def _upload_x(self, x: np.ndarray, targets) -> None:

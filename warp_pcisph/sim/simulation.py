@@ -10,16 +10,17 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
-from . import checkpoint, inputs
-from .errors import InputError, SimulationDiverged
-from .frame import Frame, SceneGeometry
+from . import checkpoint
+from ..util import inputs
+from ..errors import InputError, SimulationDiverged
+from ..util.frame import Frame, SceneGeometry
 from .model import Model
-from .neighbors import head
-from .parallel import Launcher, default_thread_count
-from .solvers import METHODS
+from ..sph.launcher import Launcher, default_thread_count
+from .. import boundary as boundaries
+from ..solvers import METHODS, Control
 from .sources import Sources
-from .stats import RunStats, RunSummary, StepRecord, StepStats
-from .quiet import captured_fd2
+from ..util.stats import RunStats, RunSummary, StepRecord, StepStats
+from ..util.quiet import captured_fd2
 from .settle import settle as settle_run
 from .timestep import dt_bounds, viscous_dt
 
@@ -34,18 +35,18 @@ class Simulation:
     kept as the integer k plus the time since that frame, so it never drifts.
 
     Args:
-        scene: a validated :class:`~warp_pcisph.scene.Scene`, owned by the simulation
-            (:meth:`Scene.build <warp_pcisph.scene.Scene.build>` passes a copy).
+        scene: a validated :class:`~warp_pcisph.sim.scene.Scene`, owned by the simulation
+            (:meth:`Scene.build <warp_pcisph.sim.scene.Scene.build>` passes a copy).
         device: Warp device (``"cpu"``, ``"cuda:0"``, or ``None`` for Warp's default).
         threads: CPU worker threads (default every core; ignored on CUDA).
-        settle: run the scene's ``settle`` phase (:mod:`warp_pcisph.settle`) before t = 0
+        settle: run the scene's ``settle`` phase (:mod:`warp_pcisph.sim.settle`) before t = 0
             (:meth:`resume` passes False: the checkpoint holds the settled state).
     """
 
     divergence_compression = 0.5
     """A step whose compression exceeds this (50 %) stops the run as diverged [1]."""
     check_results = True
-    """Stop on escaped particles and on the solver's step problems (see :meth:`_check_divergence`).
+    """Stop on escaped particles and on the solver's step problems (see :meth:`check_step`).
     The validation sets it False on its runs: it measures those as metrics instead."""
 
     def __init__(self, scene, device: str | None = "cpu", threads: int | None = None, settle: bool = True):
@@ -62,12 +63,13 @@ class Simulation:
         self.launcher = Launcher(self.device, threads or default_thread_count())
         with wp.ScopedDevice(self.device):
             self.model = Model(scene, self.device)
-            self.state = self.model.state()
+            self.boundary = boundaries.build(self.model, scene)
+            solver_cls = METHODS[scene.method]
+            self.state = self.model.state(solver_cls.state_fields)
             self.sources = Sources(self.model.emitters, self.model.spacing, self.model.dim, self.model.rest_density, self.device, self.model.grid_dims)
-            self.solver = METHODS[scene.method](self.model, self.launcher, scene.solver_config())
-            self.solver.bound_factor = float(scene.time.pressure_factor)
+            self.solver = solver_cls(self.model, self.boundary, self.launcher, scene.solver_config(), pressure_factor=float(scene.time.pressure_factor))
             self.solver.prepare(self.state)
-            self._max_speed, self._fluid_height, escaped, _ = self.solver.tally(self.state)
+            self.max_speed, self.fluid_height, escaped, _ = self.solver.tally(self.state)
         t = scene.time
         if t.dt is not None and t.dt > self.viscous_dt():
             warnings.warn(f"time.dt = {t.dt:g} s is above the explicit-viscosity bound {t.viscous_factor:g} s^2/nu = "
@@ -108,7 +110,8 @@ class Simulation:
 
     @property
     def geometry(self) -> SceneGeometry:
-        return self.model.geometry(self.fps, self.scene.frame_count)
+        """What exporters need of the scene (tank, obstacles, meshes, boundary particles, motions per frame)."""
+        return self.model.geometry(self.fps, self.scene.frame_count, self.boundary.export_points())
 
     def viscous_dt(self) -> float:
         """Stability bound of the explicit viscosity, ``time.viscous_factor`` s² / ν [s] (inf for ν = 0).
@@ -117,26 +120,29 @@ class Simulation:
         """
         return viscous_dt(self.scene.time, self.model.spacing, self.solver.effective_viscosity())
 
-    def _dt_bounds(self) -> dict[str, float]:
-        speed = max(self._max_speed, self.sources.max_speed)  # an emitter's new particles move at its speed
+    def dt_bounds(self) -> dict[str, float]:
+        """Each bound on the next step by name [s] (:func:`~warp_pcisph.sim.timestep.dt_bounds`), from the last tally's speed and height."""
+        speed = max(self.max_speed, self.sources.max_speed)  # an emitter's new particles move at its speed
         return dt_bounds(self.scene.time, spacing=self.model.spacing, viscosity=self.solver.effective_viscosity(),
-                         signal_speed=self.solver.signal_speed(speed), solver_bound=self.solver.max_dt(self._fluid_height))
+                         signal_speed=self.solver.signal_speed(speed), solver_bound=self.solver.max_dt(self.fluid_height))
 
     _BOUND_TEXT = {
         "time.dt_max": "time.dt_max",
-        "pressure": "the solver's pressure bound (for PCISPH: pcisph.eta, pcisph.min_iterations and the depth of the water)",
         "viscous": "the explicit-viscosity bound time.viscous_factor s^2 / viscosity",
         "cfl": "the CFL bound time.cfl s / speed",
     }
 
+    def _bound_text(self, which: str) -> str:
+        return self.solver.bound_text if which == "pressure" else self._BOUND_TEXT[which]
+
     def _check_first_dt(self) -> None:
         """A step below ``dt_min`` before anything moved is bad input, not a divergence: name the bound."""
-        bounds = self._dt_bounds()
+        bounds = self.dt_bounds()
         which = min(bounds, key=bounds.get)
         dt_min = self.scene.time.dt_min
         if bounds[which] < dt_min:
-            field = {"pressure": "pcisph.eta" if self.scene.method == "pcisph" else self.scene.method, "viscous": "viscosity"}.get(which, which)
-            raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, set by {self._BOUND_TEXT[which]}, "
+            field = {"pressure": self.solver.bound_field, "viscous": "viscosity"}.get(which, which)
+            raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, set by {self._bound_text(which)}, "
                              f"below time.dt_min = {dt_min:g} s (viscosity {self.model.viscosity:g} m^2/s, with the artificial "
                              f"viscosity {self.solver.effective_viscosity():g} m^2/s, spacing {self.model.spacing:g} m)")
 
@@ -144,12 +150,12 @@ class Simulation:
         cfg = self.scene.time
         if cfg.dt is not None:
             return float(cfg.dt)
-        bounds = self._dt_bounds()
+        bounds = self.dt_bounds()
         which = min(bounds, key=bounds.get)
         dt = bounds[which]
         if dt < cfg.dt_min:
-            raise SimulationDiverged(f"time step {dt:.3g} s, set by {self._BOUND_TEXT[which]}, is below time.dt_min {cfg.dt_min:g} s "
-                                     f"(largest speed {self._max_speed:.3g} m/s)", self.step_count, self.time)
+            raise SimulationDiverged(f"time step {dt:.3g} s, set by {self._bound_text(which)}, is below time.dt_min {cfg.dt_min:g} s "
+                                     f"(largest speed {self.max_speed:.3g} m/s)", self.step_count, self.time)
         return dt
 
     # -- stepping --------------------------------------------------------------------------
@@ -173,12 +179,11 @@ class Simulation:
         def clock(dt_try: float, halvings: int) -> float:  # the time after the step, as the clock below will hold it
             return (frame + 1) / fps if n == 1 and halvings == 0 else frame / fps + (since + dt_try)
 
-        with wp.ScopedDevice(self.device):
-            stats: StepStats = self.solver.step(self.state, dt, reorder=reorder, retries=retries, clock=clock)
+        stats = self.advance(dt, Control(end_time=clock), reorder=reorder, retries=retries)
         self.step_count += 1
-        self._check_divergence(stats, t_start)
-        self._max_speed = stats.max_speed
-        self._fluid_height = stats.fluid_height
+        self.check_step(stats, t_start)
+        self.max_speed = stats.max_speed
+        self.fluid_height = stats.fluid_height
         landed = n == 1 and stats.halvings == 0
         if landed:
             self.frame += 1
@@ -194,7 +199,19 @@ class Simulation:
             self._emit_frame()
         return rec
 
-    def _check_divergence(self, stats: StepStats, t_start: float) -> None:
+    def advance(self, dt: float, control: Control | None, reorder: bool = False, retries: int = 0) -> StepStats:
+        """One solver step of ``dt`` [s] (or less: ``retries`` halvings) without the clock: the solver's
+        step, then the moving bodies committed where it left them and the particles it left in a sink
+        removed. :meth:`step` and the settling run call it; ``control``: where the boundary is at the
+        step's end (``None``: moving bodies hold still)."""
+        with wp.ScopedDevice(self.device):
+            stats: StepStats = self.solver.step(self.state, control, dt, reorder=reorder, retries=retries)
+            self.boundary.commit()
+            if stats.removed:  # particles in a sink: the survivors move together (in order), the count drops
+                self.state.compact(self.solver.keep, stats.removed, self.launcher, self.solver.neighbors.head)
+        return stats
+
+    def check_step(self, stats: StepStats, t_start: float) -> None:
         """The run's rule for wrong results; each ends the run with :class:`SimulationDiverged` (exit 3):
 
         - a NaN/inf position or velocity;
@@ -236,7 +253,7 @@ class Simulation:
 
     def summary(self) -> RunSummary:
         """Totals of every step so far."""
-        return self.stats.summary(fluid_particles=self.state.particle_count, boundary_particles=self.model.boundary_count,
+        return self.stats.summary(fluid_particles=self.state.particle_count, boundary_particles=self.boundary.count,
                                   frames=self._emitted + 1, simulated_time=self.time, emitted=self.sources.emitted)
 
     # -- reading the state -------------------------------------------------------------------
@@ -310,12 +327,6 @@ class Simulation:
             fn(frame)
 
     # -- checkpoints -----------------------------------------------------------------------------
-    def _checkpoint_arrays(self) -> dict[str, wp.array]:
-        s = self.state
-        arrays = {f"state/{k}": getattr(s, k) for k in ("x", "v", "ids", "rho", "p")}
-        arrays.update({f"solver/{k}": a for k, a in self.solver.checkpoint_arrays().items()})
-        return arrays
-
     def save_checkpoint(self, path, extra: dict | None = None) -> None:
         """Write the complete state of the run to ``path`` (atomically), to continue it with :meth:`resume`.
 
@@ -324,14 +335,14 @@ class Simulation:
         """
         meta = {
             "frame": self.frame, "since_frame": self._since_frame, "step_count": self.step_count, "emitted": self._emitted,
-            "max_speed": self._max_speed, "fluid_height": self._fluid_height, "escaped_at_start": self._escaped_at_start,
+            "max_speed": self.max_speed, "fluid_height": self.fluid_height, "escaped_at_start": self._escaped_at_start,
             "stats": dict(vars(self.stats)), "threads": self.launcher.threads, "extra": extra or {},
             "solver": {k: getattr(self.solver, k) for k in self.solver.checkpoint_scalars},
             "particles": {"active": self.state.active, "next_id": self.state.next_id, "layers": list(self.sources.layers), "emitted": self.sources.emitted,
                           "held": self.sources.held_ranges()},
         }
         n, cap = self.state.particle_count, self.model.capacity
-        arrays = {k: (a.numpy()[:n] if a.shape[0] == cap else a.numpy()) for k, a in self._checkpoint_arrays().items()}
+        arrays = {k: (a.numpy()[:n] if a.shape[0] == cap else a.numpy()) for k, a in self.state.checkpoint_arrays().items()}
         checkpoint.write(path, arrays, meta, self.scene)
 
     @classmethod
@@ -363,29 +374,21 @@ class Simulation:
             raise InputError(f"checkpoint: its particle counts are unreadable ({type(exc).__name__}: {exc})") from None
         if not 0 <= n <= cap or len(layers) != len(self.sources.layers):
             raise InputError(f"checkpoint: {n} particles and {len(layers)} emitters do not fit the scene (capacity {cap}, {len(self.sources.layers)} emitters)")
-        for key, arr in self._checkpoint_arrays().items():
-            saved = arrays.get(key)
-            if arr.shape[0] == cap:
-                arr = head(arr, n)
-            want = arr.numpy()
-            if saved is None or saved.shape != want.shape or saved.dtype != want.dtype:
-                raise InputError(f"checkpoint: '{key}' is missing or does not match the scene "
-                                 f"({None if saved is None else saved.shape} vs {want.shape})")
-            arr.assign(saved)
+        checkpoint.restore_arrays(arrays, self.state.checkpoint_arrays(), n, cap)
         self.state.active, self.state.next_id = n, next_id
         self.sources.layers[:], self.sources.emitted = layers, emitted
         self.sources.set_held_ranges(counts.get("held"))
         try:
             self.frame, self._since_frame, self.step_count = int(meta["frame"]), float(meta["since_frame"]), int(meta["step_count"])
             self._emitted, self._escaped_at_start = int(meta["emitted"]), int(meta["escaped_at_start"])
-            self._max_speed, self._fluid_height = float(meta["max_speed"]), float(meta["fluid_height"])
+            self.max_speed, self.fluid_height = float(meta["max_speed"]), float(meta["fluid_height"])
             vars(self.stats).update(meta["stats"])
             for k in self.solver.checkpoint_scalars:
                 setattr(self.solver, k, type(getattr(self.solver, k))(meta["solver"][k]))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"checkpoint: its clock or statistics are unreadable ({type(exc).__name__}: {exc})") from None
         with wp.ScopedDevice(self.device):
-            self.solver.place_moving(self.time)  # a moving obstacle's place is a function of time
+            self.boundary.place(self.time)  # a moving obstacle's place is a function of time
         self.state.version += 1  # neighbour lists and density follow the restored positions
 
     def close(self) -> None:

@@ -12,7 +12,7 @@ import argparse
 import math
 import os
 from pathlib import Path
-from .errors import InputError
+from ..errors import InputError
 
 
 def finite(name: str, value) -> float:
@@ -146,7 +146,7 @@ def probe_write(name: str, folder: Path) -> Path:
     """
     import tempfile
 
-    from .errors import OutputError
+    from ..errors import OutputError
 
     try:
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".warp-pcisph-probe-"):
