@@ -1,3 +1,5 @@
+import pytest
+
 """The benchmark still runs (tiny sizes, no timing assertions)."""
 
 import json
@@ -9,6 +11,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.subprocess
 def test_bench_quick_runs_and_writes_json(tmp_path):
     out = tmp_path / "bench.json"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -33,6 +36,7 @@ def test_bench_quick_runs_and_writes_json(tmp_path):
     assert "| case |" in proc.stdout  # the table header
 
 
+@pytest.mark.subprocess
 def test_bench_rejects_unknown_case(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "bench", "nope", "--json", str(tmp_path / "b.json")],

@@ -71,11 +71,13 @@ def check(got, path, frames):
         assert row["FluidSurface"]["faces"] == faces  # the mesh of that frame, topology included
 
 
+@pytest.mark.subprocess
 def test_blender_imports_the_default_output(run_usd):
     frames = [0, 1, 2, 3]
     check(blender_import(run_usd, frames), run_usd, frames)
 
 
+@pytest.mark.subprocess
 def test_blender_imports_a_packed_file_with_every_frame(run_usd):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "pack", str(run_usd)], env=env, capture_output=True,
@@ -86,6 +88,7 @@ def test_blender_imports_a_packed_file_with_every_frame(run_usd):
     check(blender_import(packed, frames), run_usd, frames)
 
 
+@pytest.mark.subprocess
 def test_blender_imports_a_2d_run(tmp_path):
     """A 2D run opens in Blender with its particles in the z = 0 plane and every frame."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -113,6 +116,7 @@ def make_scene():
 """
 
 
+@pytest.mark.subprocess
 def test_blender_imports_a_run_whose_particle_count_grows(tmp_path):
     """With an emitter every frame has its own count (480, 492, 504, 516); Blender shows each frame's points."""
     (tmp_path / "jet.py").write_text(JET)
@@ -126,6 +130,7 @@ def test_blender_imports_a_run_whose_particle_count_grows(tmp_path):
     assert [len(expected(path, k)[0]) for k in frames] == [480, 492, 504, 516]
 
 
+@pytest.mark.subprocess
 def test_blender_shows_the_moving_paddle_moving(tmp_path):
     """The paddle scene's obstacle imports as a mesh whose world transform follows the USD time samples:
     its world origin (the paddle's centre c + T) at frames 0, 3, 6 matches USD's within 1e-5 m (Blender

@@ -8,11 +8,10 @@ import time
 
 import numpy as np
 import pytest
+from test_hardening import one_line, popen, run_main
 
 import warp_pcisph as wps
 from warp_pcisph import InputError, Simulation
-
-from test_hardening import popen, run_main, one_line
 
 
 def _scene(method="pcisph"):

@@ -24,6 +24,7 @@ def _one_line_error(proc, code, fragment):
     assert fragment in lines[0], lines[0]
 
 
+@pytest.mark.subprocess
 def test_scenes_lists_every_builtin():
     proc = cli("scenes")
     assert proc.returncode == 0
@@ -51,6 +52,7 @@ BAD_INPUTS = [
 ]
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("args, fragment", BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
 def test_bad_input_exits_2_with_one_line(tmp_path, args, fragment):
     proc = cli(*args, cwd=tmp_path)
@@ -64,6 +66,7 @@ def _scene_file(tmp_path, body):
     return path
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize(
     "body, fragment",
     [
@@ -83,6 +86,7 @@ def test_bad_scene_script_exits_2(tmp_path, body, fragment):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.py"]
 
 
+@pytest.mark.subprocess
 def test_run_writes_stats_and_summary(tmp_path):
     stats = tmp_path / "s.jsonl"
     proc = cli("run", "dam_break", "--spacing", "0.06", "--duration", "0.1", "--fps", "20", "--stats", str(stats), "--no-out", "--quiet", "--threads", "1", cwd=tmp_path)
@@ -100,6 +104,7 @@ def test_run_writes_stats_and_summary(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.jsonl"]  # --no-out wrote no USD
 
 
+@pytest.mark.subprocess
 def test_run_default_writes_usd_named_after_the_scene(tmp_path):
     proc = cli("run", "hydrostatic_tank", "--spacing", "0.1", "--duration", "0.1", "--fps", "20", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -109,6 +114,7 @@ def test_run_default_writes_usd_named_after_the_scene(tmp_path):
     assert "3" in info.stdout  # 3 frames: 0, 1, 2
 
 
+@pytest.mark.subprocess
 def test_divergence_exits_3_and_keeps_frames(tmp_path):
     script = tmp_path / "blowup.py"
     script.write_text(
@@ -131,6 +137,7 @@ def test_divergence_exits_3_and_keeps_frames(tmp_path):
     assert stage is not None and stage.GetEndTimeCode() >= 0
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
 def test_interrupted_run_keeps_finished_frames(tmp_path, sig, code):
     import signal

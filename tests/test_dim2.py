@@ -145,6 +145,7 @@ def test_2d_dam_break_runs_and_holds_eta():
     assert sc.build(threads=1).run().steps > 0
 
 
+@pytest.mark.subprocess
 def test_cli_runs_a_2d_scene_and_info_says_2d(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
 

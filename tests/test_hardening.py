@@ -122,6 +122,7 @@ def _check_interrupted(proc, code, usd, what):
         assert not describe(usd)["problems"], what
 
 
+@pytest.mark.subprocess
 def test_signal_during_imports_is_never_lost(tmp_path):
     """The report's cases, made deterministic: the signal lands while warp or pxr's Vt module is
     imported (pxr swallowed the exception a raising handler threw there, and the run exited 0)."""
@@ -135,6 +136,7 @@ def test_signal_during_imports_is_never_lost(tmp_path):
         _check_interrupted(p, code, tmp_path / f"i{k}.usd", f"{sig} while importing {target}")
 
 
+@pytest.mark.subprocess
 def test_signal_at_any_moment_of_the_start_is_never_lost(tmp_path):
     delays = [0.3, 0.7, 1.2]
     procs = []
@@ -211,6 +213,7 @@ def _limit_file_size(nbytes):
     return limit
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("limit, frames_dir_left", [(200, False), (5000, True)])
 def test_usd_write_failure_is_one_line_and_leaves_nothing_half_made(tmp_path, limit, frames_dir_left):
     """RLIMIT_FSIZE makes every write past ``limit`` bytes fail with EFBIG, as a full disk would:
@@ -433,6 +436,7 @@ def test_venv_is_ignored():
     assert ".venv/" in (ROOT / ".gitignore").read_text().split()
 
 
+@pytest.mark.subprocess
 def test_missing_cuda_is_one_line(tmp_path):
     import warp as wp
 

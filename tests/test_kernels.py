@@ -1,36 +1,35 @@
-"""The cubic spline kernel: normalisation, gradient, and the Warp/numpy twins agree."""
+"""The cubic spline kernel as the solvers evaluate it (``cubic_w_n``, ``cubic_grad_factor_n`` with the
+dimension's ``kernel_norms``): normalisation, gradient, and the Warp/numpy twins agree."""
 
 import numpy as np
 import pytest
 import warp as wp
 
 from warp_pcisph.solvers.pcisph import prototype_neighbors
-from warp_pcisph.sph.kernels import cubic_grad_w, cubic_grad_w_2d, cubic_grad_w_np, cubic_w, cubic_w_2d, cubic_w_np
+from warp_pcisph.sph.kernels import cubic_grad_factor_n, cubic_grad_w_np, cubic_w, cubic_w_n, cubic_w_np, kernel_norms
 
 
 @wp.kernel
-def _eval3(d: wp.array(dtype=wp.vec3), h: float, w: wp.array(dtype=float), g: wp.array(dtype=wp.vec3)):
+def _eval(d: wp.array(dtype=wp.vec3), h: float, wn: float, gn: float, w: wp.array(dtype=float), g: wp.array(dtype=wp.vec3),
+          w3: wp.array(dtype=float)):
     i = wp.tid()
-    w[i] = cubic_w(wp.length(d[i]), h)
-    g[i] = cubic_grad_w(d[i], h)
-
-
-@wp.kernel
-def _eval2(d: wp.array(dtype=wp.vec2), h: float, w: wp.array(dtype=float), g: wp.array(dtype=wp.vec2)):
-    i = wp.tid()
-    w[i] = cubic_w_2d(wp.length(d[i]), h)
-    g[i] = cubic_grad_w_2d(d[i], h)
+    r = wp.length(d[i])
+    w[i] = cubic_w_n(r, h, wn)
+    g[i] = d[i] * cubic_grad_factor_n(r, h, gn)
+    w3[i] = cubic_w(r, h)
 
 
 def _warp_eval(d: np.ndarray, h: float):
-    n = d.shape[0]
-    dim = d.shape[1]
-    vec = wp.vec3 if dim == 3 else wp.vec2
-    da = wp.array(d.astype(np.float32), dtype=vec, device="cpu")
-    w = wp.zeros(n, dtype=float, device="cpu")
-    g = wp.zeros(n, dtype=vec, device="cpu")
-    wp.launch(_eval3 if dim == 3 else _eval2, dim=n, inputs=[da, h, w, g], device="cpu")
-    return w.numpy().astype(np.float64), g.numpy().astype(np.float64)
+    """W and ∇W at offsets d (n, dim) with the dimension's norms; in 3D also checks the surface's ``cubic_w``."""
+    n, dim = d.shape
+    d3 = np.zeros((n, 3), np.float32)
+    d3[:, :dim] = d
+    w, g, w3 = (wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.vec3), wp.zeros(n, dtype=float))
+    wn, gn = kernel_norms(dim, h)
+    wp.launch(_eval, dim=n, inputs=[wp.array(d3, dtype=wp.vec3), h, wn, gn, w, g, w3], device="cpu")
+    if dim == 3:
+        assert np.allclose(w3.numpy(), w.numpy(), rtol=1e-6, atol=0.0)
+    return w.numpy().astype(np.float64), g.numpy().astype(np.float64)[:, :dim]
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 import warp_pcisph as wps
-from warp_pcisph.boundary import mesh_sampling as MB
 from warp_pcisph.boundary import escape as ME
+from warp_pcisph.boundary import mesh_sampling as MB
+from warp_pcisph.boundary.sampling import obstacle_layer_box, wall_layer_offset
 from warp_pcisph.geometry import meshes
-from warp_pcisph.boundary.sampling import obstacle_layer_box, sample_box_surface, wall_layer_offset
-from warp_pcisph.util.frame import Box
 from warp_pcisph.geometry.shapes import box_mesh, cylinder_mesh, sphere_mesh, write_obj
+from warp_pcisph.util.frame import Box
 
 
 def _write_stl(path, pts, tris, binary):
@@ -23,7 +23,7 @@ def _write_stl(path, pts, tris, binary):
             data += struct.pack("<12fH", 0, 0, 0, *t.reshape(-1), 0)
         path.write_bytes(data)
     else:
-        rows = ["solid s"] + [f"facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x} {y} {z}\n" for x, y, z in t) + "endloop\nendfacet" for t in tri]
+        rows = ["solid s"] + ["facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x} {y} {z}\n" for x, y, z in t) + "endloop\nendfacet" for t in tri]
         path.write_text("\n".join(rows + ["endsolid s"]))
 
 
@@ -370,7 +370,6 @@ def test_bad_mesh_script_exits_2_with_one_line(tmp_path, body, fragment):
 
 def test_mesh_scene_runs_from_the_command_line(tmp_path):
     from pxr import Usd
-
     from test_cli import cli
 
     proc = cli("run", "mesh_obstacle", "--spacing", "0.08", "--duration", "0.1", "--threads", "1", "--quiet", "--out", "m.usd", cwd=tmp_path)

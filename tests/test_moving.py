@@ -7,12 +7,11 @@ import math
 
 import numpy as np
 import pytest
+from test_hardening import one_line, run_main
 
 import warp_pcisph as wps
 from warp_pcisph import InputError, Simulation
 from warp_pcisph.geometry.motion import Oscillation, Rocking, Sweep, UsdMotion, quat_matrix, transform
-
-from test_hardening import one_line, run_main
 
 V = 0.2  # paddle speed [m/s]
 DEPTH, L = 0.16, 0.7  # water depth and length in front of the paddle [m]

@@ -3,7 +3,6 @@ moving-least-squares fit of the particle pressures, checked on fields with a kno
 
 import numpy as np
 import pytest
-import warp as wp
 
 import warp_pcisph as wps
 

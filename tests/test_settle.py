@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_physics import start_speed
 
 import warp_pcisph as wps
 from warp_pcisph import InputError, Simulation
-
-from test_physics import start_speed
 
 
 def _tank(spacing=0.05, settle=0.3, **kw):

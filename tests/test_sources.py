@@ -6,12 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from test_hardening import one_line, run_main
 
 import warp_pcisph as wps
 from warp_pcisph import InputError, Scene, Simulation
 from warp_pcisph.sim.sources import layer_offsets
-
-from test_hardening import one_line, run_main
 
 S = 0.05
 

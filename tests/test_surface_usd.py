@@ -23,8 +23,8 @@ from warp_pcisph.export.cache import mesh_cache, pack
 from warp_pcisph.export.info import describe, format_description
 from warp_pcisph.export.schema import FLUID_PATH, FLUID_POINTS_PATH, SURFACE_PATH
 from warp_pcisph.export.usd import UsdExporter
-from warp_pcisph.util.frame import Box, Frame, SceneGeometry
 from warp_pcisph.surface import SurfaceReconstructor, boundary_edge_count, mesh_volume
+from warp_pcisph.util.frame import Box, Frame, SceneGeometry
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 S = 0.02
@@ -151,6 +151,7 @@ WRITER = textwrap.dedent(
 )
 
 
+@pytest.mark.subprocess
 def test_sigkill_keeps_every_finished_frames_mesh(tmp_path):
     path = tmp_path / "kill.usd"
     code = WRITER.format(repo=str(REPO), tests=str(REPO / "tests"), path=str(path))
@@ -192,6 +193,7 @@ MEMORY = textwrap.dedent(
 )
 
 
+@pytest.mark.subprocess
 def test_memory_stays_flat_with_a_surface(tmp_path):
     """10 vs 120 frames of 1,680 particles with a ~20k-triangle surface per frame (~0.9 MB of
     mesh arrays each): keeping them would cost ~100 MiB; the bound is 15 MiB of peak RSS."""
@@ -246,6 +248,7 @@ def cli(*args, cwd=None, timeout=600):
                           env=env, timeout=timeout)
 
 
+@pytest.mark.subprocess
 def test_cli_run_surface_then_surface_and_pack(tmp_path):
     proc = cli("run", "dam_break", "--spacing", "0.06", "--duration", "0.1", "--fps", "20", "--threads", "1",
                "--quiet", "--surface", "--out", "db.usd", cwd=tmp_path)

@@ -370,6 +370,7 @@ def _check_frames(path, count, syn=None):
     assert describe(path)["frames"] == count
 
 
+@pytest.mark.subprocess
 def test_sigint_leaves_exactly_finished_frames(tmp_path):
     path = tmp_path / "int.usd"
     proc = _start_writer(path, sleep=0.05)
@@ -387,6 +388,7 @@ def test_sigint_leaves_exactly_finished_frames(tmp_path):
     _check_frames(path, written)
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("after", [3, 12])
 def test_sigkill_leaves_a_valid_file(tmp_path, after):
     """No sleep between frames, so the kill lands anywhere, often mid-write."""
@@ -450,6 +452,7 @@ def _memory_runs(tmp_path, *frame_counts):
     return results
 
 
+@pytest.mark.subprocess
 def test_memory_does_not_grow_with_frames(tmp_path):
     """10 vs 400 frames of 5,000 particles.
 
@@ -496,6 +499,7 @@ def test_check_output_path(tmp_path):
     assert not (tmp_path / "nope").exists()
 
 
+@pytest.mark.subprocess
 def test_check_output_path_unwritable(tmp_path, monkeypatch):
     """A read-only folder. Root may write anywhere, so as root the check runs as 'nobody'
     (via setpriv) when that is possible, else the test is skipped."""
@@ -592,6 +596,7 @@ def test_describe_varying_counts(tmp_path):
 
 
 # ---------------------------------------------------------------------- benchmark tool
+@pytest.mark.subprocess
 def test_bench_quick(tmp_path):
     out = tmp_path / "bench.json"
     proc = subprocess.run(

@@ -349,6 +349,7 @@ def test_report_without_matplotlib(tmp_path, monkeypatch, device):
 
 
 # -- the study tool --------------------------------------------------------------------------------
+@pytest.mark.subprocess
 def test_surge_study_tool_runs(tmp_path):
     """tools/surge_study.py (the spacing / viscosity / time-step study in docs/validation.md) still runs."""
     import os

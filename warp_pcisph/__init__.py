@@ -33,10 +33,6 @@ def __getattr__(name: str):
 
     if name in _LAZY:
         value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    elif name == "PCISPHConfig":  # alias of SolverPCISPH.Config (Scene.pcisph)
-        value = importlib.import_module(".solvers", __name__).SolverPCISPH.Config
-    elif name == "WCSPHConfig":  # alias of SolverWCSPH.Config (Scene.wcsph)
-        value = importlib.import_module(".solvers", __name__).SolverWCSPH.Config
     else:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     globals()[name] = value
@@ -53,7 +49,6 @@ __all__ = [
     "InputError",
     "OutputError",
     "METHODS",
-    "PCISPHConfig",
     "RunSummary",
     "Scene",
     "SceneGeometry",
@@ -66,7 +61,6 @@ __all__ = [
     "StepStats",
     "TimeStepConfig",
     "TriMesh",
-    "WCSPHConfig",
     "WarpPcisphError",
     "builtin_scenes",
     "load_scene",

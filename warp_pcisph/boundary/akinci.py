@@ -27,8 +27,8 @@ functions):
 import numpy as np
 import warp as wp
 
-from ..sph.neighbors import NeighborLists
 from ..sph.kernels import cubic_w_n
+from ..sph.neighbors import NeighborLists
 from .base import Boundary
 from .moving import MovingBoundary, moving_bodies, moving_tally, rigid_volumes
 from .sampling import boundary_volumes, sample_boundaries, sample_tank, tank_corner_factors, wall_pressure_gain

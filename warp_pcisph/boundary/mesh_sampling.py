@@ -26,10 +26,10 @@ import math
 import numpy as np
 import warp as wp
 
-from .sampling import wall_layer_offset
 from ..errors import InputError
-from .escape import label_grid, mesh_tally
 from ..geometry.meshes import TriMesh
+from .escape import label_grid, mesh_tally
+from .sampling import wall_layer_offset
 
 CULL_RADIUS = 0.6
 """Dart-throwing radius in spacings. At 0.765 s (the lattice's one sample per s^2) the largest gap

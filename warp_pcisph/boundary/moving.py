@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .sampling import boundary_volumes, obstacle_layer_box, sample_box_surface, sample_rect_outline
-from .escape import MeshTally, mesh_escaped_one, mesh_tally
 from ..geometry.motion import body_center, box_corners, pose, quat_matrix, transform
+from .escape import MeshTally, mesh_escaped_one, mesh_tally
+from .sampling import boundary_volumes, obstacle_layer_box, sample_box_surface, sample_rect_outline
 
 
 @dataclass

@@ -33,11 +33,10 @@ from functools import lru_cache
 import numpy as np
 import warp as wp
 
-from ..util import inputs
 from ..errors import InputError
-from ..util.frame import Box
 from ..sph.kernels import cubic_grad_w_np, cubic_w_n, cubic_w_np, kernel_norms
-
+from ..util import inputs
+from ..util.frame import Box
 
 BOUNDARY_PRESSURES = ("hydrostatic", "mirror")
 

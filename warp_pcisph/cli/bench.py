@@ -37,8 +37,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..util import inputs
 from ..errors import EXIT_FAIL, EXIT_OK, InputError, OutputError
+from ..util import inputs
 
 CASES = ("dam_break", "wcsph", "scaling", "dam_break_2d")
 DEFAULT_WCSPH_STIFFNESS = 400_000.0

@@ -9,8 +9,8 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..util import inputs
 from ..errors import EXIT_DIVERGED, EXIT_OK, InputError, OutputError, SimulationDiverged
+from ..util import inputs
 from . import signals
 from .surface import fps_note, reconstructor, run_surface_arguments, surface_settings
 
@@ -67,8 +67,8 @@ def _scene_from_args(args):
 
 
 def _outputs(args, scene_name: str) -> Outputs:
-    from ..sim.checkpoint import SUFFIX
     from ..export.usd import check_output_path
+    from ..sim.checkpoint import SUFFIX
 
     out = None
     if args.no_out:

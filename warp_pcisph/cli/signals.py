@@ -69,7 +69,3 @@ def arm() -> None:
     check()
     _armed = True
 
-
-def disarm() -> None:
-    global _armed
-    _armed = False

@@ -6,8 +6,8 @@ import argparse
 import time
 from pathlib import Path
 
-from ..util import inputs
 from ..errors import EXIT_OK, InputError
+from ..util import inputs
 
 SURFACE_DEFAULTS = {"cell": 0.5, "iso": 0.6, "smoothing": 10}
 """Reconstruction defaults (see :class:`~warp_pcisph.surface.SurfaceReconstructor`)."""

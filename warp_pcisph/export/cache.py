@@ -17,8 +17,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ..util import inputs
 from ..errors import InputError
+from ..util import inputs
 from ..util.frame import Box, Frame, SceneGeometry
 from .schema import BOUNDARY_PATH, FLUID_PATH, OBSTACLES_PATH, SUFFIXES, TANK_PATH, pxr
 

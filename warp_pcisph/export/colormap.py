@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def srgb_to_linear(c) -> np.ndarray:
     """Decode sRGB-encoded values in [0, 1] to linear (IEC 61966-2-1)."""
     c = np.asarray(c, dtype=np.float64)

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..util import inputs
 from ..errors import InputError
+from ..util import inputs
 
 MESH_SUFFIXES = (".obj", ".stl", ".usd", ".usda", ".usdc")
 

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..util import inputs
 from ..errors import InputError
+from ..util import inputs
 
 IDENTITY = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
 UNIT_TOLERANCE = 1e-6
@@ -109,9 +109,6 @@ class UsdMotion:
         f = (t - times[k]) / (times[k + 1] - times[k])
         a, b = np.asarray(self.translations[k]), np.asarray(self.translations[k + 1])
         return tuple(((1 - f) * a + f * b).tolist()), tuple(slerp(self.rotations[k], self.rotations[k + 1], f).tolist())
-
-
-STORABLE = (Oscillation, Sweep, Rocking, UsdMotion)
 
 
 # -- quaternions ---------------------------------------------------------------------------------
@@ -273,11 +270,6 @@ def obstacle_of(scene, key: str):
             if key == f"{prefix}[{k}]":
                 return items[k]
     raise InputError(f"motions: {key!r} names no obstacle (expected 'obstacles[k]' or 'obstacle_meshes[k]' of an existing obstacle)")
-
-
-def is_storable(motion) -> bool:
-    """Whether a checkpoint can store ``motion`` (one of this module's dataclasses)."""
-    return type(motion) in STORABLE
 
 
 # -- USD ---------------------------------------------------------------------------------------------

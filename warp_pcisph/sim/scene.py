@@ -20,19 +20,21 @@ import copy
 import math
 from dataclasses import dataclass, field
 
-from ..util import inputs
 from ..boundary import MODELS as BOUNDARY_MODELS
+from ..boundary.mesh_sampling import SAMPLES_PER_S2
 from ..boundary.sampling import BoundaryConfig, fill_count, obstacle_layer_box, surface_sample_count, tank_layer_box
 from ..errors import InputError
-from ..util.frame import Box, Vec3
-from ..boundary.mesh_sampling import SAMPLES_PER_S2
 from ..geometry.meshes import TriMesh, check_scene_meshes, place_mesh
 from ..geometry.motion import attach, check_scene_motions, motion_arg, usd_motion_arg
 from ..solvers import METHODS, SolverPCISPH, SolverWCSPH
+from ..util import inputs
+from ..util.frame import Box, Vec3
+from ..util.sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, available_memory
+from ..util.sizes import approx as _approx
+from ..util.sizes import gib as _gib
 from .settle import SettleConfig
-from ..util.sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, approx as _approx, available_memory, gib as _gib
-from .sources import Emitter, check_sources, emitted_total, make_emitter
 from .simulation import Simulation
+from .sources import Emitter, check_sources, emitted_total, make_emitter
 from .timestep import TimeStepConfig
 
 

@@ -14,7 +14,6 @@ from pathlib import Path
 from ..errors import InputError
 from .scene import Scene
 
-
 # -- loading scene scripts ------------------------------------------------------------------
 BUILTIN_PACKAGE = "warp_pcisph.scenes"
 

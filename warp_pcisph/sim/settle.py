@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from ..util import inputs
 from ..errors import InputError
+from ..util import inputs
 
 SETTLE_MODES = ("vertical", "free")
 

@@ -10,18 +10,18 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
-from . import checkpoint
-from ..util import inputs
-from ..errors import InputError, SimulationDiverged
-from ..util.frame import Frame, SceneGeometry
-from .model import Model
-from ..sph.launcher import Launcher, default_thread_count
 from .. import boundary as boundaries
+from ..errors import InputError, SimulationDiverged
 from ..solvers import METHODS, Control
-from .sources import Sources
-from ..util.stats import RunStats, RunSummary, StepRecord, StepStats
+from ..sph.launcher import Launcher, default_thread_count
+from ..util import inputs
+from ..util.frame import Frame, SceneGeometry
 from ..util.quiet import captured_fd2
+from ..util.stats import RunStats, RunSummary, StepRecord, StepStats
+from . import checkpoint
+from .model import Model
 from .settle import settle as settle_run
+from .sources import Sources
 from .timestep import dt_bounds, viscous_dt
 
 FrameCallback = Callable[[Frame], None]

@@ -32,10 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from ..util import inputs
 from ..errors import InputError
-from ..util.frame import Box, Vec3
 from ..sph.launcher import Launcher
+from ..util import inputs
+from ..util.frame import Box, Vec3
 
 SHAPES = ("circle", "square")
 

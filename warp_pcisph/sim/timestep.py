@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..util import inputs
 from ..errors import InputError
+from ..util import inputs
 
 
 @dataclass

@@ -29,13 +29,12 @@ over the step's neighbour list and one small host read of the per-chunk error re
 As in SPlisHSPlasH (``SimulationDataPCISPH::init``), the method owns its precomputation:
 the scaling factor δ of a prototype particle (:func:`pcisph_delta_dt2`).
 """
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
-
-import functools
 
 from ..errors import InputError
 from ..sph.kernels import cubic_grad_w_np

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from ..util import inputs
 from ..sph.launcher import Launcher
+from ..util import inputs
 from . import kernels as K
 from .base import SolverBase
 

@@ -13,14 +13,13 @@ Astrophys. 30 (1992); the h = support-radius normalisation follows D. Koschier e
 "Smoothed Particle Hydrodynamics Techniques for the Physics Based Simulation of Fluids
 and Solids", Eurographics tutorial (2019).
 
-Warp functions (``cubic_w``, ``cubic_grad_w`` ...) are used by the solver kernels; the
-numpy twins (``cubic_w_np`` ...) serve host-side set-up (the PCISPH scaling factor) and tests.
-
-One code path for 2D and 3D: the solver kernels call :func:`cubic_w_n` and
+One code path for 2D and 3D: the solver kernels call the Warp functions :func:`cubic_w_n` and
 :func:`cubic_grad_factor_n` with the normalisation constants of the run's dimension
-(:func:`kernel_norms`, computed once on the host in float32 exactly as the 3D functions
-compute them, so 3D results are bit-identical to :func:`cubic_w`). A 2D run keeps its
-particles in the z = 0 plane of the same ``wp.vec3`` arrays.
+(:func:`kernel_norms`, computed once on the host in float32 exactly as :func:`cubic_w` computes
+the 3D one, so 3D results are bit-identical to it; the surface reconstruction uses
+:func:`cubic_w`). A 2D run keeps its particles in the z = 0 plane of the same ``wp.vec3`` arrays.
+The numpy twins (``cubic_w_np``, ``cubic_grad_w_np``) serve host-side set-up (the PCISPH scaling
+factor, boundary volumes) and tests.
 """
 
 from __future__ import annotations
@@ -88,46 +87,6 @@ def kernel_norms(dim: int, h: float) -> tuple[float, float]:
 def cubic_w(r: float, h: float) -> float:
     """3D cubic spline W(r) [1/m^3] for distance r [m] and support radius h [m]."""
     return 8.0 / (3.14159265358979 * h * h * h) * cubic_shape(r / h)
-
-
-@wp.func
-def cubic_grad_factor(r: float, h: float) -> float:
-    """The scalar g with grad W = (x_i - x_j) g for the 3D cubic spline, at distance r [m]; [1/m^5].
-
-    The solver stores g per neighbour pair once per step, so each force loop only
-    multiplies it by the offset instead of re-evaluating the kernel.
-    """
-    return cubic_grad_factor_n(r, h, 48.0 / (3.14159265358979 * h * h * h))
-
-
-@wp.func
-def cubic_grad_w(d: wp.vec3, h: float) -> wp.vec3:
-    """Gradient of the 3D cubic spline with respect to x_i, for d = x_i - x_j [m]; [1/m^4]."""
-    return d * cubic_grad_factor(wp.length(d), h)
-
-
-@wp.func
-def cubic_w_2d(r: float, h: float) -> float:
-    """2D cubic spline W(r) [1/m^2]."""
-    return 40.0 / (7.0 * 3.14159265358979 * h * h) * cubic_shape(r / h)
-
-
-@wp.func
-def cubic_grad_w_2d(d: wp.vec2, h: float) -> wp.vec2:
-    """Gradient of the 2D cubic spline for d = x_i - x_j [m]; [1/m^3]."""
-    r = wp.length(d)
-    q = r / h
-    grad = wp.vec2(0.0, 0.0)
-    if r > 1.0e-9 * h and q <= 1.0:
-        l = 240.0 / (7.0 * 3.14159265358979 * h * h)
-        gq = float(0.0)
-        if q <= 0.5:
-            gq = l * q * (3.0 * q - 2.0)
-        else:
-            a = 1.0 - q
-            gq = -l * a * a
-        grad = d * (gq / (r * h))
-    return grad
 
 
 def _norm(dim: int, h: float) -> tuple[float, float]:

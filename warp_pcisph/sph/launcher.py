@@ -1,7 +1,7 @@
 """Chunked kernel launches that use every CPU core.
 
 Warp runs a CPU kernel launch on one OS thread but releases the GIL while it runs
-(``../shared/design/warp_cpu_performance.md``: two threads on half the range each ran
+(docs/performance.md, "Warp on the CPU": two threads on half the range each ran
 1.87x faster on 2 cores). :class:`Launcher` splits a per-particle launch into one
 contiguous chunk per worker, launches the chunks from a small thread pool and joins
 them before returning, so kernels run in the same order as a serial program.

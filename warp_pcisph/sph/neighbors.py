@@ -5,7 +5,7 @@ Lists have a fixed number of slots per particle: particle i's fluid neighbours a
 neighbours ``boundary[i * boundary_slots + k]`` for ``k < boundary_count[i]``. They are
 built once per step from hash-grid queries and reused by every loop of the step,
 including all PCISPH iterations (list loops run about 6x faster than repeated hash-grid
-queries, ``../shared/design/warp_cpu_performance.md``). Kernels receive them as one
+queries: docs/performance.md, "Warp on the CPU"). Kernels receive them as one
 :class:`NeighborLists` struct.
 
 Kernels follow :mod:`warp_pcisph.sph.launcher`'s convention (``offset``, ``chunk`` first);
@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .launcher import Launcher
 from .kernels import cubic_grad_factor_n, cubic_w_n, kernel_norms
+from .launcher import Launcher
 from .state import head
 
 # columns of the list build's per-chunk reduction
@@ -32,7 +32,7 @@ class NeighborLists:
 
     ``boundary[...]`` indexes the boundary model's samples (:attr:`~warp_pcisph.boundary.base.Boundary.sample_x`);
     a model without samples has none. ``fluid_grad`` / ``boundary_grad`` hold each pair's kernel-gradient factor g with
-    ∇W_ij = (x_i - x_j) g at the step's start positions (:func:`cubic_grad_factor`).
+    ∇W_ij = (x_i - x_j) g at the step's start positions (:func:`~warp_pcisph.sph.kernels.cubic_grad_factor_n`).
     """
 
     fluid: wp.array(dtype=wp.int32)

@@ -12,6 +12,7 @@ import argparse
 import math
 import os
 from pathlib import Path
+
 from ..errors import InputError
 
 

@@ -7,7 +7,19 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .cases import DAM_A, DAM_LEVELS, DAM_Z_LIMIT, G, HYD_AVERAGE_FROM, HYD_DEPTH, HYD_DURATION, HYD_SKIP_SURFACE_LAYERS, REFERENCE_SERIES, RHO0, RunData
+from .cases import (
+    DAM_A,
+    DAM_LEVELS,
+    DAM_Z_LIMIT,
+    HYD_AVERAGE_FROM,
+    HYD_DEPTH,
+    HYD_DURATION,
+    HYD_SKIP_SURFACE_LAYERS,
+    REFERENCE_SERIES,
+    RHO0,
+    G,
+    RunData,
+)
 
 # -- tolerances ------------------------------------------------------------------------------
 TOL = {

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .cases import DAM_T_END, DAM_TANK_LENGTH, ETA, G, REFERENCE_SERIES, RHO0
+from .cases import DAM_T_END, DAM_TANK_LENGTH, ETA, REFERENCE_SERIES, RHO0, G
 from .metrics import Metric
+
 
 def _pyplot():
     try:
