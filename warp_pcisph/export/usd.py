@@ -37,30 +37,10 @@ from ..util.frame import Frame, SceneGeometry
 from . import files, layers
 from .colormap import VIRIDIS, speed_colors
 from .files import NAME_RESERVE, check_output_path
-from .schema import (
-    BOUNDARY_LAYER_NAME,
-    BOUNDARY_PATH,
-    FLUID_PATH,
-    FLUID_POINTS_PATH,
-    FRAME_TEMPLATE,
-    MANIFEST_NAME,
-    SURFACE_PATH,
-    WORLD_PATH,
-    frame_file_name,
-    frames_dir_for,
-    pxr,
-)
-from .static import (
-    WATER_COLOR,
-    WATER_OPACITY,
-    bind_material,
-    boundary_layer,
-    define_material,
-    define_meshes,
-    define_obstacles,
-    define_tank,
-    vec3f_list,
-)
+from .schema import (BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FLUID_POINTS_PATH, FRAME_TEMPLATE, MANIFEST_NAME,
+                     SURFACE_PATH, WORLD_PATH, frame_file_name, frames_dir_for, pxr)
+from .static import (WATER_COLOR, WATER_OPACITY, bind_material, boundary_layer, define_material, define_meshes,
+                     define_obstacles, define_tank, vec3f_list)
 
 __all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS", "NAME_RESERVE"]
 

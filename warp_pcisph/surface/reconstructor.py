@@ -13,16 +13,8 @@ from ..sph.launcher import Launcher
 from .extract import _CASE_TO_RANGE, _EDGE_OWNER, _MC, _TRI_COUNT, _cell_codes, _write_triangles, _write_vertices
 from .field import BLOCK, BLOCK_NODES, _mark_blocks, _particle_weights_chunked, _splat, splat_phases
 from .mesh import SurfaceMesh, empty_mesh
-from .smoothing import (
-    SMOOTHING_FRACTION,
-    _count_incidence,
-    _fill_incidence,
-    _laplacian_step,
-    _offset_along_normals,
-    _smoothing_weights,
-    _vertex_normals,
-    _volume_area,
-)
+from .smoothing import (SMOOTHING_FRACTION, _count_incidence, _fill_incidence, _laplacian_step, _offset_along_normals,
+                        _smoothing_weights, _vertex_normals, _volume_area)
 
 MAX_TABLE_BLOCKS = 1 << 25
 """Most blocks the table over the particles' bounding box may have (8 bytes each, 256 MiB at

@@ -40,57 +40,17 @@ Tolerances and what they catch are listed in ``docs/validation.md``; every metri
 stated tolerance and a pass/fail.
 """
 
-from .cases import (
-    DAM_A,
-    DAM_DEPTH_LAYERS,
-    DAM_LEVELS,
-    DAM_T_END,
-    DAM_TANK_LENGTH,
-    DAM_Z_LIMIT,
-    ETA,
-    FRONT_BAND,
-    FRONT_MIN_NEIGHBORS,
-    FRONT_RADIUS,
-    FULL_SPACING,
-    HYD_AVERAGE_FROM,
-    HYD_DEPTH,
-    HYD_DURATION,
-    HYD_SKIP_SURFACE_LAYERS,
-    HYD_WIDTH,
-    QUICK_SPACING,
-    REFERENCE_SERIES,
-    RHO0,
-    VISCOSITY,
-    G,
-    RunData,
-    dam_break_scene,
-    hydrostatic_scene,
-    run_dam_break,
-    run_hydrostatic,
-    surge_front,
-)
+from .cases import (DAM_A, DAM_DEPTH_LAYERS, DAM_LEVELS, DAM_T_END, DAM_TANK_LENGTH, DAM_Z_LIMIT, ETA, FRONT_BAND,
+                    FRONT_MIN_NEIGHBORS, FRONT_RADIUS, FULL_SPACING, HYD_AVERAGE_FROM, HYD_DEPTH, HYD_DURATION,
+                    HYD_SKIP_SURFACE_LAYERS, HYD_WIDTH, QUICK_SPACING, REFERENCE_SERIES, RHO0, VISCOSITY, G, RunData,
+                    dam_break_scene, hydrostatic_scene, run_dam_break, run_hydrostatic, surge_front)
 from .driver import CASE_LIST, CASES, RUNS, Case, RunOptions, add_arguments, run_validation
-from .metrics import (
-    TOL,
-    Metric,
-    compression_metrics,
-    conservation_metrics,
-    front_change,
-    front_errors,
-    hydrostatic_metrics,
-    surge_metrics,
-)
+from .metrics import (TOL, Metric, compression_metrics, conservation_metrics, front_change, front_errors,
+                      hydrostatic_metrics, surge_metrics)
 from .reference import kleefsman_path, load_kleefsman, load_martin_moyce, reference_path
 from .report import metrics_table, write_plots, write_report
-from .spheric2 import (
-    HEIGHT_PROBES,
-    PRESSURE_SENSORS,
-    read_probes,
-    run_spheric2,
-    sensor_pressure,
-    spheric2_scene,
-    water_height,
-)
+from .spheric2 import (HEIGHT_PROBES, PRESSURE_SENSORS, read_probes, run_spheric2, sensor_pressure, spheric2_scene,
+                       water_height)
 from .spheric2_metrics import TOL_FULL as SPHERIC2_TOL_FULL
 from .spheric2_metrics import TOL_QUICK as SPHERIC2_TOL_QUICK
 from .spheric2_metrics import total_variation

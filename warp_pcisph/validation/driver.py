@@ -19,20 +19,8 @@ from typing import Callable
 from ..errors import InputError, OutputError, SimulationDiverged
 from ..util import inputs
 from . import spheric2
-from .cases import (
-    DAM2D_AOS,
-    DAM_A,
-    DAM_LEVELS,
-    ETA,
-    FULL_SPACING,
-    HYD2D_LAYERS,
-    HYD_DEPTH,
-    QUICK_SPACING,
-    VISCOSITY,
-    RunData,
-    run_dam_break,
-    run_hydrostatic,
-)
+from .cases import (DAM2D_AOS, DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD2D_LAYERS, HYD_DEPTH, QUICK_SPACING, VISCOSITY,
+                    RunData, run_dam_break, run_hydrostatic)
 from .metrics import TOL, Metric, compression_metrics, conservation_metrics, hydrostatic_metrics, surge_metrics
 from .reference import load_kleefsman, load_martin_moyce
 from .report import metrics_table, write_plots, write_report

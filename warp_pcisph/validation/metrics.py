@@ -7,19 +7,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .cases import (
-    DAM_A,
-    DAM_LEVELS,
-    DAM_Z_LIMIT,
-    HYD_AVERAGE_FROM,
-    HYD_DEPTH,
-    HYD_DURATION,
-    HYD_SKIP_SURFACE_LAYERS,
-    REFERENCE_SERIES,
-    RHO0,
-    G,
-    RunData,
-)
+from .cases import (DAM_A, DAM_LEVELS, DAM_Z_LIMIT, HYD_AVERAGE_FROM, HYD_DEPTH, HYD_DURATION, HYD_SKIP_SURFACE_LAYERS,
+                    REFERENCE_SERIES, RHO0, G, RunData)
 
 # -- tolerances ------------------------------------------------------------------------------
 TOL = {
