@@ -15,5 +15,6 @@ def make_scene() -> Scene:
     scene = Scene(name="paddle", spacing=0.025, duration=4.0, fps=30.0)
     scene.set_tank((0.0, 0.0, 0.0), (1.5, 0.45, 0.2))
     scene.add_fluid_block((0.12, 0.0, 0.0), (1.5, 0.2, 0.2))
-    scene.add_obstacle_box((0.08, 0.0, 0.0), (0.12, 0.4, 0.2), motion=Oscillation(amplitude=(0.05, 0.0, 0.0), period=0.8, ramp=0.4))
+    scene.add_obstacle_box((0.08, 0.0, 0.0), (0.12, 0.4, 0.2),
+                           motion=Oscillation(amplitude=(0.05, 0.0, 0.0), period=0.8, ramp=0.4))
     return scene

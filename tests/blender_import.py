@@ -21,8 +21,10 @@ def main(path: str, frames: list[int]) -> None:
         data = o.data
         out["objects"][o.name] = {
             "type": o.type,
-            "attributes": sorted(a.name for a in data.attributes) if data is not None and hasattr(data, "attributes") else [],
-            "materials": [m.name for m in data.materials if m] if data is not None and hasattr(data, "materials") else [],
+            "attributes": (sorted(a.name for a in data.attributes)
+                           if data is not None and hasattr(data, "attributes") else []),
+            "materials": ([m.name for m in data.materials if m]
+                          if data is not None and hasattr(data, "materials") else []),
         }
     out["frames"] = {}
     for k in frames:

@@ -1,5 +1,3 @@
-import pytest
-
 """The benchmark still runs (tiny sizes, no timing assertions)."""
 
 import json
@@ -8,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -15,8 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_bench_quick_runs_and_writes_json(tmp_path):
     out = tmp_path / "bench.json"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "bench", "--quick", "--json", str(out), "--threads", "2"],
-                          capture_output=True, text=True, env=env, timeout=600)
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "bench", "--quick", "--json", str(out),
+                           "--threads", "2"], capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     data = json.loads(out.read_text())
     cases = [r["case"] for r in data["rows"]]
@@ -31,8 +31,9 @@ def test_bench_quick_runs_and_writes_json(tmp_path):
         assert r["escaped"] == 0
     pci = data["rows"][0]
     assert pci["mean_iterations"] >= 3 and pci["max_compression_pct"] <= 1.0 + 1e-6
-    assert set(data["ratios"]) >= {"threads_speedup", "pcisph_over_wcsph_speedup", "scaling_max_over_min_time_per_particle_step",
-                                   "pcisph_over_wcsph_speedup_2d", "dam_break_2d_a0.1_over_a0.3_wall_per_simulated_s"}
+    assert set(data["ratios"]) >= {"threads_speedup", "pcisph_over_wcsph_speedup",
+                                   "scaling_max_over_min_time_per_particle_step", "pcisph_over_wcsph_speedup_2d",
+                                   "dam_break_2d_a0.1_over_a0.3_wall_per_simulated_s"}
     assert "| case |" in proc.stdout  # the table header
 
 

@@ -92,8 +92,8 @@ def test_blender_imports_a_packed_file_with_every_frame(run_usd):
 def test_blender_imports_a_2d_run(tmp_path):
     """A 2D run opens in Blender with its particles in the z = 0 plane and every frame."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "dam_break_2d", "--spacing", "0.03", "--duration",
-                           "0.15", "--fps", "20", "--threads", "1", "--quiet", "--out", "d2.usd"],
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "dam_break_2d", "--spacing", "0.03",
+                           "--duration", "0.15", "--fps", "20", "--threads", "1", "--quiet", "--out", "d2.usd"],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     path = tmp_path / "d2.usd"
@@ -121,8 +121,9 @@ def test_blender_imports_a_run_whose_particle_count_grows(tmp_path):
     """With an emitter every frame has its own count (480, 492, 504, 516); Blender shows each frame's points."""
     (tmp_path / "jet.py").write_text(JET)
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "jet.py", "--threads", "1", "--quiet", "--surface", "--out", "jet.usd"],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "jet.py", "--threads", "1", "--quiet",
+                           "--surface", "--out", "jet.usd"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=600)
     assert proc.returncode == 0, proc.stderr
     path = tmp_path / "jet.usd"
     frames = [0, 1, 2, 3]
@@ -136,8 +137,8 @@ def test_blender_shows_the_moving_paddle_moving(tmp_path):
     its world origin (the paddle's centre c + T) at frames 0, 3, 6 matches USD's within 1e-5 m (Blender
     turns Y-up into Z-up: USD (x, y, z) is Blender (x, -z, y))."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "paddle", "--spacing", "0.05", "--duration", "0.2",
-                           "--threads", "1", "--quiet", "--no-surface", "--out", "p.usd"], cwd=tmp_path, env=env,
+    proc = subprocess.run([sys.executable, "-m", "warp_pcisph", "run", "paddle", "--spacing", "0.05", "--duration",
+                           "0.2", "--threads", "1", "--quiet", "--no-surface", "--out", "p.usd"], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     from pxr import UsdGeom

@@ -67,7 +67,8 @@ def plane_pressure_accel(i: int, xi: wp.vec3, pp: float, inv_ri2: float, rho0: f
 
 
 @wp.func
-def plane_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float, eps: float, nl: NeighborLists, bd: PlaneData):
+def plane_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float, eps: float, nl: NeighborLists,
+                   bd: PlaneData):
     return wp.vec3(0.0, 0.0, 0.0)
 
 
@@ -133,7 +134,8 @@ class PlaneBoundary(Boundary):
 
 def test_half_space_integral_is_one_inside_and_half_at_the_face():
     phi, dphi = half_space_tables(0.04)
-    assert phi[0] == pytest.approx(1.0, abs=1e-4) and phi[TABLE // 2] == pytest.approx(0.5, abs=1e-4) and phi[-1] == pytest.approx(0.0, abs=1e-6)
+    assert (phi[0] == pytest.approx(1.0, abs=1e-4) and phi[TABLE // 2] == pytest.approx(0.5, abs=1e-4)
+            and phi[-1] == pytest.approx(0.0, abs=1e-6))
     # dΦ/dd integrates back to Φ
     d = np.linspace(-0.04, 0.04, TABLE)
     assert np.trapezoid(dphi, d) == pytest.approx(-1.0, abs=2e-3)

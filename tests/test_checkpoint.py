@@ -43,7 +43,8 @@ def test_python_resume_is_bit_identical(tmp_path, method):
     assert [f.index for f in frames] == [5, 6, 7, 8]  # frame 4 (0.2 s) was emitted before the checkpoint
     assert np.array_equal(frames[-1].positions, x) and np.array_equal(resumed.velocities(), v)
     s = resumed.summary()
-    assert (s.steps, s.frames, s.max_compression, s.mean_iterations) == (summary.steps, summary.frames, summary.max_compression, summary.mean_iterations)
+    assert ((s.steps, s.frames, s.max_compression, s.mean_iterations)
+            == (summary.steps, summary.frames, summary.max_compression, summary.mean_iterations))
     resumed.close()
 
 
@@ -60,7 +61,8 @@ RUN = ["run", "dam_break", "--spacing", "0.1", "--fps", "10", "--threads", "1", 
 def test_cli_resume_appends_bit_identical_frames(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert run_main(capsys, *RUN, "--duration", "0.4", "--out", "a.usd", "--stats", "a.jsonl")[0] == 0
-    assert run_main(capsys, *RUN, "--duration", "0.2", "--out", "b.usd", "--stats", "b.jsonl", "--checkpoint-every", "2")[0] == 0
+    assert run_main(capsys, *RUN, "--duration", "0.2", "--out", "b.usd", "--stats", "b.jsonl",
+                    "--checkpoint-every", "2")[0] == 0
     assert (tmp_path / "b.usd.checkpoint").is_file()
     code, out, err = run_main(capsys, "run", "--resume", "b.usd.checkpoint", "--duration", "0.4", "--quiet")
     assert code == 0, err

@@ -13,7 +13,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def cli(*args, cwd=None, timeout=300):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "warp_pcisph", *args], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "warp_pcisph", *args], capture_output=True, text=True, cwd=cwd,
+                          env=env, timeout=timeout)
 
 
 def _one_line_error(proc, code, fragment):
@@ -29,8 +30,8 @@ def test_scenes_lists_every_builtin():
     proc = cli("scenes")
     assert proc.returncode == 0
     names = [ln.split()[0] for ln in proc.stdout.splitlines()]
-    assert names == ["dam_break", "dam_break_2d", "glass", "hydrostatic_cylinder", "hydrostatic_tank", "hydrostatic_tank_2d",
-                     "mesh_obstacle", "obstacle", "paddle", "spheric2"]
+    assert names == ["dam_break", "dam_break_2d", "glass", "hydrostatic_cylinder", "hydrostatic_tank",
+                     "hydrostatic_tank_2d", "mesh_obstacle", "obstacle", "paddle", "spheric2"]
     assert all(len(ln.split(None, 1)) == 2 for ln in proc.stdout.splitlines())
 
 
@@ -73,9 +74,12 @@ def _scene_file(tmp_path, body):
         ("def make_scene():\n    raise RuntimeError('boom')\n", "make_scene() failed: RuntimeError: boom"),
         ("import nonexistent_module_xyz\n", "failed to load: ModuleNotFoundError"),
         ("x = 1\n", "defines neither make_scene() nor scene"),
-        ("def make_scene():\n    s = Scene(spacing=0.05)\n    s.set_tank((0,0,0),(1,1,1))\n    s.add_fluid_block((0.5,0,0),(1.5,0.5,0.5))\n    return s\n",
+        ("def make_scene():\n    s = Scene(spacing=0.05)\n    s.set_tank((0,0,0),(1,1,1))\n"
+         "    s.add_fluid_block((0.5,0,0),(1.5,0.5,0.5))\n    return s\n",
          "fluid_blocks[0]: [(0.5, 0, 0), (1.5, 0.5, 0.5)] is not inside the tank"),
-        ("def make_scene():\n    s = Scene(spacing=0.05)\n    s.set_tank((0,0,0),(1,1,1))\n    s.add_fluid_block((0,0,0),(0.5,0.5,0.5))\n    s.add_obstacle_box((0.2,0,0),(0.3,0.3,0.3))\n    return s\n",
+        ("def make_scene():\n    s = Scene(spacing=0.05)\n    s.set_tank((0,0,0),(1,1,1))\n"
+         "    s.add_fluid_block((0,0,0),(0.5,0.5,0.5))\n    s.add_obstacle_box((0.2,0,0),(0.3,0.3,0.3))\n"
+         "    return s\n",
          "obstacles[0]"),
     ],
 )
@@ -89,13 +93,16 @@ def test_bad_scene_script_exits_2(tmp_path, body, fragment):
 @pytest.mark.subprocess
 def test_run_writes_stats_and_summary(tmp_path):
     stats = tmp_path / "s.jsonl"
-    proc = cli("run", "dam_break", "--spacing", "0.06", "--duration", "0.1", "--fps", "20", "--stats", str(stats), "--no-out", "--quiet", "--threads", "1", cwd=tmp_path)
+    proc = cli("run", "dam_break", "--spacing", "0.06", "--duration", "0.1", "--fps", "20", "--stats", str(stats),
+               "--no-out", "--quiet", "--threads", "1", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     summary = proc.stdout.strip().splitlines()[-1]
-    assert "fluid" in summary and "steps" in summary and "mean iterations" in summary and "escaped 0" in summary and "wall" in summary
+    assert ("fluid" in summary and "steps" in summary and "mean iterations" in summary and "escaped 0" in summary
+            and "wall" in summary)
     recs = [json.loads(ln) for ln in stats.read_text().splitlines()]
     assert len(recs) >= 2
-    for key in ("t", "dt", "iterations", "density_error_max", "density_error_mean", "fluid_particles", "escaped", "wall_s"):
+    for key in ("t", "dt", "iterations", "density_error_max", "density_error_mean", "fluid_particles", "escaped",
+                "wall_s"):
         assert key in recs[0]
     assert recs[-1]["t"] == pytest.approx(0.1, abs=1e-12)
     assert abs(sum(r["dt"] for r in recs) - 0.1) < 1e-9
@@ -106,7 +113,8 @@ def test_run_writes_stats_and_summary(tmp_path):
 
 @pytest.mark.subprocess
 def test_run_default_writes_usd_named_after_the_scene(tmp_path):
-    proc = cli("run", "hydrostatic_tank", "--spacing", "0.1", "--duration", "0.1", "--fps", "20", "--quiet", cwd=tmp_path)
+    proc = cli("run", "hydrostatic_tank", "--spacing", "0.1", "--duration", "0.1", "--fps", "20", "--quiet",
+               cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "hydrostatic_tank.usd").is_file()
     info = cli("info", "hydrostatic_tank.usd", cwd=tmp_path)
@@ -145,8 +153,8 @@ def test_interrupted_run_keeps_finished_frames(tmp_path, sig, code):
 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "warp_pcisph", "run", "dam_break", "--spacing", "0.05", "--duration", "20", "--fps", "60",
-         "--out", "x.usd", "--quiet"],
+        [sys.executable, "-m", "warp_pcisph", "run", "dam_break", "--spacing", "0.05", "--duration", "20", "--fps",
+         "60", "--out", "x.usd", "--quiet"],
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     frames_dir = tmp_path / "x.usd.frames"

@@ -150,7 +150,8 @@ def test_cli_runs_a_2d_scene_and_info_says_2d(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
 
     def cli(*a):
-        return subprocess.run([sys.executable, "-m", "warp_pcisph", *a], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+        return subprocess.run([sys.executable, "-m", "warp_pcisph", *a], capture_output=True, text=True, cwd=tmp_path,
+                              env=env, timeout=300)
 
     proc = cli("run", "dam_break_2d", "--spacing", "0.05", "--duration", "0.1", "--fps", "20", "--quiet")
     assert proc.returncode == 0, proc.stderr

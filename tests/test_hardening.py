@@ -55,7 +55,8 @@ def _small_scene(**kw) -> Scene:
 # -- 1. wrong results are not a success ------------------------------------------------------
 def test_escaped_fluid_ends_the_run_as_diverged(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    args = ["run", "--spacing", "0.1", "--duration", "1", "--fps", "10", "--dt", "0.1", "--threads", "1", "--quiet", "--out", "e.usd"]
+    args = ["run", "--spacing", "0.1", "--duration", "1", "--fps", "10", "--dt", "0.1", "--threads", "1", "--quiet",
+            "--out", "e.usd"]
     code, _, err = run_main(capsys, *args)
     assert code == 3
     # a 0.1 s step is above the viscous bound too: that warning may come first, on its own line
@@ -126,12 +127,15 @@ def _check_interrupted(proc, code, usd, what):
 def test_signal_during_imports_is_never_lost(tmp_path):
     """The report's cases, made deterministic: the signal lands while warp or pxr's Vt module is
     imported (pxr swallowed the exception a raising handler threw there, and the run exited 0)."""
-    cases = [("warp", "SIGINT", 130), ("warp", "SIGTERM", 143), ("pxr.Vt._vt", "SIGTERM", 143), ("pxr.Vt._vt", "SIGINT", 130)]
+    cases = [("warp", "SIGINT", 130), ("warp", "SIGTERM", 143), ("pxr.Vt._vt", "SIGTERM", 143),
+             ("pxr.Vt._vt", "SIGINT", 130)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     procs = []
     for k, (target, sig, code) in enumerate(cases):
-        cmd = [sys.executable, "-c", SIGNAL_AT_IMPORT, target, sig, "run", "dam_break", *SMALL, "--duration", "30", "--out", f"i{k}.usd"]
-        procs.append(subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        cmd = [sys.executable, "-c", SIGNAL_AT_IMPORT, target, sig, "run", "dam_break", *SMALL, "--duration", "30",
+               "--out", f"i{k}.usd"]
+        procs.append(subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True))
     for k, ((target, sig, code), p) in enumerate(zip(cases, procs)):
         _check_interrupted(p, code, tmp_path / f"i{k}.usd", f"{sig} while importing {target}")
 
@@ -451,8 +455,10 @@ def test_missing_cuda_is_one_line(tmp_path):
 def test_scene_name_is_a_plain_file_name(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     script = tmp_path / "evil.py"
-    script.write_text("from warp_pcisph import Scene\ndef make_scene():\n    s = Scene(name='../../evil', spacing=0.1)\n"
-                      "    s.set_tank((0, 0, 0), (1, 1, 1))\n    s.add_fluid_block((0, 0, 0), (0.5, 0.5, 0.5))\n    return s\n")
+    script.write_text("from warp_pcisph import Scene\ndef make_scene():\n"
+                      "    s = Scene(name='../../evil', spacing=0.1)\n"
+                      "    s.set_tank((0, 0, 0), (1, 1, 1))\n    s.add_fluid_block((0, 0, 0), (0.5, 0.5, 0.5))\n"
+                      "    return s\n")
     code, _, err = run_main(capsys, "run", str(script))
     assert code == 2
     one_line(err, "name: must be a plain file name")

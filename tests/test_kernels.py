@@ -10,8 +10,8 @@ from warp_pcisph.sph.kernels import cubic_grad_factor_n, cubic_grad_w_np, cubic_
 
 
 @wp.kernel
-def _eval(d: wp.array(dtype=wp.vec3), h: float, wn: float, gn: float, w: wp.array(dtype=float), g: wp.array(dtype=wp.vec3),
-          w3: wp.array(dtype=float)):
+def _eval(d: wp.array(dtype=wp.vec3), h: float, wn: float, gn: float, w: wp.array(dtype=float),
+          g: wp.array(dtype=wp.vec3), w3: wp.array(dtype=float)):
     i = wp.tid()
     r = wp.length(d[i])
     w[i] = cubic_w_n(r, h, wn)
@@ -70,7 +70,8 @@ def test_gradient_matches_finite_differences(dim):
     for k in range(dim):
         e = np.zeros(dim)
         e[k] = eps
-        fd[:, k] = (cubic_w_np(np.linalg.norm(d + e, axis=1), h, dim) - cubic_w_np(np.linalg.norm(d - e, axis=1), h, dim)) / (2 * eps)
+        fd[:, k] = (cubic_w_np(np.linalg.norm(d + e, axis=1), h, dim)
+                    - cubic_w_np(np.linalg.norm(d - e, axis=1), h, dim)) / (2 * eps)
     g = cubic_grad_w_np(d, h)
     assert np.max(np.abs(g - fd)) < 1e-6 * np.abs(fd).max() + 1e-8
 

@@ -23,7 +23,8 @@ def _write_stl(path, pts, tris, binary):
             data += struct.pack("<12fH", 0, 0, 0, *t.reshape(-1), 0)
         path.write_bytes(data)
     else:
-        rows = ["solid s"] + ["facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x} {y} {z}\n" for x, y, z in t) + "endloop\nendfacet" for t in tri]
+        rows = ["solid s"] + ["facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x} {y} {z}\n" for x, y, z in t)
+                              + "endloop\nendfacet" for t in tri]
         path.write_text("\n".join(rows + ["endsolid s"]))
 
 
@@ -48,7 +49,8 @@ def test_every_reader_gives_the_same_closed_box(tmp_path):
     _write_stl(tmp_path / "b.stl", pts, tris, binary=True)
     _write_usd(tmp_path / "b.usda", pts, tris, (10, 0, 0))
     split = (pts[tris].reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3))  # every triangle its own corners
-    sources = [(pts, tris), split, tmp_path / "b.obj", str(tmp_path / "a.stl"), tmp_path / "b.stl", f"{tmp_path / 'b.usda'}:/Root/Box"]
+    sources = [(pts, tris), split, tmp_path / "b.obj", str(tmp_path / "a.stl"), tmp_path / "b.stl",
+               f"{tmp_path / 'b.usda'}:/Root/Box"]
     for src in sources:
         m = meshes.place("m", src, translate=(-10, 0, 0) if "usda" in str(src) else (0, 0, 0))
         assert m.closed and m.volume() == pytest.approx(6.0, rel=1e-6) and m.area() == pytest.approx(22.0), src
@@ -78,16 +80,24 @@ def _scene(dim=3):
 BAD = [
     (lambda s: s.add_obstacle_mesh("nope.obj"), "obstacle_meshes[0]: file 'nope.obj' does not exist"),
     (lambda s: s.add_obstacle_mesh("shape.ply"), "obstacle_meshes[0]: 'shape.ply' is not a mesh file"),
-    (lambda s: s.add_obstacle_mesh((np.array([[0, 0, 0], [np.nan, 0, 0], [0, 1, 0]]), [[0, 1, 2]])), "obstacle_meshes[0]: vertex 1 is not finite"),
-    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), scale=0.0), "obstacle_meshes[0].scale: every factor must be > 0"),
-    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), scale=(1, float("inf"), 1)), "obstacle_meshes[0].scale[1]: must be finite"),
-    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), translate=(0, 0)), "obstacle_meshes[0].translate: expected 3 numbers"),
-    (lambda s: s.set_container_mesh(_open_box()), "container_mesh: mesh 'mesh' is not closed (3 edges not shared by exactly two triangles"),
+    (lambda s: s.add_obstacle_mesh((np.array([[0, 0, 0], [np.nan, 0, 0], [0, 1, 0]]), [[0, 1, 2]])),
+     "obstacle_meshes[0]: vertex 1 is not finite"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), scale=0.0),
+     "obstacle_meshes[0].scale: every factor must be > 0"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), scale=(1, float("inf"), 1)),
+     "obstacle_meshes[0].scale[1]: must be finite"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0, 0, 0), (1, 1, 1)), translate=(0, 0)),
+     "obstacle_meshes[0].translate: expected 3 numbers"),
+    (lambda s: s.set_container_mesh(_open_box()),
+     "container_mesh: mesh 'mesh' is not closed (3 edges not shared by exactly two triangles"),
     (lambda s: s.add_fluid_mesh(_open_box()), "fluid_meshes[0]: mesh 'mesh' is not closed"),
-    (lambda s: s.add_obstacle_mesh(box_mesh((0.8, 0.8, 0.8), (1.2, 0.9, 0.9))).validate(), "obstacle_meshes[0]: mesh 'mesh' with bounds [(0.8, 0.8, 0.8), (1.2, 0.9, 0.9)] is not inside the tank"),
-    (lambda s: s.set_container_mesh(box_mesh((0, 0, 0), (1, 1, 1))).validate(), "container_mesh: the scene has both a tank and a container mesh"),
+    (lambda s: s.add_obstacle_mesh(box_mesh((0.8, 0.8, 0.8), (1.2, 0.9, 0.9))).validate(),
+     "obstacle_meshes[0]: mesh 'mesh' with bounds [(0.8, 0.8, 0.8), (1.2, 0.9, 0.9)] is not inside the tank"),
+    (lambda s: s.set_container_mesh(box_mesh((0, 0, 0), (1, 1, 1))).validate(),
+     "container_mesh: the scene has both a tank and a container mesh"),
     (lambda s: s.add_obstacle_mesh((np.zeros((3, 3)), [[0, 1, 2]])), "obstacle_meshes[0]: the mesh has zero area"),
-    (lambda s: s.add_obstacle_mesh((np.eye(3), [[0, 1, 3]])), "obstacle_meshes[0]: a triangle refers to vertex 3, but the mesh has 3 vertices"),
+    (lambda s: s.add_obstacle_mesh((np.eye(3), [[0, 1, 3]])),
+     "obstacle_meshes[0]: a triangle refers to vertex 3, but the mesh has 3 vertices"),
 ]
 
 
@@ -113,7 +123,8 @@ def test_box_mesh_samples_like_the_box_walls(device):
     m = meshes.place("m", box_mesh((0, 0, 0), (1, 1, 1)))
     pts = MB.sample_mesh_layer(m, MB.wp_mesh(m, "cpu"), s, False, "cpu")
     layer = obstacle_layer_box(Box((0, 0, 0), (1, 1, 1)), s)
-    area = 2 * sum(a * b for a, b in ((0, 1), (1, 2), (0, 2)) for a, b in [(layer.hi[a] - layer.lo[a], layer.hi[b] - layer.lo[b])])
+    area = 2 * sum(a * b for a, b in ((0, 1), (1, 2), (0, 2))
+                   for a, b in [(layer.hi[a] - layer.lo[a], layer.hi[b] - layer.lo[b])])
     # measured: 3,337 samples, 1.57 per s^2 (the lattice walls: 2,168, 1.02 per s^2)
     assert abs(len(pts) / (area / s**2) - MB.SAMPLES_PER_S2) < 0.05 * MB.SAMPLES_PER_S2
     np.testing.assert_allclose([pts.min(axis=0), pts.max(axis=0)], [layer.lo, layer.hi], atol=1e-5)
@@ -134,7 +145,8 @@ def test_mesh_container_holds_a_dropped_block(device, drop, shift):
     sim = sc.build(device=device, threads=1)
     sim.check_results = False
     lowest = []
-    sim.add_step_callback(lambda r: lowest.append((r.escaped, float(sim.state.x.numpy()[: sim.particle_count, 1].min()))))
+    sim.add_step_callback(lambda r: lowest.append((r.escaped,
+                                                   float(sim.state.x.numpy()[: sim.particle_count, 1].min()))))
     sim.run()
     assert max(e for e, _ in lowest) == 0
     assert min(y for _, y in lowest) > -0.4 * s  # measured -2.0 to -2.9 mm at the worst step
@@ -289,9 +301,10 @@ def test_water_at_rest_in_a_cylinder_mesh_is_as_quiet_as_the_box_tank(at_rest_pa
 
 def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(at_rest_pair):
     (_, box_speed, box_p99, box_esc, _, box_ratios), (sim, speed, p99, esc, late, ratios) = at_rest_pair
-    # measured (mean speed over the 16 frames of the last 0.5 s of 2 s), with the published PCISPH and boundary model (Config.paper()):
-    # box tank 0.0086 m/s, cylinder 0.0103 m/s; fastest 1 %: 0.035 / 0.044 m/s (sqrt(g H) = 1.4 m/s);
-    # with the default model: box 0.0038 m/s, cylinder 0.0083 m/s; with the denser mesh sampling (0.6 s) cylinder 0.0073 m/s;
+    # measured (mean speed over the 16 frames of the last 0.5 s of 2 s), with the published PCISPH and boundary
+    # model (Config.paper()): box tank 0.0086 m/s, cylinder 0.0103 m/s; fastest 1 %: 0.035 / 0.044 m/s
+    # (sqrt(g H) = 1.4 m/s); with the default model: box 0.0038 m/s, cylinder 0.0083 m/s; with the denser mesh
+    # sampling (0.6 s) cylinder 0.0073 m/s;
     # both scenes settled before t = 0 (Scene.settle): box 0.0012 / 0.0067, cylinder 0.0018 / 0.0119 m/s
     assert speed < 0.005 and box_speed < 0.005
     assert p99 < 0.03 and box_p99 < 0.03
@@ -310,7 +323,8 @@ def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(at_rest_pair):
 SHEET = (np.array([[0, 0.2, 0], [0.3, 0.2, 0], [0.3, 0.2, 0.3], [0, 0.2, 0.3]]), [[0, 1, 2], [0, 2, 3]])
 
 
-@pytest.mark.parametrize("plate, top", [(box_mesh((0, 0.2, 0), (0.3, 0.21, 0.3)), 0.21), (SHEET, 0.2)], ids=["plate", "open_sheet"])
+@pytest.mark.parametrize("plate, top", [(box_mesh((0, 0.2, 0), (0.3, 0.21, 0.3)), 0.21), (SHEET, 0.2)],
+                         ids=["plate", "open_sheet"])
 def test_no_particle_passes_a_thin_plate(device, plate, top):
     # a 1 cm plate (or an open sheet, sampled on itself) across the whole tank at 2 cm spacing,
     # hit by water falling 9 cm (1.3 m/s)
@@ -347,14 +361,17 @@ def test_a_surge_does_not_cross_a_slanted_thin_wall(device):
     assert max(past) < 0.0 and max(r.escaped for r in recs) == 0
 
 # -- command line ----------------------------------------------------------------------------------
-HEAD = "from warp_pcisph import Scene\nfrom warp_pcisph.geometry.shapes import box_mesh\ndef make_scene():\n    s = Scene(spacing=0.05)\n"
+HEAD = ("from warp_pcisph import Scene\nfrom warp_pcisph.geometry.shapes import box_mesh\ndef make_scene():\n"
+        "    s = Scene(spacing=0.05)\n")
 BAD_SCRIPTS = [
     ("    s.set_container_mesh((box_mesh((0,0,0),(1,1,1))[0], box_mesh((0,0,0),(1,1,1))[1][2:]))\n",
      "container_mesh: mesh 'mesh' is not closed"),
-    ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh('no_such.obj')\n", "obstacle_meshes[0]: file 'no_such.obj' does not exist"),
+    ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh('no_such.obj')\n",
+     "obstacle_meshes[0]: file 'no_such.obj' does not exist"),
     ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh(box_mesh((0.5,0,0),(1.5,0.2,0.2)), name='beam')\n",
      "obstacle_meshes[0]: mesh 'beam' with bounds [(0.5, 0, 0), (1.5, 0.2, 0.2)] is not inside the tank"),
-    ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh(box_mesh((0,0,0),(1,1,1)), scale=(1,0,1))\n", "obstacle_meshes[0].scale: every factor must be > 0"),
+    ("    s.set_tank((0,0,0),(1,1,1))\n    s.add_obstacle_mesh(box_mesh((0,0,0),(1,1,1)), scale=(1,0,1))\n",
+     "obstacle_meshes[0].scale: every factor must be > 0"),
 ]
 
 
@@ -372,7 +389,8 @@ def test_mesh_scene_runs_from_the_command_line(tmp_path):
     from pxr import Usd
     from test_cli import cli
 
-    proc = cli("run", "mesh_obstacle", "--spacing", "0.08", "--duration", "0.1", "--threads", "1", "--quiet", "--out", "m.usd", cwd=tmp_path)
+    proc = cli("run", "mesh_obstacle", "--spacing", "0.08", "--duration", "0.1", "--threads", "1", "--quiet",
+               "--out", "m.usd", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     stage = Usd.Stage.Open(str(tmp_path / "m.usd"))
     assert stage.GetPrimAtPath("/World/Obstacles/Mesh_00").GetCustomDataByKey("name") == "wedge"

@@ -107,7 +107,8 @@ def test_escape_is_tested_where_the_obstacle_is():
     m = wps.Scene(name="rot", spacing=0.04, duration=0.25, fps=4.0)
     m.set_tank((0, 0, 0), (1, 0.6, 0.6))
     m.add_fluid_block((0.7, 0, 0), (1, 0.2, 0.6))
-    m.add_obstacle_mesh(box_mesh((0.2, 0.2, 0.25), (0.5, 0.3, 0.35)), motion=Rocking(axis=(0, 0, 1), amplitude_deg=90.0, period=1.0))
+    m.add_obstacle_mesh(box_mesh((0.2, 0.2, 0.25), (0.5, 0.3, 0.35)),
+                        motion=Rocking(axis=(0, 0, 1), amplitude_deg=90.0, period=1.0))
     sim = m.build(threads=1)
     sim.run()  # t = 0.25 s: turned by 90 degrees about z through (0.35, 0.25, 0.3): it now spans x 0.3-0.4, y 0.1-0.4
     x = sim.state.x.numpy()
@@ -122,10 +123,12 @@ def test_escape_is_tested_where_the_obstacle_is():
 
 
 @pytest.mark.parametrize("motion, fragment", [
-    (lambda t: ((0.0, 0.0), (0, 0, 0, 1)), "obstacles[0].motion(0): the translation must be 3 numbers [m], got shape (2,)"),
+    (lambda t: ((0.0, 0.0), (0, 0, 0, 1)),
+     "obstacles[0].motion(0): the translation must be 3 numbers [m], got shape (2,)"),
     (lambda t: ((0.0, 0.0, 0.0), (0, 0, 1)), "obstacles[0].motion(0): the rotation must be a quaternion of 4 numbers"),
     (lambda t: ((math.nan, 0.0, 0.0), (0, 0, 0, 1)), "obstacles[0].motion(0): the translation is not finite"),
-    (lambda t: ((0.0, 0.0, 0.0), (0, 0, 0, 2)), "obstacles[0].motion(0): the rotation quaternion must be a unit quaternion"),
+    (lambda t: ((0.0, 0.0, 0.0), (0, 0, 0, 2)),
+     "obstacles[0].motion(0): the rotation quaternion must be a unit quaternion"),
     (lambda t: ((0.0, 0.0, 0.0), (0, 0, 0, math.inf)), "obstacles[0].motion(0): the rotation quaternion is not finite"),
     (lambda t: 3.0, "obstacles[0].motion(0): expected (translation, rotation_quat), got 3.0"),
     (lambda t: 1 / 0, "obstacles[0].motion(0): raised ZeroDivisionError"),
@@ -211,11 +214,14 @@ def test_a_usd_animated_obstacle_follows_its_time_samples(tmp_path):
     want = (np.c_[rest, np.ones(len(rest))] @ np.linalg.inv(m0) @ m12)[:, :3]
     assert np.abs(now - want).max() < 1e-6, np.abs(now - want).max()
     tr, q = motion(0.5)
-    assert np.allclose(tr, (0.05, 0.0, 0.0), atol=1e-12) and np.allclose(q, (0, 0, math.sin(math.pi / 8), math.cos(math.pi / 8)), atol=1e-12)
-    with pytest.raises(InputError, match=r"obstacle_meshes\[1\].motion: motion 'usd', but prim '/Still' in .* has no animated transform"):
+    assert (np.allclose(tr, (0.05, 0.0, 0.0), atol=1e-12)
+            and np.allclose(q, (0, 0, math.sin(math.pi / 8), math.cos(math.pi / 8)), atol=1e-12))
+    with pytest.raises(InputError, match=(r"obstacle_meshes\[1\].motion: motion 'usd', "
+                                          r"but prim '/Still' in .* has no animated transform")):
         from pxr import Gf
 
-        UsdGeom.Mesh.Define(stage, "/Still").CreatePointsAttr([Gf.Vec3f(0.3, 0.3, 0.3), Gf.Vec3f(0.35, 0.3, 0.3), Gf.Vec3f(0.3, 0.35, 0.3)])
+        UsdGeom.Mesh.Define(stage, "/Still").CreatePointsAttr([Gf.Vec3f(0.3, 0.3, 0.3), Gf.Vec3f(0.35, 0.3, 0.3),
+                                                               Gf.Vec3f(0.3, 0.35, 0.3)])
         UsdGeom.Mesh(stage.GetPrimAtPath("/Still")).CreateFaceVertexCountsAttr([3])
         UsdGeom.Mesh(stage.GetPrimAtPath("/Still")).CreateFaceVertexIndicesAttr([0, 1, 2])
         stage.Save()
@@ -245,11 +251,13 @@ def test_the_usd_output_animates_the_moving_obstacle(tmp_path):
     for k in range(5):
         m = np.asarray(xf.ComputeLocalToWorldTransform(Usd.TimeCode(k)))
         world = (np.c_[pts, np.ones(8)] @ m)[:, :3]
-        want = transform(np.array([[a, b, c] for a in (0.06, 0.1) for b in (0, 0.3) for c in (0, 0.1)]), np.array([0.08, 0.15, 0.05]), *map(np.asarray, osc(k / 20.0)))
+        want = transform(np.array([[a, b, c] for a in (0.06, 0.1) for b in (0, 0.3) for c in (0, 0.1)]),
+                         np.array([0.08, 0.15, 0.05]), *map(np.asarray, osc(k / 20.0)))
         assert np.abs(np.sort(world, axis=0) - np.sort(want, axis=0)).max() < 1e-6
     d = describe(tmp_path / "m.usd")
     assert d["moving_prims"][0]["target"] == "obstacles[0]" and d["moving_prims"][0]["samples"] == 5
-    assert "moving       /World/Obstacles/Obstacle_00 (obstacles[0]): 5 transform samples, centre x 0.08..0.1" in format_description(d)
+    assert ("moving       /World/Obstacles/Obstacle_00 (obstacles[0]): 5 transform samples, centre x 0.08..0.1"
+            in format_description(d))
 
 
 def _paddle(duration):
@@ -406,7 +414,8 @@ def _rocking_mesh(duration):
     s = wps.Scene(name="rockmesh", spacing=0.04, duration=duration, fps=20.0)
     s.set_tank((0, 0, 0), (1, 0.6, 0.4))
     s.add_fluid_block((0.4, 0, 0), (1, 0.2, 0.4))
-    s.add_obstacle_mesh(box_mesh((0.1, 0.05, 0.1), (0.3, 0.35, 0.3)), motion=Rocking(axis=(0, 0, 1), amplitude_deg=15.0, period=0.5))
+    s.add_obstacle_mesh(box_mesh((0.1, 0.05, 0.1), (0.3, 0.35, 0.3)),
+                        motion=Rocking(axis=(0, 0, 1), amplitude_deg=15.0, period=0.5))
     return s
 
 

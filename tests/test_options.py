@@ -11,18 +11,23 @@ from warp_pcisph.sim.options import set_setting, settings
 def test_every_option_group_is_reachable():
     keys = settings(wps.load_scene("hydrostatic_tank"))
     for key in ("spacing", "gravity", "method", "pcisph.eta", "pcisph.warm_start", "wcsph.stiffness", "boundary.model",
-                "boundary.pressure", "time.dt", "time.cfl", "settle.duration", "settle.mode", "reorder_interval", "allow_escape"):
+                "boundary.pressure", "time.dt", "time.cfl", "settle.duration", "settle.mode", "reorder_interval",
+                "allow_escape"):
         assert key in keys, key
-    assert not any(k.startswith(("tank", "fluid_blocks", "obstacles", "emitters", "sinks", "motions", "dim")) for k in keys)
+    assert not any(k.startswith(("tank", "fluid_blocks", "obstacles", "emitters", "sinks", "motions", "dim"))
+                   for k in keys)
 
 
 def test_values_are_parsed_by_the_fields_type():
     sc = wps.load_scene("hydrostatic_tank")
-    for key, text in (("pcisph.eta", "0.005"), ("settle.duration", "0"), ("pcisph.min_iterations", "4"), ("allow_escape", "true"),
-                      ("time.dt", "1e-4"), ("gravity", "0,-9.8,0"), ("boundary.pressure", "mirror"), ("pcisph.stiffness_cap", "off")):
+    for key, text in (("pcisph.eta", "0.005"), ("settle.duration", "0"), ("pcisph.min_iterations", "4"),
+                      ("allow_escape", "true"), ("time.dt", "1e-4"), ("gravity", "0,-9.8,0"),
+                      ("boundary.pressure", "mirror"), ("pcisph.stiffness_cap", "off")):
         set_setting(sc, key, text)
-    assert sc.pcisph.eta == 0.005 and sc.settle.duration == 0.0 and sc.pcisph.min_iterations == 4 and sc.allow_escape is True
-    assert sc.time.dt == 1e-4 and sc.gravity == (0.0, -9.8, 0.0) and sc.boundary.pressure == "mirror" and sc.pcisph.stiffness_cap is False
+    assert (sc.pcisph.eta == 0.005 and sc.settle.duration == 0.0 and sc.pcisph.min_iterations == 4
+            and sc.allow_escape is True)
+    assert (sc.time.dt == 1e-4 and sc.gravity == (0.0, -9.8, 0.0) and sc.boundary.pressure == "mirror"
+            and sc.pcisph.stiffness_cap is False)
     set_setting(sc, "time.dt", "none")
     assert sc.time.dt is None
     sc.validate()
@@ -52,7 +57,8 @@ def _run(capsys, *argv):
 
 
 def test_the_command_line_sets_and_lists(capsys):
-    code, out, err = _run(capsys, "run", "hydrostatic_tank", "--set", "settle.duration=0", "--set", "pcisph.eta=0.005", "--settings")
+    code, out, err = _run(capsys, "run", "hydrostatic_tank", "--set", "settle.duration=0", "--set", "pcisph.eta=0.005",
+                          "--settings")
     assert code == 0 and err == ""
     lines = dict(line.split(" = ", 1) for line in out.splitlines())
     assert lines["settle.duration"] == "0.0" and lines["pcisph.eta"] == "0.005" and lines["gravity"] == "0,-9.81,0"

@@ -82,7 +82,8 @@ def test_hydrostatic_single_frame_pressure(hydrostatic):
     sim, _ = hydrostatic
     s = sim.model.spacing
     field = [_single_frame_pressure_l2(f, 0.28, s) for f in sim.late_frames]
-    particle = [_single_frame_pressure_l2(dataclasses.replace(f, pressure=f.particle_pressure), 0.28, s) for f in sim.late_frames]
+    particle = [_single_frame_pressure_l2(dataclasses.replace(f, pressure=f.particle_pressure), 0.28, s)
+                for f in sim.late_frames]
     assert max(field) < 0.03, field
     assert max(particle) < 0.09, particle
     assert min(particle) > 2 * max(field)  # the field is not the particle values
@@ -275,7 +276,8 @@ def test_particle_delta_keeps_the_prototype_ratio(device):
 
 
 def start_speed(sc, dt) -> float:
-    """Largest speed [m/s] over the first 0.02 s of tank scene ``sc`` at s = 0.05 m with the fixed step ``dt`` (None: adaptive)."""
+    """Largest speed [m/s] over the first 0.02 s of tank scene ``sc`` at s = 0.05 m with the fixed step ``dt``
+    (None: adaptive)."""
     sc.spacing, sc.duration, sc.fps = 0.05, 0.02, 100.0
     sc.time.dt = dt
     sim = sc.build(threads=1)

@@ -82,9 +82,9 @@ STEPS = (1e-5, 1e-4, 1e-3, None)
 
 def test_settled_tank_start_does_not_depend_on_the_step(settled_start_speeds):
     """The step-independence target, met by the scene's settling: measured dt = 1e-5 / 1e-4 /
-    1e-3 s / adaptive: 7.82 / 6.90 / 6.73 / 6.67 mm/s (cold start 149 / 148 / 135 / 108 mm/s). The last 0.05 s of settling
-    run at the fixed step (``settle.tail``); without that tail the state settled at the adaptive step
-    started at 18.9 / 18.1 / 14.4 / 4.7 mm/s (4 s of settling)."""
+    1e-3 s / adaptive: 7.82 / 6.90 / 6.73 / 6.67 mm/s (cold start 149 / 148 / 135 / 108 mm/s). The
+    last 0.05 s of settling run at the fixed step (``settle.tail``); without that tail the state
+    settled at the adaptive step started at 18.9 / 18.1 / 14.4 / 4.7 mm/s (4 s of settling)."""
     speeds = [settled_start_speeds["scene", dt] for dt in STEPS]
     assert max(speeds) < 0.010, speeds
 
@@ -124,6 +124,7 @@ def test_jittered_settling_with_emitter_capacity(device):
     n0 = sim.particle_count
     assert sim.model.capacity > n0 and sim.settle_steps > 0
     x = sim.positions()
-    assert np.all(np.isfinite(x)) and np.abs(x - sim.model.initial_positions).max() < 0.3 * 0.05  # jitter 0.1 s plus the settling
+    # jitter 0.1 s plus the settling
+    assert np.all(np.isfinite(x)) and np.abs(x - sim.model.initial_positions).max() < 0.3 * 0.05
     summary = sim.run()
     assert sim.particle_count > n0 and summary.max_escaped == 0 and summary.emitted == sim.particle_count - n0

@@ -128,7 +128,8 @@ def test_fixed_step_above_the_viscous_bound_warns(device):
     sc.viscosity = 1.0  # bound 0.25 * 0.05^2 / 1 = 0.625 ms
     sc.artificial_viscosity = 0.0  # the bound also counts its equivalent α c h / 10 (0.034 m^2/s here)
     sc.time.dt = 0.001
-    with pytest.warns(RuntimeWarning, match=r"time.dt = 0.001 s is above the explicit-viscosity bound 0.25 s\^2/nu = 0.000625 s"):
+    with pytest.warns(RuntimeWarning,
+                      match=r"time.dt = 0.001 s is above the explicit-viscosity bound 0.25 s\^2/nu = 0.000625 s"):
         sc.build(threads=1)
     sc.time.dt = 0.0005
     with warnings.catch_warnings():

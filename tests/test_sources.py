@@ -29,7 +29,8 @@ def jet_scene(dim=3, *, radius=5 * S, speed=1.0, duration=0.5, sink=False, block
 
 
 def test_disc_emitter_adds_speed_area_time_over_s3_particles():
-    """A disc of radius 5 s at 1 m/s for 0.5 s: speed x pi r^2 x T / s^3 = 785.4 particles; 10 layers of 80 = 800 (+1.9 %)."""
+    """A disc of radius 5 s at 1 m/s for 0.5 s: speed x pi r^2 x T / s^3 = 785.4 particles; 10 layers of 80 = 800
+    (+1.9 %)."""
     sim = jet_scene().build(threads=1)
     sim.run()
     expected = 1.0 * math.pi * (5 * S) ** 2 * 0.5 / S**3
@@ -116,7 +117,8 @@ def test_emitter_and_sink_resume_bit_identically(tmp_path):
     resumed.run()
     s = resumed.summary()
     assert np.array_equal(resumed.ids(), ids) and np.array_equal(resumed.positions(), x)
-    assert (s.steps, s.emitted, s.removed, s.fluid_particles) == (ref.steps, ref.emitted, ref.removed, ref.fluid_particles)
+    assert ((s.steps, s.emitted, s.removed, s.fluid_particles)
+            == (ref.steps, ref.emitted, ref.removed, ref.fluid_particles))
     resumed.close()
 
 
@@ -162,8 +164,10 @@ def test_max_particles_refuses_what_the_emitters_would_add(tmp_path, capsys, mon
     ("(0.2, 0.55, 0.3), (1, 0, 0), 0.1, 1.0", "", "emitters[0].center: the emitter at"),
     ("(0.2, 0.4, 0.3), (1, 0, 0), 0.1, 1.0, start=0.2, stop=0.1", "", "emitters[0].stop: must be > start"),
     ("(0.2, 0.4, 0.3), (1, 0, 0), 0.1, 1.0, shape='hex'", "", "emitters[0].shape"),
-    ("(0.2, 0.4, 0.3), (1, 0, 0), 0.1, 1.0", "sc.add_sink((0.5, 0.2, 0), (0.52, 0.6, 0.6))", "sinks[0]: every side must be at least one spacing"),
-    ("(0.2, 0.4, 0.3), (1, 0, 0), 0.1, 1.0", "sc.add_sink((0.5, 0.0, 0), (0.7, 0.6, 0.6))", "sinks[0]: (0.5, 0.0, 0.0)..(0.7, 0.6, 0.6) overlaps fluid_blocks[0]"),
+    ("(0.2, 0.4, 0.3), (1, 0, 0), 0.1, 1.0", "sc.add_sink((0.5, 0.2, 0), (0.52, 0.6, 0.6))",
+     "sinks[0]: every side must be at least one spacing"),
+    ("(0.2, 0.4, 0.3), (1, 0, 0), 0.1, 1.0", "sc.add_sink((0.5, 0.0, 0), (0.7, 0.6, 0.6))",
+     "sinks[0]: (0.5, 0.0, 0.0)..(0.7, 0.6, 0.6) overlaps fluid_blocks[0]"),
 ])
 def test_bad_emitter_and_sink_parameters_exit_2_naming_the_field(tmp_path, capsys, monkeypatch, args, extra, field):
     monkeypatch.chdir(tmp_path)
@@ -175,7 +179,8 @@ def test_bad_emitter_and_sink_parameters_exit_2_naming_the_field(tmp_path, capsy
 
 def test_emitter_inside_the_container_mesh():
     sc = wps.load_scene("glass")
-    sc.emitters[0] = type(sc.emitters[0])((0.04, 0.12, 0.04), (0.0, -1.0, 0.0), 0.03, 0.5)  # inside the box, not the cylinder
+    # inside the box, not the cylinder
+    sc.emitters[0] = type(sc.emitters[0])((0.04, 0.12, 0.04), (0.0, -1.0, 0.0), 0.03, 0.5)
     with pytest.raises(InputError, match=r"emitters\[0\].center: .* is not inside the container mesh"):
         sc.build(threads=1)
 

@@ -133,7 +133,8 @@ def _measured(shift=0.0):
     ref = V.load_kleefsman()
 
     def probes(t):
-        return {k: np.nan_to_num(SM.frame_average(ref["t"], ref[k], t - shift)) for k in (*S.HEIGHT_PROBES, *S.PRESSURE_SENSORS)}
+        return {k: np.nan_to_num(SM.frame_average(ref["t"], ref[k], t - shift))
+                for k in (*S.HEIGHT_PROBES, *S.PRESSURE_SENSORS)}
 
     return probes
 
@@ -170,7 +171,8 @@ def test_spheric2_spacing_argument_is_checked(tmp_path):
     a = p.parse_args(["spheric2", "--spheric2-spacing", "0.04", "--threads", "1"])
     assert a.cases == ["spheric2"] and a.spheric2_spacing == 0.04 and a.threads == 1
     for bad in (0.0, -0.02, float("nan"), float("inf"), 0.1):
-        ns = argparse.Namespace(cases=["spheric2"], spacing=None, spheric2_spacing=bad, out_dir=str(tmp_path / "o"), quick=True)
+        ns = argparse.Namespace(cases=["spheric2"], spacing=None, spheric2_spacing=bad, out_dir=str(tmp_path / "o"),
+                                quick=True)
         with pytest.raises(wps.InputError, match="spheric2-spacing"):
             V.run_validation(ns)
     assert not (tmp_path / "o").exists()

@@ -123,7 +123,8 @@ def test_points_twin_carries_the_attributes_for_blender(tmp_path):
     assert twin.GetPurposeAttr().Get() == UsdGeom.Tokens.render
     assert twin.GetProxyPrimRel().GetTargets() == [Sdf.Path(FLUID_PATH)]
     for k in range(3):
-        np.testing.assert_array_equal(np.asarray(twin.GetPointsAttr().Get(k)), np.asarray(inst.GetPositionsAttr().Get(k)))
+        np.testing.assert_array_equal(np.asarray(twin.GetPointsAttr().Get(k)),
+                                      np.asarray(inst.GetPositionsAttr().Get(k)))
         for name in ("density", "pressure", "speed", "displayColor"):
             a = UsdGeom.PrimvarsAPI(twin).GetPrimvar(name)
             b = UsdGeom.PrimvarsAPI(inst).GetPrimvar(name)

@@ -14,14 +14,14 @@ import time
 import numpy as np
 import pytest
 
-pxr = pytest.importorskip("pxr")
-from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
-
 from warp_pcisph.errors import InputError
 from warp_pcisph.export.info import describe, format_description
 from warp_pcisph.export.schema import FLUID_PATH
 from warp_pcisph.export.usd import UsdExporter, check_output_path, speed_colors
 from warp_pcisph.util.frame import Box, Frame, SceneGeometry
+
+pxr = pytest.importorskip("pxr")
+from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402  (after the pxr importorskip)
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 FPS = 25.0
@@ -535,7 +535,8 @@ def test_check_output_path_unwritable(tmp_path, monkeypatch):
             # 'nobody' cannot read the interpreter's packages (e.g. a virtualenv in a 0700
             # temp folder, as CI makes): check the same branch with the permission faked
             real_access = os.access
-            monkeypatch.setattr(os, "access", lambda path, mode: False if pathlib.Path(path) == ro else real_access(path, mode))
+            monkeypatch.setattr(os, "access",
+                                lambda path, mode: False if pathlib.Path(path) == ro else real_access(path, mode))
             with pytest.raises(InputError) as err:
                 check_output_path(ro / "x.usd")
             assert str(err.value) == f"--out: folder '{ro}' is not writable"

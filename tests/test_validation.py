@@ -236,8 +236,9 @@ def test_invisible_walls_fail_conservation(device):
 
 def test_weak_pcisph_factor_fails_incompressibility(device):
     """Catches a wrong PCISPH scaling factor (delta 20x too small): many iterations (measured: mean
-    22.5, at most 94). With the published PCISPH (Config.paper()) some steps also stalled at max_iterations (17 of 395); with
-    the per-particle delta and the hydrostatic wall pressure none does (0 of 359)."""
+    22.5, at most 94). With the published PCISPH (Config.paper()) some steps also stalled at
+    max_iterations (17 of 395); with the per-particle delta and the hydrostatic wall pressure none
+    does (0 of 359)."""
 
     def weaken(sim):
         sim.solver.delta_dt2 *= 0.05
@@ -360,7 +361,8 @@ def test_surge_study_tool_runs(tmp_path):
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "study.json"
     env = dict(os.environ, PYTHONPATH=str(root))
-    cmd = [sys.executable, str(root / "tools" / "surge_study.py"), "--aos", "5", "--nu", "0.01", "0.001", "--json", str(out)]
+    cmd = [sys.executable, str(root / "tools" / "surge_study.py"), "--aos", "5", "--nu", "0.01", "0.001", "--json",
+           str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rows = json.loads(out.read_text())["runs"]
