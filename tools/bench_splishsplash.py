@@ -91,7 +91,8 @@ def main(argv=None) -> int:
     from warp_pcisph.sph.launcher import default_thread_count
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--threads", type=int, default=None, help="thread count of the 'all threads' runs (default: every core)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="thread count of the 'all threads' runs (default: every core)")
     p.add_argument("--spacing", type=float, default=0.02, help="dam break spacing [m] (default 0.02, as the anchor)")
     p.add_argument("--duration", type=float, default=0.5, help="simulated time [s] (default 0.5)")
     p.add_argument("--anchor", default=None, help="SPlisHSPlasH anchor folder (default ../shared/anchors/splishsplash)")
@@ -103,12 +104,14 @@ def main(argv=None) -> int:
         print("bench_splishsplash: no anchor folder found (pass --anchor DIR)", file=sys.stderr)
         return 2
     threads = args.threads or default_thread_count()
-    bench._child({"kind": "scaling", "name": "warm-up", "particles": 300, "spacing": 0.02, "steps": 1, "threads": 1}, args.timeout)
+    bench._child({"kind": "scaling", "name": "warm-up", "particles": 300, "spacing": 0.02, "steps": 1, "threads": 1},
+                 args.timeout)
     rows, ratios = [], {}
     print(bench.format_table([]))
     for t in sorted({1, threads}):
-        ours = bench._child({"kind": "dam", "name": "dam_break", "method": "pcisph", "threads": t, "spacing": args.spacing,
-                             "duration": args.duration, "stiffness": bench.DEFAULT_WCSPH_STIFFNESS}, args.timeout)
+        ours = bench._child({"kind": "dam", "name": "dam_break", "method": "pcisph", "threads": t,
+                             "spacing": args.spacing, "duration": args.duration,
+                             "stiffness": bench.DEFAULT_WCSPH_STIFFNESS}, args.timeout)
         theirs = run_splishsplash(anchor, t, args.duration, args.timeout, light=True)
         for row in (ours, theirs):
             rows.append(row)

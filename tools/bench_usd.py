@@ -168,7 +168,8 @@ def run(particles: list[int], frames: int, folder: str | None = None, writers=("
 
 
 def table(results: list[dict]) -> str:
-    head = f"{'particles':>10} {'writer':>6} {'frames':>6} {'ms/frame':>9} {'B/(p*f)':>8} {'peak +MiB':>9} {'warp/ours':>9}"
+    head = (f"{'particles':>10} {'writer':>6} {'frames':>6} {'ms/frame':>9} {'B/(p*f)':>8} {'peak +MiB':>9} "
+            f"{'warp/ours':>9}")
     lines = [head, "-" * len(head)]
     for r in results:
         ratio = f"{r['warp_over_ours_ms']:.2f}" if "warp_over_ours_ms" in r else ""

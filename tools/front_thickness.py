@@ -39,7 +39,8 @@ def depth_front(x: np.ndarray, spacing: float, depth: float) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--aos", type=float, nargs="+", default=[25.0, 50.0, 100.0])
-    ap.add_argument("--thickness", type=float, nargs="+", default=[0.01, 0.02, 0.04], help="depth thresholds in units of a")
+    ap.add_argument("--thickness", type=float, nargs="+", default=[0.01, 0.02, 0.04],
+                    help="depth thresholds in units of a")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
@@ -50,7 +51,8 @@ def main(argv=None) -> int:
         sim = C.dam_break_scene(s, dim=2).build(threads=a.threads)
         rows = []
         sim.add_frame_callback(lambda f: rows.append([f.time, C.surge_front(f.positions, s)]
-                                                     + [depth_front(f.positions.astype(np.float64), s, d * C.DAM_A) for d in a.thickness]))
+                                                     + [depth_front(f.positions.astype(np.float64), s, d * C.DAM_A)
+                                                        for d in a.thickness]))
         sim.run()
         r = np.array(rows)
         T = r[:, 0] * math.sqrt(2.0 * C.G / C.DAM_A)

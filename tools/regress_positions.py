@@ -65,7 +65,10 @@ def compare(a: str, b: str) -> int:
             continue
         same = np.array_equal(fa[key], fb[key])
         bad += not same
-        print(f"{key}: {'equal' if same else 'DIFFERENT (max |d| = %.3g)' % float(np.abs(fa[key].astype(float) - fb[key].astype(float)).max()) if fa[key].shape == fb[key].shape else 'DIFFERENT shape'}")
+        verdict = ('equal' if same else
+                   'DIFFERENT (max |d| = %.3g)' % float(np.abs(fa[key].astype(float) - fb[key].astype(float)).max())
+                   if fa[key].shape == fb[key].shape else 'DIFFERENT shape')
+        print(f"{key}: {verdict}")
     print(f"{len(set(fa.files) | set(fb.files)) - bad} equal, {bad} different")
     return 1 if bad else 0
 

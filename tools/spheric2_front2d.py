@@ -81,8 +81,8 @@ def run(spacing: float, threads: int | None, box: bool = False) -> dict:
     out = {"edge_H1": first(r[:, 1] <= H1), "H1": first(r[:, 2] > 0.02), "H2": first(r[:, 3] > 0.02)}
     if box:
         k = int(np.argmax(r[:, 4]))
-        out.update(p1_peak=float(r[k, 4]), p1_peak_t=float(r[k, 0]), p1_arrival=first(r[:, 4] > 1000.0), p1_tv=total_variation(r[:, 4]),
-                   p1=r[:, 4].tolist(), t=r[:, 0].tolist())
+        out.update(p1_peak=float(r[k, 4]), p1_peak_t=float(r[k, 0]), p1_arrival=first(r[:, 4] > 1000.0),
+                   p1_tv=total_variation(r[:, 4]), p1=r[:, 4].tolist(), t=r[:, 0].tolist())
     return out
 
 
@@ -104,14 +104,17 @@ def main(argv=None) -> int:
     print(f"measured: H1 > 2 cm at {MEASURED['H1']} s, H2 at {MEASURED['H2']} s")
     peak, tv = measured_p1_tv()
     if a.box:
-        print(f"measured P1: peak {peak / 1e3:.1f} kPa at 0.415 s, above 1 kPa at 0.394 s, total variation (0-0.6 s, 5 ms) {tv / 1e3:.1f} kPa")
+        print(f"measured P1: peak {peak / 1e3:.1f} kPa at 0.415 s, above 1 kPa at 0.394 s, "
+              f"total variation (0-0.6 s, 5 ms) {tv / 1e3:.1f} kPa")
     runs = {}
     for s in a.spacing:
         t = runs[s] = run(s, a.threads, a.box)
         line = (f"2D s = {s:g} m: leading edge at H1 {t['edge_H1']:.3f} s, H1 > 2 cm {t['H1']:.3f} s "
-                f"({(t['H1'] - MEASURED['H1']) * 1e3:+.0f} ms), H2 > 2 cm {t['H2']:.3f} s ({(t['H2'] - MEASURED['H2']) * 1e3:+.0f} ms)")
+                f"({(t['H1'] - MEASURED['H1']) * 1e3:+.0f} ms), H2 > 2 cm {t['H2']:.3f} s "
+                f"({(t['H2'] - MEASURED['H2']) * 1e3:+.0f} ms)")
         if a.box:
-            line += (f"; P1 peak {t['p1_peak'] / 1e3:.1f} kPa at {t['p1_peak_t']:.3f} s, above 1 kPa at {t['p1_arrival']:.3f} s, "
+            line += (f"; P1 peak {t['p1_peak'] / 1e3:.1f} kPa at {t['p1_peak_t']:.3f} s, "
+                     f"above 1 kPa at {t['p1_arrival']:.3f} s, "
                      f"total variation {t['p1_tv'] / tv:.1f}x the measured")
         print(line, flush=True)
     if a.json:

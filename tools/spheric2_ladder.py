@@ -80,12 +80,14 @@ def main() -> None:
             probes = {k: [float(v) for v in vals] for k, vals in run.extra["probes"].items()}
             path.write_text(json.dumps(probes))
         runs[s] = probes
-    print("| spacing | P1 peak | at | P1 > 1 kPa at | P1 total variation / measured (0-0.6 s) | largest jump | P2 peak | H1 2 cm at | H2 2 cm at |")
+    print("| spacing | P1 peak | at | P1 > 1 kPa at | P1 total variation / measured (0-0.6 s) | largest jump | P2 peak "
+          "| H1 2 cm at | H2 2 cm at |")
     print("|---|---|---|---|---|---|---|---|---|")
     for s, probes in runs.items():
         r = metrics(probes, ref)
-        print(f"| {s:g} m | {r['P1_peak_kPa']:.1f} kPa | {r['P1_peak_t']:.3f} s | {r['P1_arrival']:.3f} s | {r['P1_tv_ratio']:.2f} | "
-              f"{r['P1_largest_jump_kPa']:.1f} kPa | {r['P2_peak_kPa']:.1f} kPa | {r['H1_wet_t']:.3f} s | {r['H2_wet_t']:.3f} s |")
+        print(f"| {s:g} m | {r['P1_peak_kPa']:.1f} kPa | {r['P1_peak_t']:.3f} s | {r['P1_arrival']:.3f} s "
+              f"| {r['P1_tv_ratio']:.2f} | {r['P1_largest_jump_kPa']:.1f} kPa | {r['P2_peak_kPa']:.1f} kPa "
+              f"| {r['H1_wet_t']:.3f} s | {r['H2_wet_t']:.3f} s |")
     print(f"measured: P1 11.2 kPa at 0.415 s, above 1 kPa at 0.394 s; H1 2 cm at {r['H1_wet_t_measured']:.3f} s, "
           f"H2 at {r['H2_wet_t_measured']:.3f} s")
     if args.plot:
@@ -99,7 +101,8 @@ def main() -> None:
         keep = rt <= args.duration
         ax.plot(rt[keep], np.asarray(ref["P1"])[keep] / 1e3, color="0.6", lw=0.8, label="Kleefsman et al. 2005 (1 kHz)")
         for s, probes in runs.items():
-            ax.plot(probes["t"], np.asarray(probes["P1"]) / 1e3, marker=".", ms=3, lw=1, label=f"s = {s:g} m (5 ms frames)")
+            ax.plot(probes["t"], np.asarray(probes["P1"]) / 1e3, marker=".", ms=3, lw=1,
+                    label=f"s = {s:g} m (5 ms frames)")
         ax.set_xlim(0.3, args.duration)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("P1 [kPa]")

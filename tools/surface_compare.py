@@ -100,7 +100,8 @@ def run_ours(x, v, spacing, cell, repeat, threads) -> dict:
         mesh = rec.reconstruct(x, v)
         times.append(time.perf_counter() - t)
     rec.close()
-    out = {"tool": "warp-pcisph", "settings": f"cell {cell} s, iso {rec.iso}, Taubin x{rec.smoothing}, threads {threads}",
+    out = {"tool": "warp-pcisph",
+           "settings": f"cell {cell} s, iso {rec.iso}, Taubin x{rec.smoothing}, threads {threads}",
            "time_s": statistics.median(times), "times_s": times, "stages_s": rec.last_timings}
     out.update(quality(mesh.points, mesh.face_vertex_indices, x, spacing))
     return out
@@ -181,20 +182,24 @@ def main(argv=None) -> int:
     rows = []
     for name, x, v in frames:
         for cell in args.cells:
-            for r in (run_ours(x, v, spacing, cell, args.repeat, args.threads), run_splashsurf(x, spacing, cell, args.repeat)):
+            for r in (run_ours(x, v, spacing, cell, args.repeat, args.threads),
+                      run_splashsurf(x, spacing, cell, args.repeat)):
                 if r is not None:
                     r.update(frame=name, particles=int(len(x)), cell=cell)
                     rows.append(r)
-    head = f"{'frame':<22} {'cell':>5} {'tool':<12} {'ms/frame':>9} {'triangles':>10} {'volume err':>10} {'open edges':>10} {'max dist':>9} {'angle':>6}"
+    head = (f"{'frame':<22} {'cell':>5} {'tool':<12} {'ms/frame':>9} {'triangles':>10} {'volume err':>10} "
+            f"{'open edges':>10} {'max dist':>9} {'angle':>6}")
     print(head)
     print("-" * len(head))
     for r in rows:
         print(
             f"{r['frame']:<22} {r['cell']:>5} {r['tool']:<12} {r['time_s'] * 1e3:>9.0f} {r['triangles']:>10,} "
-            f"{r['volume_error']:>+10.2%} {r['open_edges']:>10} {r['max_vertex_distance_s']:>8.2f}s {r['mean_normal_angle_deg']:>5.1f}°"
+            f"{r['volume_error']:>+10.2%} {r['open_edges']:>10} {r['max_vertex_distance_s']:>8.2f}s "
+            f"{r['mean_normal_angle_deg']:>5.1f}°"
         )
     if sim_per_frame is not None:
-        print(f"simulation: {sim_per_frame * 1e3:.0f} ms per frame ({args.threads} threads) at {len(frames[0][1]):,} particles")
+        print(f"simulation: {sim_per_frame * 1e3:.0f} ms per frame ({args.threads} threads) "
+              f"at {len(frames[0][1]):,} particles")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"spacing": spacing, "simulation_s_per_frame": sim_per_frame, "rows": rows}, fh, indent=2)

@@ -57,7 +57,8 @@ def pressure_l2(frame, depth: float, spacing: float) -> float:
     return float(np.sqrt(((frame.pressure[sel] - ref) ** 2).sum() / (ref**2).sum()))
 
 
-def run_rest(spacing: float, duration: float, settings: list[str], threads: int, scene: str = "hydrostatic_tank") -> dict:
+def run_rest(spacing: float, duration: float, settings: list[str], threads: int,
+             scene: str = "hydrostatic_tank") -> dict:
     sc = _apply(wps.load_scene(scene), settings)
     sc.spacing, sc.duration = spacing, duration
     sim = sc.build(threads=threads)
@@ -76,11 +77,13 @@ def run_rest(spacing: float, duration: float, settings: list[str], threads: int,
     mean = np.array([f[2] for f in frames])
     late = t >= duration - 1.0 - 1e-9
     drift = float(np.polyfit(t[late], mean[late], 1)[0]) if late.sum() > 2 else float("nan")
-    l2_at = {f"{tt:.2f}": l2 for tt, l2, _ in frames if any(abs(tt - q) < 0.5 / sc.fps for q in (0.1, 0.3, 0.5, 1.0, 1.5))}
+    l2_at = {f"{tt:.2f}": l2 for tt, l2, _ in frames
+             if any(abs(tt - q) < 0.5 / sc.fps for q in (0.1, 0.3, 0.5, 1.0, 1.5))}
     disp = sim.positions() - x0  # both in id order: the creep since t = 0
-    return {"spacing": spacing, "duration": duration, "settings": settings, "l2": frames[-1][1], "median": float(np.median(speed)),
-            "max": float(speed.max()), "drift": drift, "l2_at": l2_at, "rms_disp": float(np.sqrt((disp**2).sum(axis=1).mean())),
-            "settle_steps": sim.settle_steps, "steps": len(recs), "iterations": float(np.mean([r.iterations for r in recs])), "cpu_s": cpu,
+    return {"spacing": spacing, "duration": duration, "settings": settings, "l2": frames[-1][1],
+            "median": float(np.median(speed)), "max": float(speed.max()), "drift": drift, "l2_at": l2_at,
+            "rms_disp": float(np.sqrt((disp**2).sum(axis=1).mean())), "settle_steps": sim.settle_steps,
+            "steps": len(recs), "iterations": float(np.mean([r.iterations for r in recs])), "cpu_s": cpu,
             "vmax_run": float(max(r.max_speed for r in recs))}
 
 
@@ -101,7 +104,8 @@ def run_sweep(spacing: float, settings: list[str], threads: int) -> list[dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", nargs="+", choices=("rest", "dt"))
-    ap.add_argument("--scene", default="hydrostatic_tank", help="the rest run's scene (hydrostatic_cylinder, hydrostatic_tank_2d: the same measures)")
+    ap.add_argument("--scene", default="hydrostatic_tank",
+                    help="the rest run's scene (hydrostatic_cylinder, hydrostatic_tank_2d: the same measures)")
     ap.add_argument("--spacing", type=float, default=0.025)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--sweep-spacing", type=float, default=0.05)
@@ -114,8 +118,10 @@ def main(argv=None) -> int:
     if "rest" in a.what:
         r = run_rest(a.spacing, a.duration, a.settings, a.threads, a.scene)
         out["rest"] = r
-        print(f"rest {a.scene} [{label}] s={a.spacing} {a.duration} s: L2 {r['l2'] * 100:.2f} % (<= 3), median {r['median'] * 1e3:.2f} mm/s (<= 1), "
-              f"max {r['max'] * 1e3:.2f} mm/s (<= 10), drift {r['drift'] * 1e3:+.2f} mm/s per s, rms disp since t = 0 {r['rms_disp'] * 1e3:.2f} mm, "
+        print(f"rest {a.scene} [{label}] s={a.spacing} {a.duration} s: L2 {r['l2'] * 100:.2f} % (<= 3), "
+              f"median {r['median'] * 1e3:.2f} mm/s (<= 1), "
+              f"max {r['max'] * 1e3:.2f} mm/s (<= 10), drift {r['drift'] * 1e3:+.2f} mm/s per s, "
+              f"rms disp since t = 0 {r['rms_disp'] * 1e3:.2f} mm, "
               f"{r['steps']} steps {r['iterations']:.2f} it, cpu {r['cpu_s']:.1f} s")
         print("   L2 at t: " + ", ".join(f"{k}: {v * 100:.2f} %" for k, v in r["l2_at"].items()))
     if "dt" in a.what:
