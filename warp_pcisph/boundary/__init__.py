@@ -15,13 +15,15 @@ MODELS: dict[str, type[Boundary]] = {"akinci2012": AkinciBoundary}
 
 
 def build(model, scene) -> Boundary:
-    """The boundary of a built :class:`~warp_pcisph.sim.model.Model` for its validated ``scene`` (``scene.boundary.model``).
+    """The boundary of a built :class:`~warp_pcisph.sim.model.Model` for its validated ``scene``
+    (``scene.boundary.model``).
 
     Raises :class:`~warp_pcisph.errors.InputError` for a scene with moving obstacles and a model that cannot move them.
     """
     cls = MODELS[scene.boundary.model]
     if getattr(scene, "motions", {}) and not cls.supports_moving:
-        raise InputError(f"boundary.model: {scene.boundary.model!r} cannot move obstacles, and the scene moves {sorted(scene.motions)}")
+        raise InputError(f"boundary.model: {scene.boundary.model!r} cannot move obstacles, "
+                         f"and the scene moves {sorted(scene.motions)}")
     return cls(model, scene)
 
 

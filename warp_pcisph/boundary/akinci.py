@@ -76,7 +76,8 @@ def akinci_density_gradients(i: int, xi: wp.vec3, rho0: float, nl: NeighborLists
 
 
 @wp.func
-def akinci_pressure_accel(i: int, xi: wp.vec3, pp: float, inv_ri2: float, rho0: float, nl: NeighborLists, bd: AkinciData):
+def akinci_pressure_accel(i: int, xi: wp.vec3, pp: float, inv_ri2: float, rho0: float, nl: NeighborLists,
+                          bd: AkinciData):
     """κ ρ0 Σ_b ψ_b ((p_i + p_b)/2) / ρ_i² ∇W_ib [m/s^2] (the solver subtracts it), p_b hydrostatic or mirrored."""
     ab = wp.vec3(0.0, 0.0, 0.0)
     bslots = nl.boundary_slots
@@ -89,7 +90,8 @@ def akinci_pressure_accel(i: int, xi: wp.vec3, pp: float, inv_ri2: float, rho0: 
 
 
 @wp.func
-def akinci_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float, eps: float, nl: NeighborLists, bd: AkinciData):
+def akinci_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float, eps: float, nl: NeighborLists,
+                    bd: AkinciData):
     """The viscosity and artificial viscosity of moving samples b >= ``moving_first`` [m/s^2] (zero without them).
 
     The fluid terms of the non-pressure pass with a sample as the neighbour (a sample stands for
@@ -156,7 +158,8 @@ class AkinciBoundary(Boundary):
             psi[:n_tank] *= tank_corner_factors(m.tank, s, bx[:n_tank], psi[:n_tank], m.rest_density, dim)
             self.psi.assign(psi.astype(np.float32))
         self.sample_x, self.sample_psi, self.sample_slots = self.x, self.psi, 32
-        self.mover = MovingBoundary(self.bodies, dim, d, self.x, self.moving_first, self.tally.moving) if self.bodies else None
+        self.mover = (MovingBoundary(self.bodies, dim, d, self.x, self.moving_first, self.tally.moving)
+                      if self.bodies else None)
         """Places the moving bodies' samples every step (``None`` in a static scene)."""
         if self.mover is not None:
             self.moving_samples = (self.mover.first, self.mover.count)

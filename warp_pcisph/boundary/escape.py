@@ -51,15 +51,16 @@ class MeshTally:
 
 @wp.func
 def mesh_escaped_one(x: wp.vec3, mt: MeshTally, k: int) -> bool:
-    """True when ``x`` is deeper than the layer on the wrong side of mesh ``k`` (inside an obstacle, outside the container)."""
+    """True when ``x`` is deeper than the layer on the wrong side of mesh ``k`` (inside an obstacle, outside the
+    container)."""
     rel = (x - mt.lo[k]) / mt.cell[k]
     n = mt.dims[k]
     i = int(wp.floor(rel[0]))
     j = int(wp.floor(rel[1]))
-    l = int(wp.floor(rel[2]))
+    iz = int(wp.floor(rel[2]))
     label = int(LABEL_OUTSIDE)
-    if i >= 0 and j >= 0 and l >= 0 and i < n[0] and j < n[1] and l < n[2]:
-        label = int(mt.labels[mt.start[k] + (i * n[1] + j) * n[2] + l])
+    if i >= 0 and j >= 0 and iz >= 0 and i < n[0] and j < n[1] and iz < n[2]:
+        label = int(mt.labels[mt.start[k] + (i * n[1] + j) * n[2] + iz])
     inside = label == LABEL_INSIDE
     deep = label != LABEL_NEAR
     if not deep:
@@ -94,25 +95,26 @@ def _classify(mesh: wp.uint64, c: wp.vec3, near: float) -> int:
 
 
 @wp.kernel
-def _label_blocks(mesh: wp.uint64, lo: wp.vec3, size: float, dims: wp.vec3i, reach: float, labels: wp.array(dtype=wp.int8)):
+def _label_blocks(mesh: wp.uint64, lo: wp.vec3, size: float, dims: wp.vec3i, reach: float,
+                  labels: wp.array(dtype=wp.int8)):
     # a block of BLOCK^3 cells whose centre is farther than reach from the surface lies wholly on one side
     t = wp.tid()
-    l = t % dims[2]
+    iz = t % dims[2]
     j = (t // dims[2]) % dims[1]
     i = t // (dims[1] * dims[2])
-    labels[t] = wp.int8(_classify(mesh, lo + size * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(l) + 0.5), reach))
+    labels[t] = wp.int8(_classify(mesh, lo + size * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(iz) + 0.5), reach))
 
 
 @wp.kernel
-def _label_cells(mesh: wp.uint64, lo: wp.vec3, cell: float, dims: wp.vec3i, near: float, blocks: wp.array(dtype=wp.int8),
-                 bdims: wp.vec3i, labels: wp.array(dtype=wp.int8)):
+def _label_cells(mesh: wp.uint64, lo: wp.vec3, cell: float, dims: wp.vec3i, near: float,
+                 blocks: wp.array(dtype=wp.int8), bdims: wp.vec3i, labels: wp.array(dtype=wp.int8)):
     t = wp.tid()
-    l = t % dims[2]
+    iz = t % dims[2]
     j = (t // dims[2]) % dims[1]
     i = t // (dims[1] * dims[2])
-    label = int(blocks[((i // BLOCK) * bdims[1] + j // BLOCK) * bdims[2] + l // BLOCK])
+    label = int(blocks[((i // BLOCK) * bdims[1] + j // BLOCK) * bdims[2] + iz // BLOCK])
     if label == LABEL_NEAR:  # only cells of blocks near the surface ask the mesh
-        label = _classify(mesh, lo + cell * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(l) + 0.5), near)
+        label = _classify(mesh, lo + cell * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(iz) + 0.5), near)
     labels[t] = wp.int8(label)
 
 
@@ -128,11 +130,11 @@ def label_grid(mesh: TriMesh, wmesh: wp.Mesh, spacing: float, depth: float, devi
     r_cell = 0.5 * math.sqrt(3.0) * cell
     bdims = (dims + BLOCK - 1) // BLOCK
     blocks = wp.zeros(int(bdims.prod()), dtype=wp.int8, device=device)
-    wp.launch(_label_blocks, dim=int(bdims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell * BLOCK, wp.vec3i(*bdims.tolist()),
-              r_cell * BLOCK + depth + r_cell], outputs=[blocks], device=device)
+    wp.launch(_label_blocks, dim=int(bdims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell * BLOCK,
+              wp.vec3i(*bdims.tolist()), r_cell * BLOCK + depth + r_cell], outputs=[blocks], device=device)
     labels = wp.zeros(int(dims.prod()), dtype=wp.int8, device=device)
-    wp.launch(_label_cells, dim=int(dims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()), r_cell + depth,
-              blocks, wp.vec3i(*bdims.tolist())], outputs=[labels], device=device)
+    wp.launch(_label_cells, dim=int(dims.prod()), inputs=[wmesh.id, wp.vec3(*lo), cell, wp.vec3i(*dims.tolist()),
+              r_cell + depth, blocks, wp.vec3i(*bdims.tolist())], outputs=[labels], device=device)
     return lo, cell, dims, labels.numpy(), 2.0 * r_cell + depth + 1e-3 * cell
 
 
@@ -143,9 +145,11 @@ def mesh_tally(entries, device) -> MeshTally:
     mt.container = wp.array([int(e[1]) for e in entries], dtype=wp.int32, device=device)
     mt.depth = wp.array([float(e[2]) for e in entries], dtype=float, device=device)
     grids = [e[3] for e in entries]
-    mt.lo = wp.array([g[0].tolist() for g in grids], dtype=wp.vec3, device=device) if grids else wp.zeros(0, dtype=wp.vec3, device=device)
+    mt.lo = (wp.array([g[0].tolist() for g in grids], dtype=wp.vec3, device=device) if grids
+             else wp.zeros(0, dtype=wp.vec3, device=device))
     mt.cell = wp.array([g[1] for g in grids], dtype=float, device=device)
-    mt.dims = wp.array([g[2].tolist() for g in grids], dtype=wp.vec3i, device=device) if grids else wp.zeros(0, dtype=wp.vec3i, device=device)
+    mt.dims = (wp.array([g[2].tolist() for g in grids], dtype=wp.vec3i, device=device) if grids
+               else wp.zeros(0, dtype=wp.vec3i, device=device))
     starts = np.cumsum([0] + [len(g[3]) for g in grids])[:-1]
     mt.start = wp.array(starts.astype(np.int32), dtype=wp.int32, device=device)
     labels = np.concatenate([g[3] for g in grids]) if grids else np.zeros(1, dtype=np.int8)

@@ -37,7 +37,8 @@ was 0.91 s (lattice: 0.71 s) and a 6 cm block dropped 0.1-0.25 m into a box cont
 in 8 of 8 drops at s = 0.01 m (box tank walls: none, 0.8 mm penetration); at 0.6 s none of 16 drops
 (box mesh and cylinder) leaked, at most 2.8 mm penetration (``test_mesh_container_holds_a_dropped_block``)."""
 SAMPLES_PER_S2 = 1.6
-"""Samples per s^2 of offset surface at :data:`CULL_RADIUS` (1.57: 3,337 on a unit cube at s = 0.05 m; box walls 2,168)."""
+"""Samples per s^2 of offset surface at :data:`CULL_RADIUS` (1.57: 3,337 on a unit cube at s = 0.05 m; box walls
+2,168)."""
 DENSE_STEP = 0.25
 """Step of the dense sampling that the dart throwing thins, in spacings."""
 FAR = 1.0e6
@@ -75,7 +76,8 @@ def signed_distances(wmesh: wp.Mesh, x: np.ndarray, closed: bool, device) -> np.
 
 
 @wp.kernel
-def _ray_depth(mesh: wp.uint64, start: wp.array(dtype=wp.vec3), direction: wp.array(dtype=wp.vec3), max_t: wp.array(dtype=float), out: wp.array(dtype=float)):
+def _ray_depth(mesh: wp.uint64, start: wp.array(dtype=wp.vec3), direction: wp.array(dtype=wp.vec3),
+               max_t: wp.array(dtype=float), out: wp.array(dtype=float)):
     i = wp.tid()
     q = wp.mesh_query_ray(mesh, start[i], direction[i], max_t[i])
     out[i] = wp.where(q.result, q.t, float(FAR))
@@ -89,7 +91,8 @@ def vertex_normals(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np
     vn = np.zeros_like(points)
     for k, (p, q, r) in enumerate(((a, b, c), (b, c, a), (c, a, b))):
         u, v = q - p, r - p
-        ang = np.arccos(np.clip(np.einsum("ij,ij->i", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)), -1, 1))
+        ang = np.arccos(np.clip(np.einsum("ij,ij->i", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)),
+                                -1, 1))
         np.add.at(vn, tris[:, k], fn * ang[:, None])
     vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-30)
     cos = np.ones(len(points))
@@ -108,7 +111,8 @@ def offset_vertices(mesh: TriMesh, wmesh: wp.Mesh, depth: float, outward: bool, 
     eps = 1e-4 * depth
     start = mesh.points + direction * eps
     t = wp.zeros(len(start), dtype=float, device=device)
-    wp.launch(_ray_depth, dim=len(start), inputs=[wmesh.id, wp.array(start.astype(np.float32), dtype=wp.vec3, device=device),
+    wp.launch(_ray_depth, dim=len(start),
+              inputs=[wmesh.id, wp.array(start.astype(np.float32), dtype=wp.vec3, device=device),
               wp.array(direction.astype(np.float32), dtype=wp.vec3, device=device),
               wp.array((2.0 * move + eps).astype(np.float32), dtype=float, device=device)], outputs=[t], device=device)
     move = np.minimum(move, 0.5 * (t.numpy().astype(np.float64) + eps))
@@ -116,7 +120,8 @@ def offset_vertices(mesh: TriMesh, wmesh: wp.Mesh, depth: float, outward: bool, 
 
 
 def _edges(tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unique undirected edges (k, 2) and, per edge, the cosine between its two faces' normals (1 for a boundary edge)."""
+    """Unique undirected edges (k, 2) and, per edge, the cosine between its two faces' normals (1 for a boundary
+    edge)."""
     directed = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
     face = np.tile(np.arange(len(tris)), 3)
     edges, inv = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
@@ -225,7 +230,8 @@ class MeshBoundary:
         self._wp = {}  # id(mesh) -> wp.Mesh, alive as long as the model
         self.moving_samples, self.moving_entries = {}, {}  # obstacle index -> rest samples, escape entry (kept apart)
         samples, entries = [], []
-        for k, (mesh, inside) in enumerate([(m, False) for m in self.obstacles] + ([(container, True)] if container is not None else [])):
+        for k, (mesh, inside) in enumerate([(m, False) for m in self.obstacles]
+                                           + ([(container, True)] if container is not None else [])):
             wm = self._mesh(mesh)
             pts = sample_mesh_layer(mesh, wm, s, inside, device)
             entry = (wm, inside, self.depth, label_grid(mesh, wm, s, self.depth, device)) if mesh.closed else None
@@ -247,7 +253,8 @@ class MeshBoundary:
 
     def outer_box(self, lo, hi) -> tuple[tuple, tuple]:
         """``(lo, hi)`` grown to hold every mesh and boundary sample, by a spacing more [m]."""
-        pts = [np.asarray([lo, hi], dtype=np.float64), self.boundary_points.astype(np.float64), *self.moving_samples.values()]
+        pts = [np.asarray([lo, hi], dtype=np.float64), self.boundary_points.astype(np.float64),
+               *self.moving_samples.values()]
         pts += [m.points for m in self.obstacles + ((self.container,) if self.container is not None else ())]
         allp = np.concatenate(pts)
         return tuple(allp.min(axis=0) - self.spacing), tuple(allp.max(axis=0) + self.spacing)

@@ -5,9 +5,9 @@ Each step [t0, t1] of the solver (:meth:`MovingBoundary.predict`, then :meth:`Mo
 - at the step's start the moving bodies' boundary particles are at X(t0) (the previous step's
   commit, or :meth:`MovingBoundary.place` at the start and on resume), and the neighbour search
   hashes them there with the fluid;
-- ``predict(t1, dt)``: X(t1) = c + R(q(t1)) (X0 - c) + T(t1) on the host (:func:`~warp_pcisph.geometry.motion.transform`),
-  the velocity v_b = (X(t1) - X(t0)) / Δt (a finite difference over the step, so that
-  x_b + Δt v_b = X(t1): the PCISPH density prediction sees the boundary where the step leaves
+- ``predict(t1, dt)``: X(t1) = c + R(q(t1)) (X0 - c) + T(t1) on the host
+  (:func:`~warp_pcisph.geometry.motion.transform`), the velocity v_b = (X(t1) - X(t0)) / Δt (a finite difference over
+  the step, so that x_b + Δt v_b = X(t1): the PCISPH density prediction sees the boundary where the step leaves
   it), and the escape test's world-to-body transforms at t1;
 - ``commit()`` after integration: the particles move to X(t1) in the boundary positions, which
   the neighbour search copies into its point array at its next update (``NeighborSearch.moving``).
@@ -99,8 +99,10 @@ def moving_tally(bodies, mesh_entries, device) -> MovingTally:
     """A :class:`MovingTally` of ``bodies`` (empty arrays without moving bodies), at rest (identity transforms)."""
     mv = MovingTally()
     boxes = [b for b in bodies if b.core is not None]
-    mv.box_lo = wp.array([b.core[0] for b in boxes], dtype=wp.vec3, device=device) if boxes else wp.zeros(0, dtype=wp.vec3, device=device)
-    mv.box_hi = wp.array([b.core[1] for b in boxes], dtype=wp.vec3, device=device) if boxes else wp.zeros(0, dtype=wp.vec3, device=device)
+    mv.box_lo = (wp.array([b.core[0] for b in boxes], dtype=wp.vec3, device=device) if boxes
+                 else wp.zeros(0, dtype=wp.vec3, device=device))
+    mv.box_hi = (wp.array([b.core[1] for b in boxes], dtype=wp.vec3, device=device) if boxes
+                 else wp.zeros(0, dtype=wp.vec3, device=device))
     mv.box_xf = wp.array([wp.transform_identity()] * len(boxes), dtype=wp.transform, device=device)
     mv.meshes = mesh_tally(mesh_entries, device)
     mv.mesh_xf = wp.array([wp.transform_identity()] * len(mesh_entries), dtype=wp.transform, device=device)
@@ -108,7 +110,8 @@ def moving_tally(bodies, mesh_entries, device) -> MovingTally:
 
 
 def body_motions(scene) -> list[tuple[str, object, np.ndarray]]:
-    """``(field, motion, center)`` of the scene's moving obstacles, boxes then meshes (the order of :func:`moving_bodies`)."""
+    """``(field, motion, center)`` of the scene's moving obstacles, boxes then meshes (the order of
+    :func:`moving_bodies`)."""
     motions = getattr(scene, "motions", {})
     out = []
     for k, ob in enumerate(scene.obstacles):
@@ -137,14 +140,16 @@ def moving_bodies(scene, spacing: float, dim: int, meshes, first: int) -> list[M
             lo, hi = list(core.lo), list(core.hi)
             if dim == 2:
                 lo[2], hi[2] = -spacing, spacing
-            bodies.append(MovingBody(key, motions[key], body_center(box_corners(ob.lo, ob.hi)), rest, first, (tuple(lo), tuple(hi))))
+            bodies.append(MovingBody(key, motions[key], body_center(box_corners(ob.lo, ob.hi)), rest, first,
+                                     (tuple(lo), tuple(hi))))
             first += len(rest)
     entries = sorted(meshes.moving_entries)
     for k, mesh in enumerate(scene.obstacle_meshes):
         key = f"obstacle_meshes[{k}]"
         if key in motions:
             rest = meshes.moving_samples[k]
-            bodies.append(MovingBody(key, motions[key], body_center(mesh.points), rest, first, None, entries.index(k) if k in entries else -1))
+            bodies.append(MovingBody(key, motions[key], body_center(mesh.points), rest, first, None,
+                                     entries.index(k) if k in entries else -1))
             first += len(rest)
     return bodies
 
@@ -153,8 +158,8 @@ def rigid_volumes(bx: np.ndarray, first: int, bodies, grid_dims, h: float, devic
     """Akinci volumes ψ_b [m^dim] of the boundary ``bx``: the static particles (``bx[:first]``) among
     themselves, each moving body's among its own (:func:`~warp_pcisph.boundary.sampling.boundary_volumes`)."""
     sets = [bx[:first]] + [b.rest for b in bodies]
-    parts = [boundary_volumes(wp.array(np.asarray(x, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device), grid_dims, h, device, dim)
-             for x in sets]
+    parts = [boundary_volumes(wp.array(np.asarray(x, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device),
+                              grid_dims, h, device, dim) for x in sets]
     return wp.array(np.concatenate([p.numpy() for p in parts]).astype(np.float32), dtype=wp.float32, device=device)
 
 
@@ -244,7 +249,8 @@ class MovingBoundary:
         self._t1 = float(t1)
 
     def commit(self) -> None:
-        """After integration: the moving particles move to X(t1) (the neighbour search's next update hashes them there)."""
+        """After integration: the moving particles move to X(t1) (the neighbour search's next update hashes them
+        there)."""
         self._x0, self._x1 = self._x1, self._x0
         wp.copy(self.boundary_x, self.x_pred, dest_offset=self.first, src_offset=self.first, count=self.count)
         self.time = self._t1

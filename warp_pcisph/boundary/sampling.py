@@ -118,7 +118,8 @@ def _axis_count(a: float, b: float, spacing: float) -> int:
 
 
 def surface_sample_count(box: Box, spacing: float, dim: int = 3) -> int:
-    """How many points :func:`sample_box_surface` (2D: :func:`sample_rect_outline`) returns for ``box``, computed without sampling."""
+    """How many points :func:`sample_box_surface` (2D: :func:`sample_rect_outline`) returns for ``box``, computed
+    without sampling."""
     n = [_axis_count(float(box.lo[d]), float(box.hi[d]), spacing) for d in range(dim)]
     inner = total = 1
     for k in n:
@@ -137,7 +138,8 @@ def fill_count(box: Box, spacing: float, dim: int = 3) -> int:
 
 
 def sample_rect_outline(lo, hi, spacing: float) -> np.ndarray:
-    """2D: points on the outline of the rectangle [lo, hi] (x, y) at about ``spacing`` apart, z = 0; shape (m, 3), float32."""
+    """2D: points on the outline of the rectangle [lo, hi] (x, y) at about ``spacing`` apart, z = 0; shape (m, 3),
+    float32."""
     ax = _axis_samples(float(lo[0]), float(hi[0]), spacing)
     ay = _axis_samples(float(lo[1]), float(hi[1]), spacing)
     gx, gy = np.meshgrid(ax, ay, indexing="ij")
@@ -186,7 +188,8 @@ def _half_lattice(dim: int, sign: int) -> np.ndarray:
 def _wall_offset_unit(dim: int = 3) -> float:
     # in units of the spacing (s = 1, h = 2), densities in units of rho0 (m = rho0 s^dim)
     h = 2.0
-    own = float(cubic_w_np(np.linalg.norm(_half_lattice(dim, +1), axis=1), h, dim).sum())  # first layer of a half-lattice
+    # first layer of a half-lattice
+    own = float(cubic_w_np(np.linalg.norm(_half_lattice(dim, +1), axis=1), h, dim).sum())
     psi = 1.0 / _plane(0.0, dim)  # Akinci volume of a particle in a flat layer
     lo, hi = 1.0, h
     for _ in range(60):  # the wall's share decreases with the distance d on (s, h)
@@ -305,7 +308,8 @@ def boundary_volumes(xb: wp.array, grid_dims: tuple[int, int, int], h: float, de
     if xb.shape[0]:
         grid = wp.HashGrid(*grid_dims, device=device)
         grid.build(xb, h)
-        wp.launch(compute_boundary_volume, dim=xb.shape[0], inputs=[grid.id, xb, h, kernel_norms(dim, h)[0]], outputs=[psi], device=device)
+        wp.launch(compute_boundary_volume, dim=xb.shape[0], inputs=[grid.id, xb, h, kernel_norms(dim, h)[0]],
+                  outputs=[psi], device=device)
     return psi
 
 
@@ -323,7 +327,8 @@ def _bisect_factor(density, rest_density: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def tank_corner_factors(tank: Box, spacing: float, xb: np.ndarray, psi: np.ndarray, rest_density: float, dim: int = 3) -> np.ndarray:
+def tank_corner_factors(tank: Box, spacing: float, xb: np.ndarray, psi: np.ndarray, rest_density: float,
+                        dim: int = 3) -> np.ndarray:
     """Factors on the volumes ψ_b of the tank's boundary particles ``xb`` [1], shape (len(xb),).
 
     A boundary particle lies on a face, an edge (two coordinates on the layer box's

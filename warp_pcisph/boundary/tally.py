@@ -132,7 +132,8 @@ def tally_state(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v: wp.array
 
 
 def tally_init(partial: wp.array) -> wp.array:
-    """The start values of the reduction array ``partial`` (one row per chunk): zeros, and -inf-like for the two height columns."""
+    """The start values of the reduction array ``partial`` (one row per chunk): zeros, and -inf-like for the two height
+    columns."""
     init = np.zeros(partial.shape, dtype=np.float32)
     init[:, TALLY_TOP] = init[:, TALLY_NEG_BOTTOM] = -np.finfo(np.float32).max
     return wp.array(init, dtype=wp.float32, device=partial.device)
@@ -142,5 +143,5 @@ def read_tally(partial: wp.array) -> tuple[float, float, int, int, int]:
     """(max speed [m/s], fluid height [m], escaped, non-finite, in a sink) of a finished tally: one host read."""
     t = partial.numpy()
     height = max(0.0, float(t[:, TALLY_TOP].max()) + float(t[:, TALLY_NEG_BOTTOM].max()))
-    return (float(t[:, TALLY_VMAX].max()), height, int(round(t[:, TALLY_ESCAPED].sum())), int(round(t[:, TALLY_NONFINITE].sum())),
-            int(round(t[:, TALLY_REMOVED].sum())))
+    return (float(t[:, TALLY_VMAX].max()), height, int(round(t[:, TALLY_ESCAPED].sum())),
+            int(round(t[:, TALLY_NONFINITE].sum())), int(round(t[:, TALLY_REMOVED].sum())))

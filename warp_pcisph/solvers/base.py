@@ -97,7 +97,8 @@ class SolverBase:
         self.alpha_ch = self.model.artificial_viscosity * self.sound_speed * self.model.h
 
     def effective_viscosity(self) -> float:
-        """ν plus the artificial viscosity's equivalent α c h / 10 (Monaghan 2005, 3D) [m²/s], for the viscous step bound."""
+        """ν plus the artificial viscosity's equivalent α c h / 10 (Monaghan 2005, 3D) [m²/s], for the viscous step
+        bound."""
         return self.model.viscosity + 0.1 * self.alpha_ch
 
     # -- pieces --------------------------------------------------------------------------
@@ -140,8 +141,8 @@ class SolverBase:
         self.launcher.launch(
             self._nonpressure_kernel(),
             state.particle_count,
-            [state.x, state.v, state.rho, self.neighbors.lists, self.boundary.data, m.gravity_wp, m.viscosity, self.alpha_ch, m.mass,
-             m.rest_density, dt, factor, self.a_nonp, self.x_pred, out],
+            [state.x, state.v, state.rho, self.neighbors.lists, self.boundary.data, m.gravity_wp, m.viscosity,
+             self.alpha_ch, m.mass, m.rest_density, dt, factor, self.a_nonp, self.x_pred, out],
         )
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
@@ -160,15 +161,16 @@ class SolverBase:
 
     def _integrate(self, state, dt: float) -> tuple[float, float, int, int, int]:
         wp.copy(self.tally_partial, self._tally_init)
-        self.launcher.launch(K.integrate, state.particle_count,
-                             [self.a_nonp, self.a_p, dt, self.boundary.tally, state.x, state.v, self.keep, self.tally_partial])
+        self.launcher.launch(K.integrate, state.particle_count, [self.a_nonp, self.a_p, dt, self.boundary.tally,
+                                                                 state.x, state.v, self.keep, self.tally_partial])
         state.version += 1
         return self._read_tally()
 
     def tally(self, state) -> tuple[float, float, int, int]:
         """(max speed [m/s], fluid height [m], escaped, non-finite) of ``state`` without stepping."""
         wp.copy(self.tally_partial, self._tally_init)
-        self.launcher.launch(tally_state, state.particle_count, [state.x, state.v, self.boundary.tally, self.keep, self.tally_partial])
+        self.launcher.launch(tally_state, state.particle_count,
+                             [state.x, state.v, self.boundary.tally, self.keep, self.tally_partial])
         return self._read_tally()[:4]
 
     def _read_tally(self) -> tuple[float, float, int, int, int]:

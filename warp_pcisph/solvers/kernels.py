@@ -199,7 +199,8 @@ def integrate(
     keep: wp.array(dtype=wp.int32),
     partial: wp.array2d(dtype=wp.float32),
 ):
-    """Symplectic Euler: v += dt a, x += dt v; then the step tally (:func:`~warp_pcisph.boundary.tally.tally_particle`)."""
+    """Symplectic Euler: v += dt a, x += dt v; then the step tally
+    (:func:`~warp_pcisph.boundary.tally.tally_particle`)."""
     i = wp.tid() + offset
     vi = v[i] + dt * (a_nonp[i] + a_p[i])
     xi = x[i] + dt * vi

@@ -50,7 +50,8 @@ FORCE_DENSITIES = ("rest", "particle")
 
 
 def prototype_neighbors(spacing: float, h: float, dim: int = 3) -> np.ndarray:
-    """Offsets x_i - x_j [m] of the neighbours of a particle inside a full cubic (2D: square) lattice of ``spacing``; shape (k, dim)."""
+    """Offsets x_i - x_j [m] of the neighbours of a particle inside a full cubic (2D: square) lattice of ``spacing``;
+    shape (k, dim)."""
     r = int(math.ceil(h / spacing))
     k = np.arange(-r, r + 1, dtype=np.float64) * spacing
     d = np.stack(np.meshgrid(*([k] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
@@ -83,7 +84,8 @@ def pcisph_kernels(boundary_cls):
     gradients = boundary_cls.density_gradients
 
     @wp.func
-    def diagonal_scale(i: int, xi: wp.vec3, sf: wp.vec3, s2: float, nl: NeighborLists, bd: Data, rho0: float, diag_factor: float):
+    def diagonal_scale(i: int, xi: wp.vec3, sf: wp.vec3, s2: float, nl: NeighborLists, bd: Data, rho0: float,
+                       diag_factor: float):
         """min(1, 1 / (2 δ A_ii)) from the fluid sums sf = Σ_j m ∇W_ij, s2 = Σ_j |m ∇W_ij|² and the boundary.
 
         A_ii = -∂ρ*_i/∂p_i = (Δt²/ρ0²) (D_i · G_i + s2), D_i = sf + D_b (how x_i moves ρ_i), G_i = sf + G_b
@@ -198,8 +200,10 @@ class SolverPCISPH(SolverBase):
                 raise InputError(f"pcisph.eta: must be < 1 (a fraction, 0.01 = 1 %), got {self.eta!r}")
             inputs.choice("pcisph.error", self.error, ERROR_NORMS)
             inputs.integer("pcisph.min_iterations", self.min_iterations, minimum=1)
-            if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int) or self.max_iterations < self.min_iterations:
-                raise InputError(f"pcisph.max_iterations: must be an integer >= min_iterations, got {self.max_iterations!r}")
+            if (isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int)
+                    or self.max_iterations < self.min_iterations):
+                raise InputError(f"pcisph.max_iterations: must be an integer >= min_iterations, "
+                                 f"got {self.max_iterations!r}")
             inputs.choice("pcisph.delta", self.delta, DELTAS)
             inputs.choice("pcisph.force_density", self.force_density, FORCE_DENSITIES)
             if not isinstance(self.stiffness_cap, bool):
@@ -208,7 +212,8 @@ class SolverPCISPH(SolverBase):
             if not 0.0 <= w < 1.0:
                 raise InputError(f"pcisph.warm_start: must be in [0, 1), got {self.warm_start!r}")
 
-    def __init__(self, model, boundary, launcher: Launcher, config: "SolverPCISPH.Config | None" = None, pressure_factor: float = 1.0):
+    def __init__(self, model, boundary, launcher: Launcher, config: "SolverPCISPH.Config | None" = None,
+                 pressure_factor: float = 1.0):
         super().__init__(model, boundary, launcher, pressure_factor)
         self.config = config or SolverPCISPH.Config()
         c = self.config
@@ -229,7 +234,8 @@ class SolverPCISPH(SolverBase):
         self._set_sound_speed(10.0 * math.sqrt(2.0 * self.gravity_norm * model.initial_height))
 
     bound_field = "pcisph.eta"
-    bound_text = "the solver's pressure bound (for PCISPH: pcisph.eta, pcisph.min_iterations and the depth of the water)"
+    bound_text = ("the solver's pressure bound (for PCISPH: pcisph.eta, pcisph.min_iterations "
+                  "and the depth of the water)")
 
     def _nonpressure_kernel(self):
         return self._nonpressure_pcisph
@@ -245,11 +251,13 @@ class SolverPCISPH(SolverBase):
         c = self.config
         err = stats.density_error_max if c.error == "max" else stats.density_error_mean
         if stats.converged and err > c.eta * (1.0 + 1e-6):
-            return f"a converged step reports compression {err * 100:.3g} % ({c.error}) above pcisph.eta = {c.eta * 100:.3g} %"
+            return (f"a converged step reports compression {err * 100:.3g} % ({c.error}) "
+                    f"above pcisph.eta = {c.eta * 100:.3g} %")
         limit = max(self.unconverged_limit[0] * c.eta, self.unconverged_limit[1])
         if not stats.converged and err > limit:
-            return (f"the pressure solve did not converge in {stats.iterations} iterations: compression {err * 100:.3g} % ({c.error}) "
-                    f"is above max({self.unconverged_limit[0]:g} x pcisph.eta, {self.unconverged_limit[1] * 100:g} %) = {limit * 100:.3g} %")
+            return (f"the pressure solve did not converge in {stats.iterations} iterations: compression "
+                    f"{err * 100:.3g} % ({c.error}) is above max({self.unconverged_limit[0]:g} x pcisph.eta, "
+                    f"{self.unconverged_limit[1] * 100:g} %) = {limit * 100:.3g} %")
         return None
 
     def max_dt(self, fluid_height: float) -> float:
@@ -271,7 +279,8 @@ class SolverPCISPH(SolverBase):
             return math.inf
         c = self.config
         # a warm start w carries w of the pressure over, so only (1 - w) of it is rebuilt from compression
-        return math.sqrt(c.min_iterations * c.eta * self.delta_dt2 / ((1.0 - c.warm_start) * g * max(fluid_height, self.model.spacing)))
+        return math.sqrt(c.min_iterations * c.eta * self.delta_dt2
+                         / ((1.0 - c.warm_start) * g * max(fluid_height, self.model.spacing)))
 
     def delta_within(self, delta: float) -> float:
         """δ [m²/s²] for the part of the error within η: ``delta``, capped by ``stiffness_cap``.
@@ -283,7 +292,8 @@ class SolverPCISPH(SolverBase):
         if not self.config.stiffness_cap or self.gravity_norm <= 0.0:
             return delta
         c = self.config
-        cap = (1.0 - c.warm_start) * self.gravity_norm * max(self.fluid_height, self.model.spacing) / (c.min_iterations * c.eta * self.pressure_factor**2)
+        cap = ((1.0 - c.warm_start) * self.gravity_norm * max(self.fluid_height, self.model.spacing)
+               / (c.min_iterations * c.eta * self.pressure_factor**2))
         return min(delta, cap)
 
     def _correct(self, state, delta: float, delta_within: float, p_in, p_out) -> tuple[float, float]:
@@ -293,8 +303,8 @@ class SolverPCISPH(SolverBase):
         self.launcher.launch(
             self._update_kernel,
             state.particle_count,
-            [self.x_pred, self.neighbors.lists, self.boundary.data, m.mass, m.rest_density, delta, delta_within, self.config.eta * m.rest_density,
-             self.delta_scale, p_in, self.rho_pred, p_out, self.err_partial],
+            [self.x_pred, self.neighbors.lists, self.boundary.data, m.mass, m.rest_density, delta, delta_within,
+             self.config.eta * m.rest_density, self.delta_scale, p_in, self.rho_pred, p_out, self.err_partial],
         )
         return self._read_errors(state.particle_count)
 

@@ -68,7 +68,8 @@ class SolverWCSPH(SolverBase):
             inputs.positive("wcsph.stiffness", self.stiffness)
             inputs.positive("wcsph.gamma", self.gamma)
 
-    def __init__(self, model, boundary, launcher: Launcher, config: "SolverWCSPH.Config | None" = None, pressure_factor: float = 1.0):
+    def __init__(self, model, boundary, launcher: Launcher, config: "SolverWCSPH.Config | None" = None,
+                 pressure_factor: float = 1.0):
         super().__init__(model, boundary, launcher, pressure_factor)
         self.config = config or SolverWCSPH.Config()
         self._set_sound_speed(math.sqrt(self.config.stiffness))

@@ -110,10 +110,10 @@ def cubic_grad_w_np(d: np.ndarray, h: float, dim: int | None = None) -> np.ndarr
     """numpy twin of :func:`cubic_grad_w`: gradients for offsets ``d`` of shape (..., dim)."""
     d = np.asarray(d, dtype=np.float64)
     dim = d.shape[-1] if dim is None else dim
-    _, l = _norm(dim, h)
+    _, gnorm = _norm(dim, h)
     r = np.linalg.norm(d, axis=-1)
     q = r / h
-    gq = np.where(q <= 0.5, l * q * (3.0 * q - 2.0), -l * np.clip(1.0 - q, 0.0, None) ** 2)
+    gq = np.where(q <= 0.5, gnorm * q * (3.0 * q - 2.0), -gnorm * np.clip(1.0 - q, 0.0, None) ** 2)
     gq = np.where((r > 1e-9 * h) & (q <= 1.0), gq, 0.0)
     scale = np.divide(gq, r * h, out=np.zeros_like(r), where=r > 0)
     return d * scale[..., None]

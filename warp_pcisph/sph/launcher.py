@@ -102,7 +102,8 @@ class Launcher:
             for o, c in ranges:
                 wp.launch(kernel, dim=c, inputs=[o, *inputs], device=self.device)
             return
-        futures = [self._pool.submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=self.device) for o, c in ranges]
+        futures = [self._pool.submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=self.device)
+                   for o, c in ranges]
         for f in futures:
             f.result()
 

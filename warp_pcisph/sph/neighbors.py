@@ -44,7 +44,8 @@ class NeighborLists:
     boundary_count: wp.array(dtype=wp.int32)
     boundary_slots: int
     boundary_psi: wp.array(dtype=wp.float32)
-    """Volume ψ_b of each boundary sample [m^dim] (the boundary model's :attr:`~warp_pcisph.boundary.base.Boundary.sample_psi`)."""
+    """Volume ψ_b of each boundary sample [m^dim] (the boundary model's
+    :attr:`~warp_pcisph.boundary.base.Boundary.sample_psi`)."""
     h: float
     """Support radius [m]."""
     w_norm: float
@@ -158,11 +159,13 @@ class NeighborSearch:
         self.grown = 0
         self._version = -1
         self.moving: tuple[int, int] | None = boundary.moving_samples
-        """``(first, count)`` of the samples that move: copied from the boundary's samples into the grid's points at every update."""
+        """``(first, count)`` of the samples that move: copied from the boundary's samples into the grid's points at
+        every update."""
         self._views: dict = {}
 
     def _place_boundary(self, n: int) -> wp.array:
-        """The grid's points for ``n`` fluid particles: the samples copied to rows n.. (when n changed), and the view of n + sample rows."""
+        """The grid's points for ``n`` fluid particles: the samples copied to rows n.. (when n changed), and the view of
+        n + sample rows."""
         b = self.sample_count
         if n != self._boundary_at:
             if b:
@@ -172,8 +175,8 @@ class NeighborSearch:
         return self._points_view[1]
 
     def head(self, a: wp.array, n: int) -> wp.array:
-        """The first ``n`` rows of ``a`` (:func:`~warp_pcisph.sph.state.head`), with the views kept while the count stays
-        (no new view object per step)."""
+        """The first ``n`` rows of ``a`` (:func:`~warp_pcisph.sph.state.head`), with the views kept while the count
+        stays (no new view object per step)."""
         if n == a.shape[0]:
             return a
         key = (a.ptr, n)

@@ -70,7 +70,8 @@ def gather_by_cell(offset: int, chunk: int, grid: wp.uint64, src: wp.array(dtype
 
 
 @wp.kernel
-def scatter_kept(offset: int, chunk: int, keep: wp.array(dtype=wp.int32), dest: wp.array(dtype=wp.int32), src: wp.array(dtype=Any),
+def scatter_kept(offset: int, chunk: int, keep: wp.array(dtype=wp.int32), dest: wp.array(dtype=wp.int32),
+                 src: wp.array(dtype=Any),
                  # outputs
                  dst: wp.array(dtype=Any)):
     """dst[dest[i]] = src[i] for each kept row (``keep[i]`` = 1; ``dest`` the exclusive prefix sum of ``keep``)."""
@@ -107,7 +108,8 @@ class State:
         version: bumped whenever ``x`` changes, so derived data know when they are stale.
     """
 
-    def __init__(self, arrays: dict[str, wp.array], fields=CORE_FIELDS, active: int | None = None, next_id: int | None = None):
+    def __init__(self, arrays: dict[str, wp.array], fields=CORE_FIELDS, active: int | None = None,
+                 next_id: int | None = None):
         self.fields: tuple[Field, ...] = tuple(fields)
         for f in self.fields:
             setattr(self, f.name, arrays[f.name])
@@ -119,7 +121,8 @@ class State:
 
     @classmethod
     def allocate(cls, capacity: int, fields, device, x: np.ndarray, rest_density: float, active: int) -> "State":
-        """A state at rest at ``x`` (its first ``active`` rows), ids 0..capacity-1, ρ = ``rest_density``, other fields at their ``initial``."""
+        """A state at rest at ``x`` (its first ``active`` rows), ids 0..capacity-1, ρ = ``rest_density``, other fields
+        at their ``initial``."""
         arrays = {}
         pos = np.zeros((capacity, 3), dtype=np.float32)
         pos[:active] = x

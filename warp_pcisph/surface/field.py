@@ -84,9 +84,12 @@ def _mark_blocks(
     """Flag the blocks a particle's (padded) support overlaps; key = the particle's own block."""
     tid = wp.tid()
     p = x[tid] - origin
-    for bi in range(wp.max(int(wp.floor((p[0] - reach_lo) / block_width)), 0), wp.min(int(wp.floor((p[0] + reach_hi) / block_width)), bdims[0] - 1) + 1):
-        for bj in range(wp.max(int(wp.floor((p[1] - reach_lo) / block_width)), 0), wp.min(int(wp.floor((p[1] + reach_hi) / block_width)), bdims[1] - 1) + 1):
-            for bk in range(wp.max(int(wp.floor((p[2] - reach_lo) / block_width)), 0), wp.min(int(wp.floor((p[2] + reach_hi) / block_width)), bdims[2] - 1) + 1):
+    for bi in range(wp.max(int(wp.floor((p[0] - reach_lo) / block_width)), 0),
+                    wp.min(int(wp.floor((p[0] + reach_hi) / block_width)), bdims[0] - 1) + 1):
+        for bj in range(wp.max(int(wp.floor((p[1] - reach_lo) / block_width)), 0),
+                        wp.min(int(wp.floor((p[1] + reach_hi) / block_width)), bdims[1] - 1) + 1):
+            for bk in range(wp.max(int(wp.floor((p[2] - reach_lo) / block_width)), 0),
+                            wp.min(int(wp.floor((p[2] + reach_hi) / block_width)), bdims[2] - 1) + 1):
                 flags[(bi * bdims[1] + bj) * bdims[2] + bk] = 1
     bi = int(wp.floor(p[0] / block_width))
     bj = int(wp.floor(p[1] / block_width))
@@ -198,7 +201,8 @@ def _particle_weights_chunked(
     weight[i] = w
 
 
-def splat_phases(slab_of_particle: np.ndarray, slab_width: float, h: float, threads: int) -> list[list[tuple[int, int]]]:
+def splat_phases(slab_of_particle: np.ndarray, slab_width: float, h: float,
+                 threads: int) -> list[list[tuple[int, int]]]:
     """Particle ranges (sorted by slab) for the splat: phases of ranges that share no node.
 
     Groups of whole x-slabs, each group wider than 2 h, in x order; even groups run
