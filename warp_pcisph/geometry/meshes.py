@@ -61,7 +61,8 @@ class TriMesh:
         return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
 
     def volume(self) -> float:
-        """Signed enclosed volume [m^3] (> 0 for an outward-facing closed mesh; a fill holds about volume / s^3 particles)."""
+        """Signed enclosed volume [m^3] (> 0 for an outward-facing closed mesh; a fill holds about volume / s^3
+        particles)."""
         a, b, c = (self.points[self.triangles[:, k]] for k in range(3))
         return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
@@ -91,11 +92,13 @@ def read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if len(data) >= 84:
         (count,) = struct.unpack_from("<I", data, 80)
         if len(data) == 84 + 50 * count:  # binary: the size is exact
-            rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]), count=count, offset=84)
+            rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
+                                count=count, offset=84)
             corners = rec["v"].astype(np.float64).reshape(-1, 3)
     if corners is None:
         text = data.decode("ascii", errors="replace").split()
-        corners = np.asarray([[float(x) for x in text[k + 1 : k + 4]] for k, w in enumerate(text) if w == "vertex"], dtype=np.float64).reshape(-1, 3)
+        corners = np.asarray([[float(x) for x in text[k + 1 : k + 4]] for k, w in enumerate(text) if w == "vertex"],
+                             dtype=np.float64).reshape(-1, 3)
     pts, inverse = np.unique(corners, axis=0, return_inverse=True)
     return pts, inverse.reshape(-1, 3).astype(np.int64)
 
@@ -111,9 +114,11 @@ def find_usd_mesh(stage, prim_path: str | None, path, field: str):
         if prim is None or not prim.IsValid():
             raise InputError(f"{field}: prim {prim_path!r} does not exist in '{path}'")
         if not prim.IsA(UsdGeom.Mesh):
-            raise InputError(f"{field}: prim {prim_path!r} in '{path}' is a {prim.GetTypeName() or 'typeless prim'}, not a Mesh")
+            raise InputError(f"{field}: prim {prim_path!r} in '{path}' is a {prim.GetTypeName() or 'typeless prim'}, "
+                             f"not a Mesh")
     else:
-        prim = next((p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and UsdGeom.Mesh(p).GetFaceVertexCountsAttr().Get()), None)
+        prim = next((p for p in stage.Traverse()
+                     if p.IsA(UsdGeom.Mesh) and UsdGeom.Mesh(p).GetFaceVertexCountsAttr().Get()), None)
         if prim is None:
             raise InputError(f"{field}: '{path}' holds no UsdGeom.Mesh with faces")
     return prim
@@ -161,7 +166,8 @@ def load(field: str, source) -> tuple[np.ndarray, np.ndarray, str]:
         path = Path(text)
         suffix = path.suffix.lower()
         if suffix not in MESH_SUFFIXES:
-            raise InputError(f"{field}: {str(source)!r} is not a mesh file (expected one of {', '.join(MESH_SUFFIXES)})")
+            raise InputError(f"{field}: {str(source)!r} is not a mesh file "
+                             f"(expected one of {', '.join(MESH_SUFFIXES)})")
         if not path.is_file():
             raise InputError(f"{field}: file {text!r} does not exist")
         try:
@@ -181,7 +187,8 @@ def load(field: str, source) -> tuple[np.ndarray, np.ndarray, str]:
         pts = np.asarray(pts, dtype=np.float64)
         tris = np.asarray(tris)
     except (TypeError, ValueError):
-        raise InputError(f"{field}: expected a mesh file path or a (points, triangles) pair, got {type(source).__name__}") from None
+        raise InputError(f"{field}: expected a mesh file path or a (points, triangles) pair, "
+                         f"got {type(source).__name__}") from None
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise InputError(f"{field}: points must have shape (n, 3), got {pts.shape}")
     if tris.ndim != 2 or tris.shape[1] != 3 or (tris.size and not np.issubdtype(tris.dtype, np.integer)):
@@ -205,7 +212,8 @@ def _scale_arg(field: str, scale) -> np.ndarray:
         scale = (scale, scale, scale)
     sv = np.asarray(inputs.vec3(f"{field}.scale", scale), dtype=np.float64)
     if not (sv > 0).all():
-        raise InputError(f"{field}.scale: every factor must be > 0 (a zero or negative scale is degenerate or mirrors), got {tuple(float(v) for v in sv)}")
+        raise InputError(f"{field}.scale: every factor must be > 0 (a zero or negative scale is degenerate or "
+                         f"mirrors), got {tuple(float(v) for v in sv)}")
     return sv
 
 
@@ -240,7 +248,9 @@ def place(field: str, source, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0
         k = int(np.argwhere(~np.isfinite(pts).all(axis=1))[0, 0])
         raise InputError(f"{field}: vertex {k} is not finite: {tuple(float(v) for v in pts[k])}")
     if tris.min() < 0 or tris.max() >= len(pts):
-        raise InputError(f"{field}: a triangle refers to vertex {int(tris.max() if tris.max() >= len(pts) else tris.min())}, but the mesh has {len(pts)} vertices")
+        raise InputError(f"{field}: a triangle refers to vertex "
+                         f"{int(tris.max() if tris.max() >= len(pts) else tris.min())}, "
+                         f"but the mesh has {len(pts)} vertices")
     pts, inverse = np.unique(pts, axis=0, return_inverse=True)  # weld copies of a vertex (split normals, UV seams)
     tris = inverse.reshape(-1)[tris]
     pts = (pts * sv) @ rotation_matrix(r).T + t
@@ -249,7 +259,8 @@ def place(field: str, source, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0
         raise InputError(f"{field}: the mesh has zero area after scaling (scale {tuple(float(v) for v in sv)})")
     tris = tris[area > 0]
     open_edges, flipped = edge_counts(tris)
-    mesh = TriMesh(name or label, pts, tris.astype(np.int32), open_edges == 0 and flipped == 0, str(source) if isinstance(source, (str, Path)) else "arrays")
+    mesh = TriMesh(name or label, pts, tris.astype(np.int32), open_edges == 0 and flipped == 0,
+                   str(source) if isinstance(source, (str, Path)) else "arrays")
     if mesh.closed and mesh.volume() < 0:
         mesh = TriMesh(mesh.name, pts, np.ascontiguousarray(mesh.triangles[:, ::-1]), True, mesh.source)
     return mesh
@@ -285,21 +296,25 @@ def check_scene_meshes(scene) -> None:
     obstacles, container, fluids = scene.obstacle_meshes, scene.container_mesh, scene.fluid_meshes
     if not isinstance(obstacles, list) or not isinstance(fluids, list):
         raise InputError("obstacle_meshes: expected lists of meshes (use scene.add_obstacle_mesh / add_fluid_mesh)")
-    named = [(f"obstacle_meshes[{k}]", m) for k, m in enumerate(obstacles)] + [(f"fluid_meshes[{k}]", m) for k, m in enumerate(fluids)]
+    named = ([(f"obstacle_meshes[{k}]", m) for k, m in enumerate(obstacles)]
+             + [(f"fluid_meshes[{k}]", m) for k, m in enumerate(fluids)])
     if container is not None:
         named.append(("container_mesh", container))
     if named and scene.dim != 3:
         raise InputError(f"{named[0][0]}: meshes are 3D only, but this scene has dim = {scene.dim!r}")
     for field, mesh in named:
         if not isinstance(mesh, TriMesh):
-            raise InputError(f"{field}: expected a mesh placed by the scene's add_/set_ methods, got {type(mesh).__name__}")
+            raise InputError(f"{field}: expected a mesh placed by the scene's add_/set_ methods, "
+                             f"got {type(mesh).__name__}")
         if not field.startswith("obstacle"):
             require_closed(field, mesh)
-    lo, hi = (container.lo, container.hi) if container is not None else (scene.tank.lo, scene.tank.hi) if scene.tank is not None else (None, None)
+    lo, hi = ((container.lo, container.hi) if container is not None
+              else (scene.tank.lo, scene.tank.hi) if scene.tank is not None else (None, None))
     if lo is None:
         return
     for field, mesh in named[: len(named) - (container is not None)]:
         eps = 1e-6 * max(1.0, *(abs(v) for v in lo + hi))
         if any(mesh.lo[d] < lo[d] - eps or mesh.hi[d] > hi[d] + eps for d in range(3)):
             where = "the container mesh's box" if container is not None else "the tank"
-            raise InputError(f"{field}: mesh {mesh.name!r} with bounds {_fmt_box(mesh.lo, mesh.hi)} is not inside {where} {_fmt_box(lo, hi)}")
+            raise InputError(f"{field}: mesh {mesh.name!r} with bounds {_fmt_box(mesh.lo, mesh.hi)} is not inside "
+                             f"{where} {_fmt_box(lo, hi)}")

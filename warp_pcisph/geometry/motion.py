@@ -70,7 +70,8 @@ class Sweep:
 
 @dataclass
 class Rocking:
-    """Rotation about ``axis`` (through the obstacle's centre) by θ(t) = amplitude_deg · sin(2π t / period) [degrees] (a flap)."""
+    """Rotation about ``axis`` (through the obstacle's centre) by θ(t) = amplitude_deg · sin(2π t / period) [degrees] (a
+    flap)."""
 
     axis: tuple = (0.0, 0.0, 1.0)
     amplitude_deg: float = 10.0
@@ -175,19 +176,22 @@ def pose(field: str, motion, t: float, dim: int = 3) -> tuple[np.ndarray, np.nda
     if dim == 2 and tr.shape == (2,):
         tr = np.append(tr, 0.0)
     if tr.shape != (3,):
-        raise InputError(f"{where}: the translation must be {'2 or ' if dim == 2 else ''}3 numbers [m], got shape {tr.shape}: {tr.tolist()!r}")
+        raise InputError(f"{where}: the translation must be {'2 or ' if dim == 2 else ''}3 numbers [m], "
+                         f"got shape {tr.shape}: {tr.tolist()!r}")
     if q.shape != (4,):
-        raise InputError(f"{where}: the rotation must be a quaternion of 4 numbers (x, y, z, w), got shape {q.shape}: {q.tolist()!r}")
+        raise InputError(f"{where}: the rotation must be a quaternion of 4 numbers (x, y, z, w), "
+                         f"got shape {q.shape}: {q.tolist()!r}")
     if not np.isfinite(tr).all():
         raise InputError(f"{where}: the translation is not finite: {tr.tolist()!r}")
     if not np.isfinite(q).all():
         raise InputError(f"{where}: the rotation quaternion is not finite: {q.tolist()!r}")
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > UNIT_TOLERANCE:
-        raise InputError(f"{where}: the rotation quaternion must be a unit quaternion (x, y, z, w), got norm {norm:.9g}: {q.tolist()!r}")
+        raise InputError(f"{where}: the rotation quaternion must be a unit quaternion (x, y, z, w), "
+                         f"got norm {norm:.9g}: {q.tolist()!r}")
     if dim == 2 and (tr[2] != 0.0 or q[0] != 0.0 or q[1] != 0.0):
-        raise InputError(f"{where}: a 2D obstacle moves in the z = 0 plane and turns about z (translation z and quaternion x, y = 0), "
-                         f"got {tr.tolist()!r}, {q.tolist()!r}")
+        raise InputError(f"{where}: a 2D obstacle moves in the z = 0 plane and turns about z "
+                         f"(translation z and quaternion x, y = 0), got {tr.tolist()!r}, {q.tolist()!r}")
     return tr, q / norm
 
 
@@ -199,8 +203,8 @@ def motion_arg(field: str, motion, dim: int):
         raise InputError(f"{field}: expected a callable motion(t) -> (translation, rotation_quat), got {motion!r}")
     tr, q = pose(field, motion, 0.0, dim)
     if np.abs(tr).max() > 1e-12 or abs(abs(q[3]) - 1.0) > 1e-12:
-        raise InputError(f"{field}(0): must be the identity ((0, 0, 0), (0, 0, 0, 1)): place the obstacle where it starts; "
-                         f"got {tr.tolist()!r}, {q.tolist()!r}")
+        raise InputError(f"{field}(0): must be the identity ((0, 0, 0), (0, 0, 0, 1)): place the obstacle where it "
+                         f"starts; got {tr.tolist()!r}, {q.tolist()!r}")
     return motion
 
 
@@ -238,13 +242,14 @@ def check_path(field: str, motion, points, lo, hi, duration: float, fps: float, 
         a, b = x.min(axis=0), x.max(axis=0)
         if (a[:dim] < lo[:dim] - eps).any() or (b[:dim] > hi[:dim] + eps).any():
             raise InputError(f"{field}: at t = {t:.4g} s the obstacle reaches [({', '.join(f'{v:.4g}' for v in a)}), "
-                             f"({', '.join(f'{v:.4g}' for v in b)})], outside the tank [({', '.join(f'{v:g}' for v in lo)}), "
-                             f"({', '.join(f'{v:g}' for v in hi)})]")
+                             f"({', '.join(f'{v:.4g}' for v in b)})], outside the tank "
+                             f"[({', '.join(f'{v:g}' for v in lo)}), ({', '.join(f'{v:g}' for v in hi)})]")
 
 
 def box_corners(lo, hi) -> np.ndarray:
     """The 8 corners of the box [lo, hi] [m], shape (8, 3)."""
-    return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)
+    return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)],
+                    dtype=np.float64)
 
 
 def check_scene_motions(scene) -> None:
@@ -252,7 +257,8 @@ def check_scene_motions(scene) -> None:
     identity and keeps the obstacle inside the tank (or the container's box) at every sampled time."""
     motions = scene.motions
     if not isinstance(motions, dict):
-        raise InputError(f"motions: expected a dict of obstacle field names to motions (use motion= of add_obstacle_box / add_obstacle_mesh), got {motions!r}")
+        raise InputError(f"motions: expected a dict of obstacle field names to motions "
+                         f"(use motion= of add_obstacle_box / add_obstacle_mesh), got {motions!r}")
     c = scene.container_mesh
     lo, hi = (c.lo, c.hi) if c is not None else (scene.tank.lo, scene.tank.hi)
     for key, motion in motions.items():
@@ -269,12 +275,14 @@ def obstacle_of(scene, key: str):
         for k in range(len(items)):
             if key == f"{prefix}[{k}]":
                 return items[k]
-    raise InputError(f"motions: {key!r} names no obstacle (expected 'obstacles[k]' or 'obstacle_meshes[k]' of an existing obstacle)")
+    raise InputError(f"motions: {key!r} names no obstacle "
+                     f"(expected 'obstacles[k]' or 'obstacle_meshes[k]' of an existing obstacle)")
 
 
 # -- USD ---------------------------------------------------------------------------------------------
 def read_usd_motion(field: str, source: str, translate, rotate_deg, scale) -> UsdMotion:
-    """The animated transform of the USD prim ``source`` (``file.usd:/Prim`` or the file's first mesh) as a :class:`UsdMotion`.
+    """The animated transform of the USD prim ``source`` (``file.usd:/Prim`` or the file's first mesh) as a
+    :class:`UsdMotion`.
 
     The prim's local-to-world transform (its own and its ancestors' xformOps) is read at every
     time sample of any of them, relative to the earliest (where the mesh is placed, as
@@ -297,7 +305,8 @@ def read_usd_motion(field: str, source: str, translate, rotate_deg, scale) -> Us
         p = p.GetParent()
     times = sorted({float(tc) for x in chain for tc in x.GetTimeSamples()})
     if len(times) < 2:
-        raise InputError(f"{field}: motion 'usd', but prim {str(prim.GetPath())!r} in '{path}' has no animated transform (time-sampled xformOps)")
+        raise InputError(f"{field}: motion 'usd', but prim {str(prim.GetPath())!r} in '{path}' has no animated "
+                         f"transform (time-sampled xformOps)")
     tcps = float(stage.GetTimeCodesPerSecond())
     meters = float(UsdGeom.GetStageMetersPerUnit(stage))
     xf = UsdGeom.Xformable(prim)
@@ -305,7 +314,8 @@ def read_usd_motion(field: str, source: str, translate, rotate_deg, scale) -> Us
     sv = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,))
     rp = rotation_matrix(rotate_deg)
     tp = np.asarray(translate, dtype=np.float64)
-    pts = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(Usd.TimeCode.EarliestTime()), dtype=np.float64).reshape(-1, 3)
+    pts = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(Usd.TimeCode.EarliestTime()),
+                     dtype=np.float64).reshape(-1, 3)
     world0 = (np.c_[pts, np.ones(len(pts))] @ m0)[:, :3] * meters
     c = body_center((world0 * sv) @ rp.T + tp)
     trs, rots = [], []
@@ -313,7 +323,8 @@ def read_usd_motion(field: str, source: str, translate, rotate_deg, scale) -> Us
         rel = np.linalg.inv(m0) @ np.asarray(xf.ComputeLocalToWorldTransform(Usd.TimeCode(tc)), dtype=np.float64)
         a, b = rel[:3, :3].T, rel[3, :3] * meters  # USD matrices act on row vectors
         if np.abs(a @ a.T - np.eye(3)).max() > 1e-5 or np.linalg.det(a) < 0:
-            raise InputError(f"{field}: prim {str(prim.GetPath())!r} scales or shears at time code {tc:g}; only rigid motion is supported")
+            raise InputError(f"{field}: prim {str(prim.GetPath())!r} scales or shears at time code {tc:g}; "
+                             f"only rigid motion is supported")
         if np.abs(a - np.eye(3)).max() > 1e-9 and np.ptp(sv) > 0:
             raise InputError(f"{field}.scale: a rotating USD prim needs a uniform scale, got {tuple(sv.tolist())}")
         r = rp @ a @ rp.T  # the rotation in the placed frame
@@ -331,5 +342,6 @@ def usd_motion_arg(field: str, motion, source, translate, rotate_deg, scale):
             raise InputError(f"{field}: expected a callable or 'usd', got {motion!r}")
         if not text.lower().split(":")[0].endswith((".usd", ".usda", ".usdc")):
             raise InputError(f"{field}: motion 'usd' needs a USD source (file.usd or file.usd:/Prim), got {source!r}")
-        motion = read_usd_motion(field, text, translate, rotate_deg, inputs.vec3(f"{field}.scale", np.broadcast_to(np.asarray(scale, dtype=float), (3,))))
+        motion = read_usd_motion(field, text, translate, rotate_deg,
+                                 inputs.vec3(f"{field}.scale", np.broadcast_to(np.asarray(scale, dtype=float), (3,))))
     return motion_arg(field, motion, 3)

@@ -39,8 +39,10 @@ def cylinder_mesh(center, radius: float, height: float, segments: int = 48) -> t
 
 
 def wedge_mesh(x0: float, x1: float, height: float, z0: float, z1: float) -> tuple[np.ndarray, np.ndarray]:
-    """A triangular prism on the floor y = 0: a ramp rising from x0 to a vertical face at x1 (``height``), z0..z1 [m]."""
-    pts = np.array([(x0, 0, z0), (x1, 0, z0), (x1, height, z0), (x0, 0, z1), (x1, 0, z1), (x1, height, z1)], dtype=np.float64)
+    """A triangular prism on the floor y = 0: a ramp rising from x0 to a vertical face at x1 (``height``), z0..z1
+    [m]."""
+    pts = np.array([(x0, 0, z0), (x1, 0, z0), (x1, height, z0), (x0, 0, z1), (x1, 0, z1), (x1, height, z1)],
+                   dtype=np.float64)
     tris = [(0, 2, 1), (3, 4, 5), (0, 1, 4), (0, 4, 3), (1, 2, 5), (1, 5, 4), (0, 3, 5), (0, 5, 2)]
     return pts, np.asarray(tris, dtype=np.int32)
 
@@ -51,7 +53,8 @@ def sphere_mesh(center, radius: float, rings: int = 16) -> tuple[np.ndarray, np.
     pts = [(0.0, 1.0, 0.0), (0.0, -1.0, 0.0)]
     for i in range(1, rings):
         th = math.pi * i / rings
-        pts += [(math.sin(th) * math.cos(2 * math.pi * j / m), math.cos(th), math.sin(th) * math.sin(2 * math.pi * j / m)) for j in range(m)]
+        pts += [(math.sin(th) * math.cos(2 * math.pi * j / m), math.cos(th),
+                 math.sin(th) * math.sin(2 * math.pi * j / m)) for j in range(m)]
     tris = []
     for j in range(m):
         jn = (j + 1) % m

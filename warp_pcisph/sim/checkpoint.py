@@ -39,7 +39,8 @@ SUFFIX = ".checkpoint"
 """A run writing ``NAME.usd`` checkpoints to ``NAME.usd.checkpoint``."""
 
 _SAFE_BUILTINS = {"tuple", "list", "dict", "set", "frozenset", "float", "int", "str", "bool", "complex", "object"}
-_SAFE_NUMPY = {("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct")}
+_SAFE_NUMPY = {("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.multiarray", "_reconstruct"),
+               ("numpy._core.multiarray", "_reconstruct")}
 """What a pickled numpy array needs (a mesh's points and triangles): an empty array of a dtype, then its bytes."""
 
 
@@ -57,8 +58,8 @@ class _SceneUnpickler(pickle.Unpickler):
             if isinstance(obj, type) and dataclasses.is_dataclass(obj):
                 return obj
             raise pickle.UnpicklingError(f"refusing to load {module}.{name}: not a dataclass of the scene")
-        if (module == "builtins" and name in _SAFE_BUILTINS) or (module == "copyreg" and name in ("_reconstructor", "__newobj__")) \
-                or (module, name) in _SAFE_NUMPY:
+        if (module == "builtins" and name in _SAFE_BUILTINS) \
+                or (module == "copyreg" and name in ("_reconstructor", "__newobj__")) or (module, name) in _SAFE_NUMPY:
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
 
@@ -89,8 +90,9 @@ def check_storable(scene) -> None:
     restricted unpickler would have to run it, and a lambda or a scene script's function cannot be pickled."""
     for key, motion in getattr(scene, "motions", {}).items():
         if not (dataclasses.is_dataclass(motion) and type(motion).__module__ == "warp_pcisph.geometry.motion"):
-            raise InputError(f"{key}.motion: a checkpoint cannot store a Python callable ({motion!r}); give the obstacle one of "
-                             f"warp_pcisph.geometry.motion's Oscillation, Sweep, Rocking, or run without checkpoints")
+            raise InputError(f"{key}.motion: a checkpoint cannot store a Python callable ({motion!r}); "
+                             f"give the obstacle one of warp_pcisph.geometry.motion's Oscillation, Sweep, Rocking, "
+                             f"or run without checkpoints")
 
 
 def write(path, arrays: dict[str, np.ndarray], meta: dict, scene) -> None:
@@ -137,8 +139,9 @@ def read(path) -> tuple[dict[str, np.ndarray], dict, object]:
     if not isinstance(meta, dict) or meta.get("magic") != MAGIC:
         raise InputError(f"{label} is not a warp-pcisph checkpoint")
     if meta.get("format_version") != FORMAT_VERSION or meta.get("version") != __version__:
-        raise InputError(f"{label} was written by warp-pcisph {meta.get('version')} (format {meta.get('format_version')}); "
-                         f"this is {__version__} (format {FORMAT_VERSION}) and cannot resume it")
+        raise InputError(f"{label} was written by warp-pcisph {meta.get('version')} "
+                         f"(format {meta.get('format_version')}); this is {__version__} (format {FORMAT_VERSION}) "
+                         f"and cannot resume it")
     try:
         scene = _SceneUnpickler(io.BytesIO(scene_bytes)).load()
     except Exception as exc:  # any unpickling failure is a corrupt file

@@ -27,12 +27,14 @@ def _check_emitters_in_meshes(emitters, container, obstacles, s: float, dim: int
     """Every emitter's particles at least s/2 inside the container mesh and outside the closed obstacle meshes."""
     for k, em in enumerate(emitters):
         pts = np.asarray(em.center) + layer_offsets(em, s, dim)
-        if container is not None and (signed_distances(wp_mesh(container, device), pts, True, device) > -0.5 * s * (1 - 1e-6)).any():
-            raise InputError(f"emitters[{k}].center: the emitter at {em.center} (radius {em.radius:g} m) is not inside the container mesh "
-                             f"(its particles must be at least s/2 inside)")
+        if container is not None and (signed_distances(wp_mesh(container, device), pts, True, device)
+                                      > -0.5 * s * (1 - 1e-6)).any():
+            raise InputError(f"emitters[{k}].center: the emitter at {em.center} (radius {em.radius:g} m) is not inside "
+                             f"the container mesh (its particles must be at least s/2 inside)")
         for m in obstacles:
             if m.closed and (signed_distances(wp_mesh(m, device), pts, True, device) < 0.5 * s * (1 - 1e-6)).any():
-                raise InputError(f"emitters[{k}].center: the emitter at {em.center} (radius {em.radius:g} m) overlaps the obstacle mesh {m.name!r}")
+                raise InputError(f"emitters[{k}].center: the emitter at {em.center} (radius {em.radius:g} m) overlaps "
+                                 f"the obstacle mesh {m.name!r}")
 
 
 def _vec3_array(points, device) -> wp.array:
@@ -41,7 +43,8 @@ def _vec3_array(points, device) -> wp.array:
 
 def _sampled(field: str, motion, center, fps: float, frames: int, dim: int) -> ObstacleMotion:
     poses = [pose(f"{field}.motion", motion, k / fps, dim) for k in range(frames)]
-    return ObstacleMotion(field, np.array(center, dtype=np.float64), np.array([p[0] for p in poses]), np.array([p[1] for p in poses]))
+    return ObstacleMotion(field, np.array(center, dtype=np.float64), np.array([p[0] for p in poses]),
+                          np.array([p[1] for p in poses]))
 
 
 class Model:
@@ -101,9 +104,11 @@ class Model:
         self.obstacles: tuple[Box, ...] = tuple(scene.obstacles)
         meshes = self._meshes(scene, device)
 
-        fluid = np.concatenate([fill_box(b, s, dim) for b in scene.fluid_blocks] + [np.zeros((0, 3), np.float32)], axis=0)
+        fluid = np.concatenate([fill_box(b, s, dim) for b in scene.fluid_blocks] + [np.zeros((0, 3), np.float32)],
+                               axis=0)
         emitters = tuple(getattr(scene, "emitters", ()))
-        if (self.obstacle_meshes or self.container_mesh is not None or getattr(scene, "fluid_meshes", ())) and (len(fluid) or not emitters):
+        if ((self.obstacle_meshes or self.container_mesh is not None or getattr(scene, "fluid_meshes", ()))
+                and (len(fluid) or not emitters)):
             fluid = meshes.fluid(fluid)
         _check_emitters_in_meshes(emitters, self.container_mesh, self.obstacle_meshes, s, dim, device)
         self.initial_positions = fluid
@@ -147,8 +152,10 @@ class Model:
         self.container_mesh = getattr(scene, "container_mesh", None)
         c = self.container_mesh
         self.tank: Box = scene.tank if c is None else Box(c.lo, c.hi)
-        moving = {k for k in range(len(self.obstacle_meshes)) if f"obstacle_meshes[{k}]" in getattr(scene, "motions", {})}
-        self.meshes = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device, moving)
+        moving = {k for k in range(len(self.obstacle_meshes))
+                  if f"obstacle_meshes[{k}]" in getattr(scene, "motions", {})}
+        self.meshes = MeshBoundary(self.obstacle_meshes, c, getattr(scene, "fluid_meshes", ()), self.spacing, device,
+                                   moving)
         self.mesh_tally = self.meshes.tally
         return self.meshes
 
@@ -159,7 +166,8 @@ class Model:
 
     def geometry(self, fps: float, frames: int = 1, boundary_positions=None) -> SceneGeometry:
         """The description exporters need, moving obstacles sampled at ``frames`` frame times k / ``fps``;
-        ``boundary_positions``: the boundary model's static particles [m] (:meth:`~warp_pcisph.boundary.base.Boundary.export_points`)."""
+        ``boundary_positions``: the boundary model's static particles [m]
+        (:meth:`~warp_pcisph.boundary.base.Boundary.export_points`)."""
         return SceneGeometry(
             name=self.name,
             dim=self.dim,
@@ -176,5 +184,5 @@ class Model:
     def state(self, fields=()) -> State:
         """A new state at rest at the sampled initial positions, ids 0..n-1, arrays of :attr:`capacity` rows,
         with the core fields and ``fields`` (:class:`~warp_pcisph.sph.state.Field` s a solver adds)."""
-        return State.allocate(self.capacity, CORE_FIELDS + tuple(fields), self.device, self.initial_positions, self.rest_density,
-                              self.fluid_count)
+        return State.allocate(self.capacity, CORE_FIELDS + tuple(fields), self.device, self.initial_positions,
+                              self.rest_density, self.fluid_count)

@@ -28,7 +28,8 @@ def _hints(obj) -> dict:
 
 def _is_group(value) -> bool:
     """An option group: a config dataclass with ``validate()`` (geometry such as the tank's Box is not)."""
-    return dataclasses.is_dataclass(value) and not isinstance(value, type) and callable(getattr(value, "validate", None))
+    return (dataclasses.is_dataclass(value) and not isinstance(value, type)
+            and callable(getattr(value, "validate", None)))
 
 
 def _scalar_kind(hint) -> tuple[str, bool] | None:
@@ -96,7 +97,8 @@ def _parse(key: str, kind: str, optional: bool, text: str):
                 raise ValueError
             return parts
     except ValueError:
-        words = {"bool": "true or false", "int": "an integer", "float": "a finite number", "vec": "comma-separated numbers (x,y,z)"}
+        words = {"bool": "true or false", "int": "an integer", "float": "a finite number",
+                 "vec": "comma-separated numbers (x,y,z)"}
         raise InputError(f"{key}: expected {words[kind]}{' or none' if optional else ''}, got {text!r}") from None
     return t
 
@@ -116,7 +118,8 @@ def set_setting(scene, key: str, text: str) -> None:
         names = {f.name for f in dataclasses.fields(obj)} | (set(_registered_methods(scene)) if obj is scene else set())
         if name not in names:
             where = ".".join(parts[:k]) or "the scene"
-            known = sorted(s.split(".")[k] for s in settings(scene) if s.startswith(".".join(parts[:k]) + "." if k else ""))
+            known = sorted(s.split(".")[k] for s in settings(scene)
+                           if s.startswith(".".join(parts[:k]) + "." if k else ""))
             raise InputError(f"{path}: not a setting of {where} (settings: {', '.join(dict.fromkeys(known))})")
         if k < len(parts) - 1:
             obj = getattr(obj, name)
@@ -125,7 +128,8 @@ def set_setting(scene, key: str, text: str) -> None:
         raise InputError(f"{key}: not a setting ({NOT_SETTINGS[name]})")
     value = getattr(obj, name)
     if _is_group(value):
-        raise InputError(f"{key}: a group of settings; set one of its fields ({', '.join(f.name for f in dataclasses.fields(value))})")
+        raise InputError(f"{key}: a group of settings; set one of its fields "
+                         f"({', '.join(f.name for f in dataclasses.fields(value))})")
     kind = _scalar_kind(_hints(obj).get(name))
     if kind is None:
         raise InputError(f"{key}: not a setting (the scene script builds it)")

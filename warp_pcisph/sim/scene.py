@@ -128,7 +128,8 @@ class Scene:
         self.obstacles.append(box)
         return self
 
-    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None, motion=None) -> "Scene":
+    def add_obstacle_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None,
+                          motion=None) -> "Scene":
         """A solid triangle mesh the water flows around (3D only), static or moved by ``motion``.
 
         Args:
@@ -150,27 +151,32 @@ class Scene:
         self.obstacle_meshes.append(mesh)
         return self
 
-    def set_container_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+    def set_container_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0,
+                           name=None) -> "Scene":
         """A closed triangle mesh that holds the water inside it, instead of :meth:`set_tank` (3D only).
 
         Arguments as :meth:`add_obstacle_mesh`; the mesh must be closed (watertight). Fluid
         blocks and fluid meshes are clipped to its inside (particle centres at least s/2 in).
         """
-        self.container_mesh = place_mesh(self, "container_mesh", source, translate, rotate_deg, scale, name, closed=True)
+        self.container_mesh = place_mesh(self, "container_mesh", source, translate, rotate_deg, scale, name,
+                                         closed=True)
         return self
 
-    def add_fluid_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0, name=None) -> "Scene":
+    def add_fluid_mesh(self, source, *, translate=(0.0, 0.0, 0.0), rotate_deg=(0.0, 0.0, 0.0), scale=1.0,
+                       name=None) -> "Scene":
         """Water filling the inside of a closed triangle mesh, on a lattice of the spacing (3D only).
 
         Arguments as :meth:`add_obstacle_mesh`. Particle centres are the points of the lattice
         lo + (k + 1/2) s of the mesh's bounding box that lie inside the mesh (so the water's mass
         is ρ0 times the mesh's volume, up to the lattice); where fills overlap, the earlier keeps its particles.
         """
-        self.fluid_meshes.append(place_mesh(self, f"fluid_meshes[{len(self.fluid_meshes)}]", source, translate, rotate_deg, scale, name, closed=True))
+        self.fluid_meshes.append(place_mesh(self, f"fluid_meshes[{len(self.fluid_meshes)}]", source, translate,
+                                            rotate_deg, scale, name, closed=True))
         return self
 
     def add_emitter(self, center, direction, radius, speed, *, start=0.0, stop=None, shape="circle") -> "Scene":
-        """Water entering through a disc (``"circle"``) or a square, on the lattice of the spacing (:mod:`warp_pcisph.sim.sources`).
+        """Water entering through a disc (``"circle"``) or a square, on the lattice of the spacing
+        (:mod:`warp_pcisph.sim.sources`).
 
         Args:
             center: the disc's centre [m], inside the tank (its particles at least s/2 from the walls).
@@ -182,11 +188,13 @@ class Scene:
             start, stop: emit while start <= t < stop [s] (``stop=None``: until the end of the run).
             shape: ``"circle"`` or ``"square"``.
         """
-        self.emitters.append(make_emitter(f"emitters[{len(self.emitters)}]", self._dim(), center, direction, radius, speed, start, stop, shape))
+        self.emitters.append(make_emitter(f"emitters[{len(self.emitters)}]", self._dim(), center, direction, radius,
+                                          speed, start, stop, shape))
         return self
 
     def add_sink(self, lo: Vec3, hi: Vec3) -> "Scene":
-        """An outflow box [m] inside the tank, every side at least one spacing: a fluid particle whose centre ends a step in it is removed."""
+        """An outflow box [m] inside the tank, every side at least one spacing: a fluid particle whose centre ends a
+        step in it is removed."""
         self.sinks.append(self._box_arg(f"sinks[{len(self.sinks)}]", lo, hi))
         return self
 
@@ -237,7 +245,8 @@ class Scene:
         fluid += sum(int(math.ceil(m.volume() / s**3)) for m in self.fluid_meshes)
         shells = [*self.obstacle_meshes, *([self.container_mesh] if self.container_mesh is not None else [])]
         boundary += sum(int(math.ceil(SAMPLES_PER_S2 * m.area() / s**2)) for m in shells)
-        return {"fluid": fluid, "boundary": boundary, "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY,
+        return {"fluid": fluid, "boundary": boundary,
+                "bytes": BASE_BYTES + fluid * BYTES_PER_FLUID + boundary * BYTES_PER_BOUNDARY,
                 "emitted": emitted_total(self)}
 
     def check_configs(self) -> None:
@@ -274,11 +283,13 @@ class Scene:
         self._validate_geometry()
         est = self.estimate()
         if est["emitted"] and est["fluid"] + est["boundary"] > self.max_particles:
-            raise InputError(f"max_particles: the emitters add {est['emitted']} particles over {self.duration:g} s, which with "
-                             f"{est['fluid'] - est['emitted']} initial fluid + {est['boundary']} boundary particles exceeds max_particles = "
-                             f"{self.max_particles} (raise it with scene.max_particles or --max-particles, or shorten the emission)")
+            raise InputError(f"max_particles: the emitters add {est['emitted']} particles over {self.duration:g} s, "
+                             f"which with {est['fluid'] - est['emitted']} initial fluid + {est['boundary']} boundary "
+                             f"particles exceeds max_particles = {self.max_particles} (raise it with "
+                             f"scene.max_particles or --max-particles, or shorten the emission)")
         if est["fluid"] + est["boundary"] > self.max_particles:
-            raise InputError(f"spacing: {self.spacing!r} m gives about {_approx(est['fluid'])} fluid + {_approx(est['boundary'])} boundary particles "
+            raise InputError(f"spacing: {self.spacing!r} m gives about {_approx(est['fluid'])} fluid + "
+                             f"{_approx(est['boundary'])} boundary particles "
                              f"(~{_gib(est['bytes'])} of memory), above max_particles = {self.max_particles} "
                              f"(raise it with scene.max_particles or --max-particles)")
 
@@ -287,8 +298,9 @@ class Scene:
         est = self.estimate()
         avail = available_memory()
         if avail is not None and est["bytes"] > avail:
-            raise InputError(f"spacing: {self.spacing!r} m gives about {_approx(est['fluid'])} fluid + {_approx(est['boundary'])} boundary particles, "
-                             f"which need ~{_gib(est['bytes'])} of memory; {_gib(avail)} is available")
+            raise InputError(f"spacing: {self.spacing!r} m gives about {_approx(est['fluid'])} fluid + "
+                             f"{_approx(est['boundary'])} boundary particles, which need ~{_gib(est['bytes'])} of "
+                             f"memory; {_gib(avail)} is available")
 
     def _validate_material(self) -> None:
         self._dim()
@@ -318,11 +330,14 @@ class Scene:
         tank = self.tank if self.container_mesh is None else Box(self.container_mesh.lo, self.container_mesh.hi)
         _box("tank", tank, d)
         if min(tank.size[:d]) < 2 * self.spacing:
-            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), got size {tank.size[:d]}")
+            raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), "
+                             f"got size {tank.size[:d]}")
         if not isinstance(self.fluid_blocks, list) or not (self.fluid_blocks or self.fluid_meshes or self.emitters):
-            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi), scene.add_fluid_mesh(source) or scene.add_emitter(...))")
+            raise InputError("fluid_blocks: the scene has no fluid (call scene.add_fluid_block(lo, hi), "
+                             "scene.add_fluid_mesh(source) or scene.add_emitter(...))")
         if not isinstance(self.obstacles, list):
-            raise InputError(f"obstacles: expected a list of boxes (use scene.add_obstacle_box), got {self.obstacles!r}")
+            raise InputError(f"obstacles: expected a list of boxes (use scene.add_obstacle_box), "
+                             f"got {self.obstacles!r}")
         eps = 1e-9
         for k, b in enumerate(self.fluid_blocks):
             name = f"fluid_blocks[{k}]"
@@ -330,7 +345,8 @@ class Scene:
             if not _inside(b, tank, eps, d):
                 raise InputError(f"{name}: {_fmt(b)} is not inside the tank {_fmt(tank)}")
             if min(b.size[:d]) < self.spacing * (1 - 1e-6):
-                raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), got size {b.size[:d]}")
+                raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), "
+                                 f"got size {b.size[:d]}")
             for m, other in enumerate(self.fluid_blocks[:k]):
                 if _overlap(b, other, eps, d):
                     raise InputError(f"{name}: {_fmt(b)} overlaps fluid_blocks[{m}] {_fmt(other)}")
@@ -366,7 +382,8 @@ def _box(name: str, b: Box, dim: int = 3) -> None:
     inputs.point(f"{name}.lo", b.lo, dim)
     inputs.point(f"{name}.hi", b.hi, dim)
     if len(b.lo) != 3 or len(b.hi) != 3:
-        raise InputError(f"{name}: expected a Box of 3-component corners (use the scene's set_/add_ methods), got {_fmt(b)}")
+        raise InputError(f"{name}: expected a Box of 3-component corners (use the scene's set_/add_ methods), "
+                         f"got {_fmt(b)}")
     for d in range(dim):
         if not b.hi[d] > b.lo[d]:
             raise InputError(f"{name}: hi must exceed lo on every axis, got {_fmt(b)}")

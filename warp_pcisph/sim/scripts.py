@@ -62,7 +62,8 @@ def _exec_script(path: Path, label: str):
 def builtin_scenes() -> dict[str, str]:
     """Built-in scene names and their one-line descriptions."""
     folder = builtin_dir()
-    return {p.stem: _first_doc_line(_exec_script(p, p.stem)) for p in sorted(folder.glob("*.py")) if not p.name.startswith("_")}
+    return {p.stem: _first_doc_line(_exec_script(p, p.stem)) for p in sorted(folder.glob("*.py"))
+            if not p.name.startswith("_")}
 
 
 def load_scene(name_or_path: str | Path) -> Scene:

@@ -101,11 +101,12 @@ def _jitter(sim, cfg: SettleConfig) -> None:
 
 
 def settle(sim) -> int:
-    """Run ``sim.scene.settle`` on a freshly built :class:`~warp_pcisph.sim.simulation.Simulation`; returns the steps taken.
+    """Run ``sim.scene.settle`` on a freshly built :class:`~warp_pcisph.sim.simulation.Simulation`; returns the steps
+    taken.
 
     Steps use the adaptive rule, but with a fixed ``time.dt`` the last ``tail`` seconds use that
-    step (:class:`SettleConfig`). They are not counted in the run's statistics; the clock stays at 0. A settling step that goes
-    wrong (NaN, compression above 50 %, an escaped particle) ends it with the run's
+    step (:class:`SettleConfig`). They are not counted in the run's statistics; the clock stays at 0. A settling step
+    that goes wrong (NaN, compression above 50 %, an escaped particle) ends it with the run's
     :class:`~warp_pcisph.errors.SimulationDiverged`, its time negative (seconds before t = 0).
     """
     cfg = sim.scene.settle
@@ -123,7 +124,8 @@ def settle(sim) -> int:
     while t < cfg.duration * (1.0 - 1e-9):
         in_tail = t >= (cfg.duration - tail) * (1.0 - 1e-9) and tail > 0.0
         left = cfg.duration - t
-        dt = min(float(fixed), left) if in_tail else min(min(sim.dt_bounds().values()), left - tail if tail > 0.0 else left)
+        dt = (min(float(fixed), left) if in_tail
+              else min(min(sim.dt_bounds().values()), left - tail if tail > 0.0 else left))
         if not (dt > 0.0 and math.isfinite(dt)):
             break
         keep = math.exp(-15.0 * dt / tail) if in_tail else 1.0 - cfg.damping

@@ -66,14 +66,17 @@ class Simulation:
             self.boundary = boundaries.build(self.model, scene)
             solver_cls = METHODS[scene.method]
             self.state = self.model.state(solver_cls.state_fields)
-            self.sources = Sources(self.model.emitters, self.model.spacing, self.model.dim, self.model.rest_density, self.device, self.model.grid_dims)
-            self.solver = solver_cls(self.model, self.boundary, self.launcher, scene.solver_config(), pressure_factor=float(scene.time.pressure_factor))
+            self.sources = Sources(self.model.emitters, self.model.spacing, self.model.dim, self.model.rest_density,
+                                   self.device, self.model.grid_dims)
+            self.solver = solver_cls(self.model, self.boundary, self.launcher, scene.solver_config(),
+                                     pressure_factor=float(scene.time.pressure_factor))
             self.solver.prepare(self.state)
             self.max_speed, self.fluid_height, escaped, _ = self.solver.tally(self.state)
         t = scene.time
         if t.dt is not None and t.dt > self.viscous_dt():
             warnings.warn(f"time.dt = {t.dt:g} s is above the explicit-viscosity bound {t.viscous_factor:g} s^2/nu = "
-                          f"{self.viscous_dt():.3g} s; particles may oscillate and be kicked out of the flow", RuntimeWarning, stacklevel=2)
+                          f"{self.viscous_dt():.3g} s; particles may oscillate and be kicked out of the flow",
+                          RuntimeWarning, stacklevel=2)
         self.frame = 0
         self._since_frame = 0.0
         self.step_count = 0
@@ -121,10 +124,12 @@ class Simulation:
         return viscous_dt(self.scene.time, self.model.spacing, self.solver.effective_viscosity())
 
     def dt_bounds(self) -> dict[str, float]:
-        """Each bound on the next step by name [s] (:func:`~warp_pcisph.sim.timestep.dt_bounds`), from the last tally's speed and height."""
+        """Each bound on the next step by name [s] (:func:`~warp_pcisph.sim.timestep.dt_bounds`), from the last tally's
+        speed and height."""
         speed = max(self.max_speed, self.sources.max_speed)  # an emitter's new particles move at its speed
         return dt_bounds(self.scene.time, spacing=self.model.spacing, viscosity=self.solver.effective_viscosity(),
-                         signal_speed=self.solver.signal_speed(speed), solver_bound=self.solver.max_dt(self.fluid_height))
+                         signal_speed=self.solver.signal_speed(speed),
+                         solver_bound=self.solver.max_dt(self.fluid_height))
 
     _BOUND_TEXT = {
         "time.dt_max": "time.dt_max",
@@ -142,9 +147,10 @@ class Simulation:
         dt_min = self.scene.time.dt_min
         if bounds[which] < dt_min:
             field = {"pressure": self.solver.bound_field, "viscous": "viscosity"}.get(which, which)
-            raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, set by {self._bound_text(which)}, "
-                             f"below time.dt_min = {dt_min:g} s (viscosity {self.model.viscosity:g} m^2/s, with the artificial "
-                             f"viscosity {self.solver.effective_viscosity():g} m^2/s, spacing {self.model.spacing:g} m)")
+            raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, "
+                             f"set by {self._bound_text(which)}, below time.dt_min = {dt_min:g} s "
+                             f"(viscosity {self.model.viscosity:g} m^2/s, with the artificial viscosity "
+                             f"{self.solver.effective_viscosity():g} m^2/s, spacing {self.model.spacing:g} m)")
 
     def _target_dt(self) -> float:
         cfg = self.scene.time
@@ -154,8 +160,9 @@ class Simulation:
         which = min(bounds, key=bounds.get)
         dt = bounds[which]
         if dt < cfg.dt_min:
-            raise SimulationDiverged(f"time step {dt:.3g} s, set by {self._bound_text(which)}, is below time.dt_min {cfg.dt_min:g} s "
-                                     f"(largest speed {self.max_speed:.3g} m/s)", self.step_count, self.time)
+            raise SimulationDiverged(f"time step {dt:.3g} s, set by {self._bound_text(which)}, is below time.dt_min "
+                                     f"{cfg.dt_min:g} s (largest speed {self.max_speed:.3g} m/s)", self.step_count,
+                                     self.time)
         return dt
 
     # -- stepping --------------------------------------------------------------------------
@@ -192,7 +199,8 @@ class Simulation:
             self._since_frame += stats.dt
         wall = _time.perf_counter() - t0
         self.stats.add(stats, wall)
-        rec = StepRecord(self.step_count, self.time, self.frame if landed else -1, wall, self.state.particle_count, stats)
+        rec = StepRecord(self.step_count, self.time, self.frame if landed else -1, wall, self.state.particle_count,
+                         stats)
         for fn in self.step_callbacks:
             fn(rec)
         if landed:
@@ -222,14 +230,17 @@ class Simulation:
           (PCISPH: a converged step above η, or an unconverged one above 10 η).
         """
         if stats.nonfinite:
-            raise SimulationDiverged(f"{stats.nonfinite} particles have NaN/inf positions or velocities", self.step_count, t_start)
+            raise SimulationDiverged(f"{stats.nonfinite} particles have NaN/inf positions or velocities",
+                                     self.step_count, t_start)
         if stats.density_error_max > self.divergence_compression:
-            raise SimulationDiverged(f"compression {stats.density_error_max * 100:.1f} % exceeds {self.divergence_compression * 100:.0f} %", self.step_count, t_start)
+            raise SimulationDiverged(f"compression {stats.density_error_max * 100:.1f} % exceeds "
+                                     f"{self.divergence_compression * 100:.0f} %", self.step_count, t_start)
         if not self.check_results:
             return
         if stats.escaped > self._escaped_at_start and not getattr(self.scene, "allow_escape", False):
-            raise SimulationDiverged(f"{stats.escaped - self._escaped_at_start} fluid particles left the tank or entered an obstacle "
-                                     f"(allow it with scene.allow_escape / --allow-escape)", self.step_count, t_start)
+            raise SimulationDiverged(f"{stats.escaped - self._escaped_at_start} fluid particles left the tank or "
+                                     f"entered an obstacle (allow it with scene.allow_escape / --allow-escape)",
+                                     self.step_count, t_start)
         problem = self.solver.step_problem(stats)
         if problem:
             raise SimulationDiverged(problem, self.step_count, t_start)
@@ -242,7 +253,8 @@ class Simulation:
         if duration is None:
             last = self.end_frame
         else:
-            if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (duration >= 0 and math.isfinite(duration)):
+            if (isinstance(duration, bool) or not isinstance(duration, (int, float))
+                    or not (duration >= 0 and math.isfinite(duration))):
                 raise InputError(f"duration: must be >= 0 and finite, got {duration!r}")
             last = int(math.floor(duration * self.fps + 1e-9))
         if self._emitted < self.frame:
@@ -273,7 +285,8 @@ class Simulation:
         return a[:n][np.argsort(ids, kind="stable")]
 
     def ids(self) -> np.ndarray:
-        """The present particles' ids in increasing order, shape (n,), int32: the rows of :meth:`positions` and the others."""
+        """The present particles' ids in increasing order, shape (n,), int32: the rows of :meth:`positions` and the
+        others."""
         n = self.state.particle_count
         if n == self.state.next_id:
             return np.arange(n, dtype=np.int32)
@@ -314,8 +327,9 @@ class Simulation:
         """A :class:`Frame` of the current state (arrays in id order)."""
         self._refresh()
         s = self.state
-        return Frame(index=self.frame, time=self.frame / self.fps, positions=self._by_id(s.x.numpy()), velocities=self._by_id(s.v.numpy()),
-                     density=self._by_id(s.rho.numpy()), pressure=self._by_id(self.solver.pressure_field(s).numpy()), ids=self.ids(),
+        return Frame(index=self.frame, time=self.frame / self.fps, positions=self._by_id(s.x.numpy()),
+                     velocities=self._by_id(s.v.numpy()), density=self._by_id(s.rho.numpy()),
+                     pressure=self._by_id(self.solver.pressure_field(s).numpy()), ids=self.ids(),
                      particle_pressure=self._by_id(s.p.numpy()))
 
     def _emit_frame(self) -> None:
@@ -334,19 +348,23 @@ class Simulation:
         Raises :class:`~warp_pcisph.errors.OutputError` when the file cannot be written.
         """
         meta = {
-            "frame": self.frame, "since_frame": self._since_frame, "step_count": self.step_count, "emitted": self._emitted,
-            "max_speed": self.max_speed, "fluid_height": self.fluid_height, "escaped_at_start": self._escaped_at_start,
-            "stats": dict(vars(self.stats)), "threads": self.launcher.threads, "extra": extra or {},
+            "frame": self.frame, "since_frame": self._since_frame, "step_count": self.step_count,
+            "emitted": self._emitted, "max_speed": self.max_speed, "fluid_height": self.fluid_height,
+            "escaped_at_start": self._escaped_at_start, "stats": dict(vars(self.stats)),
+            "threads": self.launcher.threads, "extra": extra or {},
             "solver": {k: getattr(self.solver, k) for k in self.solver.checkpoint_scalars},
-            "particles": {"active": self.state.active, "next_id": self.state.next_id, "layers": list(self.sources.layers), "emitted": self.sources.emitted,
+            "particles": {"active": self.state.active, "next_id": self.state.next_id,
+                          "layers": list(self.sources.layers), "emitted": self.sources.emitted,
                           "held": self.sources.held_ranges()},
         }
         n, cap = self.state.particle_count, self.model.capacity
-        arrays = {k: (a.numpy()[:n] if a.shape[0] == cap else a.numpy()) for k, a in self.state.checkpoint_arrays().items()}
+        arrays = {k: (a.numpy()[:n] if a.shape[0] == cap else a.numpy())
+                  for k, a in self.state.checkpoint_arrays().items()}
         checkpoint.write(path, arrays, meta, self.scene)
 
     @classmethod
-    def resume(cls, path, device: str | None = "cpu", threads: int | None = None, duration: float | None = None) -> "Simulation":
+    def resume(cls, path, device: str | None = "cpu", threads: int | None = None,
+               duration: float | None = None) -> "Simulation":
         """A simulation continuing from a checkpoint of :meth:`save_checkpoint`; its steps are bit-identical
         to those of the run that wrote it. ``duration`` [s] replaces the scene's (e.g. to run longer).
 
@@ -367,26 +385,31 @@ class Simulation:
 
     def _restore(self, arrays: dict, meta: dict) -> None:
         cap = self.model.capacity
-        counts = meta.get("particles", {"active": self.model.fluid_count, "next_id": self.model.fluid_count, "layers": [0] * len(self.sources.layers), "emitted": 0})
+        counts = meta.get("particles", {"active": self.model.fluid_count, "next_id": self.model.fluid_count,
+                                        "layers": [0] * len(self.sources.layers), "emitted": 0})
         try:
-            n, next_id, layers, emitted = int(counts["active"]), int(counts["next_id"]), [int(k) for k in counts["layers"]], int(counts["emitted"])
+            n, next_id, layers, emitted = (int(counts["active"]), int(counts["next_id"]),
+                                           [int(k) for k in counts["layers"]], int(counts["emitted"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"checkpoint: its particle counts are unreadable ({type(exc).__name__}: {exc})") from None
         if not 0 <= n <= cap or len(layers) != len(self.sources.layers):
-            raise InputError(f"checkpoint: {n} particles and {len(layers)} emitters do not fit the scene (capacity {cap}, {len(self.sources.layers)} emitters)")
+            raise InputError(f"checkpoint: {n} particles and {len(layers)} emitters do not fit the scene "
+                             f"(capacity {cap}, {len(self.sources.layers)} emitters)")
         checkpoint.restore_arrays(arrays, self.state.checkpoint_arrays(), n, cap)
         self.state.active, self.state.next_id = n, next_id
         self.sources.layers[:], self.sources.emitted = layers, emitted
         self.sources.set_held_ranges(counts.get("held"))
         try:
-            self.frame, self._since_frame, self.step_count = int(meta["frame"]), float(meta["since_frame"]), int(meta["step_count"])
+            self.frame, self._since_frame, self.step_count = (int(meta["frame"]), float(meta["since_frame"]),
+                                                              int(meta["step_count"]))
             self._emitted, self._escaped_at_start = int(meta["emitted"]), int(meta["escaped_at_start"])
             self.max_speed, self.fluid_height = float(meta["max_speed"]), float(meta["fluid_height"])
             vars(self.stats).update(meta["stats"])
             for k in self.solver.checkpoint_scalars:
                 setattr(self.solver, k, type(getattr(self.solver, k))(meta["solver"][k]))
         except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(f"checkpoint: its clock or statistics are unreadable ({type(exc).__name__}: {exc})") from None
+            raise InputError(f"checkpoint: its clock or statistics are unreadable "
+                             f"({type(exc).__name__}: {exc})") from None
         with wp.ScopedDevice(self.device):
             self.boundary.place(self.time)  # a moving obstacle's place is a function of time
         self.state.version += 1  # neighbour lists and density follow the restored positions

@@ -100,7 +100,8 @@ def layer_offsets(em: Emitter, spacing: float, dim: int) -> np.ndarray:
 
 
 def _plane(em: Emitter, dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(direction, u, w): the emitter's direction and the two axes of its plane that :func:`layer_offsets` uses (2D: w = 0)."""
+    """(direction, u, w): the emitter's direction and the two axes of its plane that :func:`layer_offsets` uses (2D:
+    w = 0)."""
     d = np.asarray(em.direction, dtype=np.float64)
     if dim == 2:
         return d, np.array([-d[1], d[0], 0.0]), np.zeros(3)
@@ -121,7 +122,8 @@ def layers_due(em: Emitter, spacing: float, t: float) -> int:
 
 
 def emitted_total(scene) -> int:
-    """Particles the scene's emitters add over its duration (an upper bound: the run's last step may start before a last layer is due)."""
+    """Particles the scene's emitters add over its duration (an upper bound: the run's last step may start before a last
+    layer is due)."""
     s = float(scene.spacing)
     return sum(layers_due(e, s, float(scene.duration)) * len(layer_offsets(e, s, scene.dim)) for e in scene.emitters)
 
@@ -138,19 +140,21 @@ def check_sources(scene, tank: Box) -> None:
         pts = np.asarray(em.center) + layer_offsets(em, s, d)
         lo, hi = np.asarray(tank.lo) + 0.5 * s, np.asarray(tank.hi) - 0.5 * s
         if len(pts) == 0 or (pts[:, :d] < lo[:d] - 1e-9).any() or (pts[:, :d] > hi[:d] + 1e-9).any():
-            raise InputError(f"{name}.center: the emitter at {em.center} (radius {em.radius:g} m) is not inside the tank "
-                             f"{tank.lo}..{tank.hi} (its particles must be at least s/2 from the walls)")
+            raise InputError(f"{name}.center: the emitter at {em.center} (radius {em.radius:g} m) is not inside the "
+                             f"tank {tank.lo}..{tank.hi} (its particles must be at least s/2 from the walls)")
     for k, b in enumerate(scene.sinks):
         name = f"sinks[{k}]"
         if not isinstance(b, Box):
             raise InputError(f"{name}: expected a Box (use scene.add_sink), got {b!r}")
         if any(not b.hi[a] - b.lo[a] >= s * (1 - 1e-6) for a in range(d)):
-            raise InputError(f"{name}: every side must be at least one spacing ({s} m) so no particle steps over it, got size {b.size[:d]}")
+            raise InputError(f"{name}: every side must be at least one spacing ({s} m) so no particle steps over it, "
+                             f"got size {b.size[:d]}")
         if any(b.lo[a] < tank.lo[a] - 1e-9 or b.hi[a] > tank.hi[a] + 1e-9 for a in range(d)):
             raise InputError(f"{name}: {b.lo}..{b.hi} is not inside the tank {tank.lo}..{tank.hi}")
         for m, f in enumerate(scene.fluid_blocks):
             if all(min(b.hi[a], f.hi[a]) - max(b.lo[a], f.lo[a]) > 1e-9 for a in range(d)):
-                raise InputError(f"{name}: {b.lo}..{b.hi} overlaps fluid_blocks[{m}] (a sink removes what enters it; start the water outside)")
+                raise InputError(f"{name}: {b.lo}..{b.hi} overlaps fluid_blocks[{m}] "
+                                 f"(a sink removes what enters it; start the water outside)")
 
 
 def emitter_height(scene, up: np.ndarray) -> float:
@@ -227,8 +231,8 @@ def hold_inflow(
     pid = ids[i]
     for k in range(centers.shape[0]):
         mine = int(0)
-        for l in range(held.shape[1]):
-            if pid >= held[k, l, 0] and pid < held[k, l, 1]:
+        for layer in range(held.shape[1]):
+            if pid >= held[k, layer, 0] and pid < held[k, layer, 1]:
                 mine = 1
         if mine != 0 and t >= params[k, 2] and t < params[k, 3]:
             d = xi - centers[k]
@@ -276,11 +280,13 @@ def place_layer(
 
 
 class Sources:
-    """The emitters of a built model at run time: their layer templates on the device and how many layers each has emitted.
+    """The emitters of a built model at run time: their layer templates on the device and how many layers each has
+    emitted.
 
     Args:
         emitters: the scene's :class:`Emitter` s.
-        spacing: s [m]; dim: 2 or 3; rest_density: ρ0 [kg/m^3] (the new particles' density until the next neighbour pass).
+        spacing: s [m]; dim: 2 or 3; rest_density: ρ0 [kg/m^3] (the new particles' density until the next neighbour
+            pass).
     """
 
     def __init__(self, emitters, spacing: float, dim: int, rest_density: float, device, grid_dims=(1, 1, 1)):
@@ -301,11 +307,13 @@ class Sources:
         self._grid = wp.HashGrid(*grid_dims, device=device) if self.emitters else None
         """The present water's positions, hashed before a layer is placed (the overlap test)."""
         frames = [_plane(em, dim) for em in self.emitters] or [(np.zeros(3),) * 3]
-        vec = lambda rows: wp.array(np.asarray(rows, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device)
+        def vec(rows):
+            return wp.array(np.asarray(rows, dtype=np.float32).reshape(-1, 3), dtype=wp.vec3, device=device)
         self._centers = vec([em.center for em in self.emitters] or [(0.0, 0.0, 0.0)])
         self._dirs, self._us, self._ws = (vec([f[c] for f in frames]) for c in range(3))
-        params = np.array([[em.radius, em.speed, em.start, np.inf if em.stop is None else em.stop, float(em.shape == "square"),
-                            BUFFER * spacing, 0.5 * spacing] for em in self.emitters] or [[0.0] * 7], dtype=np.float32)
+        params = np.array([[em.radius, em.speed, em.start, np.inf if em.stop is None else em.stop,
+                            float(em.shape == "square"), BUFFER * spacing, 0.5 * spacing] for em in self.emitters]
+                          or [[0.0] * 7], dtype=np.float32)
         self._windows = params[: len(self.emitters), 2:4].copy()
         """Per emitter, [start, stop) in float32, as the inflow kernel compares them."""
         self._params = wp.array(params, dtype=wp.float32, device=device)
@@ -317,10 +325,12 @@ class Sources:
 
     def due(self, t: float) -> int:
         """Particles that emitting every layer due by ``t`` [s] adds."""
-        return sum((layers_due(e, self.spacing, t) - k) * tpl.shape[0] for e, k, tpl in zip(self.emitters, self.layers, self._templates))
+        return sum((layers_due(e, self.spacing, t) - k) * tpl.shape[0]
+                   for e, k, tpl in zip(self.emitters, self.layers, self._templates))
 
     def emit(self, state, t: float, launcher: Launcher) -> int:
-        """Append every layer due by ``t`` [s] to ``state`` (its ``active`` count and ``next_id`` grow); returns the particles added."""
+        """Append every layer due by ``t`` [s] to ``state`` (its ``active`` count and ``next_id`` grow); returns the
+        particles added."""
         added = 0
         for k, (em, tpl) in enumerate(zip(self.emitters, self._templates)):
             due = layers_due(em, self.spacing, t)
@@ -328,13 +338,15 @@ class Sources:
                 t_k = em.start + self.layers[k] * self.spacing / em.speed
                 n = tpl.shape[0]
                 if state.active + n > state.x.shape[0]:
-                    raise RuntimeError(f"emitters: capacity {state.x.shape[0]} exceeded (a bug: the capacity is the schedule's upper bound)")
+                    raise RuntimeError(f"emitters: capacity {state.x.shape[0]} exceeded "
+                                       f"(a bug: the capacity is the schedule's upper bound)")
                 shift = wp.vec3(*(np.asarray(em.direction) * em.speed * max(t - t_k, 0.0)))
                 vel = wp.vec3(*(np.asarray(em.direction) * em.speed))
                 kept = self._free_points(state, tpl, shift, launcher)
                 if kept:
-                    launcher.launch(place_layer, n, [state.active, state.next_id, tpl, self._keep, self._dest, shift, vel, self.rest_density,
-                                                     state.x, state.v, state.ids, state.rho, state.p])
+                    launcher.launch(place_layer, n, [state.active, state.next_id, tpl, self._keep, self._dest, shift,
+                                                     vel, self.rest_density, state.x, state.v, state.ids, state.rho,
+                                                     state.p])
                     state.init_rows(state.active, kept)  # the fields a solver adds
                 self._held_host[k, 1:] = self._held_host[k, :-1]
                 self._held_host[k, 0] = (state.next_id, state.next_id + kept)
@@ -355,9 +367,10 @@ class Sources:
         B 34, 2012). Without it the pressure at a jet's free rear pushed its newest layer back toward
         the nozzle (0.54 s within one layer period in a 2D jet), so the next layer overlapped it."""
         t32 = np.float32(t)
-        if state.active and bool(((self._windows[:, 0] <= t32) & (t32 < self._windows[:, 1])).any()):  # no launch once every emitter has stopped
-            launcher.launch(hold_inflow, state.active, [float(t), state.x, state.ids, self._held, self._centers, self._dirs, self._us, self._ws,
-                                                        self._params, state.v])
+        # no launch once every emitter has stopped
+        if state.active and bool(((self._windows[:, 0] <= t32) & (t32 < self._windows[:, 1])).any()):
+            launcher.launch(hold_inflow, state.active, [float(t), state.x, state.ids, self._held, self._centers,
+                                                        self._dirs, self._us, self._ws, self._params, state.v])
 
     def held_ranges(self) -> list:
         """The id ranges the inflow zones hold (a checkpoint saves them), as nested lists."""
@@ -368,14 +381,16 @@ class Sources:
         if ranges is not None:
             arr = np.asarray(ranges, dtype=np.int32)
             if arr.shape != self._held_host.shape:
-                raise InputError(f"checkpoint: its emitters' held layers have shape {arr.shape}, the scene needs {self._held_host.shape}")
+                raise InputError(f"checkpoint: its emitters' held layers have shape {arr.shape}, "
+                                 f"the scene needs {self._held_host.shape}")
             self._held_host[:] = arr
             self._held.assign(self._held_host)
 
     def _free_points(self, state, tpl, shift, launcher: Launcher) -> int:
         """Flag the template's points (moved by ``shift``) that have no particle within OVERLAP s; returns how many."""
         n = tpl.shape[0]
-        keep, dest = self._keep[:n] if n < self._keep.shape[0] else self._keep, self._dest[:n] if n < self._dest.shape[0] else self._dest
+        keep, dest = (self._keep[:n] if n < self._keep.shape[0] else self._keep,
+                      self._dest[:n] if n < self._dest.shape[0] else self._dest)
         if state.active == 0:
             keep.fill_(1)
         else:

@@ -58,7 +58,8 @@ def viscous_dt(config: TimeStepConfig, spacing: float, viscosity: float) -> floa
     return config.viscous_factor * spacing**2 / viscosity if viscosity > 0 else math.inf
 
 
-def dt_bounds(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float, solver_bound: float) -> dict[str, float]:
+def dt_bounds(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float,
+              solver_bound: float) -> dict[str, float]:
     """Each bound an adaptive step obeys [s], by what sets it: ``"time.dt_max"``, ``"pressure"``
     (``pressure_factor`` × the solver's bound), ``"viscous"`` (C s²/ν) and ``"cfl"`` (λ s / speed)."""
     return {
@@ -69,7 +70,8 @@ def dt_bounds(config: TimeStepConfig, *, spacing: float, viscosity: float, signa
     }
 
 
-def adaptive_dt(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float, solver_bound: float) -> float:
+def adaptive_dt(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float,
+                solver_bound: float) -> float:
     """The adaptive step [s]: min(dt_max, pressure_factor × solver bound, viscous bound, λ s / speed).
 
     Args:
@@ -78,4 +80,5 @@ def adaptive_dt(config: TimeStepConfig, *, spacing: float, viscosity: float, sig
         signal_speed: the speed the CFL rule divides by [m/s] (WCSPH adds the speed of sound).
         solver_bound: the solver's own bound [s] (``inf`` if none).
     """
-    return min(dt_bounds(config, spacing=spacing, viscosity=viscosity, signal_speed=signal_speed, solver_bound=solver_bound).values())
+    return min(dt_bounds(config, spacing=spacing, viscosity=viscosity, signal_speed=signal_speed,
+                         solver_bound=solver_bound).values())
