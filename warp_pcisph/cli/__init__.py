@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("scenes", help="list the built-in scenes")
 
-    i = sub.add_parser("info", help="summarise a USD file written by warp-pcisph (exit 1 if frames are missing or unreadable)")
+    i = sub.add_parser("info", help="summarise a USD file written by warp-pcisph "
+                                    "(exit 1 if frames are missing or unreadable)")
     i.add_argument("file", help="the .usd/.usda/.usdc file")
 
     from .surface import add_parsers as add_surface_parsers

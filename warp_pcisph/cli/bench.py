@@ -184,17 +184,23 @@ def _child(spec: dict, timeout: float) -> dict:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("cases", nargs="*", metavar="CASE", help=f"cases to run (default all): {', '.join(CASES)}")
     p.add_argument("--quick", action="store_true", help="tiny sizes, a few seconds: checks that the benchmark runs")
-    p.add_argument("--threads", type=int, default=None, help="thread count of the 'all threads' runs (default: every core)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="thread count of the 'all threads' runs (default: every core)")
     p.add_argument("--spacing", type=float, default=0.02, help="dam break spacing [m] (default 0.02)")
     p.add_argument("--duration", type=float, default=0.5, help="dam break simulated time [s] (default 0.5)")
     p.add_argument("--wcsph-stiffness", type=float, default=DEFAULT_WCSPH_STIFFNESS, help="WCSPH k = c0^2 [m^2/s^2]")
-    p.add_argument("--wcsph-spacing", type=float, default=DEFAULT_WCSPH_SPACING, help="spacing of the WCSPH comparison [m]")
+    p.add_argument("--wcsph-spacing", type=float, default=DEFAULT_WCSPH_SPACING,
+                   help="spacing of the WCSPH comparison [m]")
     p.add_argument("--sizes", default="10000,100000,1000000", help="particle counts of the scaling case")
-    p.add_argument("--aos-2d", type=float, default=100.0, help="a/s of the 2D dam break (default 100: 20,000 particles)")
-    p.add_argument("--a-2d", type=float, default=DEFAULT_A_2D, help=f"column width a of the 2D 1-second case [m] (default {DEFAULT_A_2D:g}: 0.6 m high)")
+    p.add_argument("--aos-2d", type=float, default=100.0,
+                   help="a/s of the 2D dam break (default 100: 20,000 particles)")
+    p.add_argument("--a-2d", type=float, default=DEFAULT_A_2D,
+                   help=f"column width a of the 2D 1-second case [m] (default {DEFAULT_A_2D:g}: 0.6 m high)")
     p.add_argument("--duration-2d", type=float, default=1.0, help="simulated time of the 2D PCISPH run [s] (default 1)")
-    p.add_argument("--wcsph-2d-duration", type=float, default=0.15, help="simulated time of the 2D PCISPH/WCSPH pair [s]")
-    p.add_argument("--wcsph-2d-stiffness", type=float, default=DEFAULT_WCSPH_2D_STIFFNESS, help="2D WCSPH k = c0^2 [m^2/s^2]")
+    p.add_argument("--wcsph-2d-duration", type=float, default=0.15,
+                   help="simulated time of the 2D PCISPH/WCSPH pair [s]")
+    p.add_argument("--wcsph-2d-stiffness", type=float, default=DEFAULT_WCSPH_2D_STIFFNESS,
+                   help="2D WCSPH k = c0^2 [m^2/s^2]")
     p.add_argument("--json", default="bench.json", help="where to write the results (default bench.json)")
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per case")
 
@@ -219,7 +225,8 @@ def _check(args) -> list[str]:
     if not sizes or min(sizes) < 8:
         raise InputError(f"--sizes: expected particle counts >= 8, got {args.sizes!r}")
     args.size_list = sizes
-    inputs.probe_write("--json", inputs.writable_file("--json", args.json).parent)  # before the benchmark runs, not after
+    # before the benchmark runs, not after
+    inputs.probe_write("--json", inputs.writable_file("--json", args.json).parent)
     return cases
 
 
@@ -234,11 +241,13 @@ def _fmt(v, digits=3) -> str:
 
 
 COLUMNS = [
-    ("case", "case"), ("method", "method"), ("threads", "thr"), ("fluid_particles", "fluid"), ("boundary_particles", "bnd"),
-    ("steps", "steps"), ("mean_dt_ms", "dt ms"), ("mean_iterations", "iter"), ("unconverged_steps", "unconv."), ("max_compression_pct", "max comp %"),
-    ("step_max_compression_mean_pct", "step max comp, mean %"), ("mean_compression_pct", "mean comp %"), ("wall_s", "wall s"), ("wall_per_simulated_s", "wall/sim s"),
-    ("wall_per_step_ms", "ms/step"), ("ns_per_particle_step", "ns/particle-step"), ("pairs_per_s", "pairs/s"),
-    ("peak_rss_mib", "peak MiB"), ("bytes_per_particle", "B/particle"),
+    ("case", "case"), ("method", "method"), ("threads", "thr"), ("fluid_particles", "fluid"),
+    ("boundary_particles", "bnd"), ("steps", "steps"), ("mean_dt_ms", "dt ms"), ("mean_iterations", "iter"),
+    ("unconverged_steps", "unconv."), ("max_compression_pct", "max comp %"),
+    ("step_max_compression_mean_pct", "step max comp, mean %"), ("mean_compression_pct", "mean comp %"),
+    ("wall_s", "wall s"), ("wall_per_simulated_s", "wall/sim s"), ("wall_per_step_ms", "ms/step"),
+    ("ns_per_particle_step", "ns/particle-step"), ("pairs_per_s", "pairs/s"), ("peak_rss_mib", "peak MiB"),
+    ("bytes_per_particle", "B/particle"),
 ]
 
 
@@ -271,14 +280,16 @@ def run_bench(args) -> int:
         print(format_table([row]).splitlines()[-1], flush=True)
 
     # compile (or load) the kernels once, so that no case's timing or peak memory includes it
-    _child({"kind": "scaling", "name": "warm-up", "particles": 300, "spacing": 0.02, "steps": 1, "threads": 1}, args.timeout)
+    _child({"kind": "scaling", "name": "warm-up", "particles": 300, "spacing": 0.02, "steps": 1, "threads": 1},
+           args.timeout)
     print(format_table([]))
     base = {"spacing": spacing, "duration": duration, "stiffness": args.wcsph_stiffness}
     if "dam_break" in cases:
         one = _child({**base, "kind": "dam", "name": "dam_break", "method": "pcisph", "threads": 1}, args.timeout)
         emit(one)
         if threads > 1:
-            many = _child({**base, "kind": "dam", "name": "dam_break", "method": "pcisph", "threads": threads}, args.timeout)
+            many = _child({**base, "kind": "dam", "name": "dam_break", "method": "pcisph", "threads": threads},
+                          args.timeout)
             emit(many)
             if "error" not in one and "error" not in many:
                 ratios["threads_speedup"] = one["wall_s"] / many["wall_s"]
@@ -286,16 +297,19 @@ def run_bench(args) -> int:
         wbase = {**base, "spacing": 0.1 if quick else args.wcsph_spacing}
         if quick:
             wbase["stiffness"] = 2000.0
-        pci = _child({**wbase, "kind": "dam", "name": "wcsph_vs_pcisph", "method": "pcisph", "threads": threads}, args.timeout)
+        pci = _child({**wbase, "kind": "dam", "name": "wcsph_vs_pcisph", "method": "pcisph", "threads": threads},
+                     args.timeout)
         emit(pci)
-        wc = _child({**wbase, "kind": "dam", "name": "wcsph_vs_pcisph", "method": "wcsph", "threads": threads}, args.timeout)
+        wc = _child({**wbase, "kind": "dam", "name": "wcsph_vs_pcisph", "method": "wcsph", "threads": threads},
+                    args.timeout)
         emit(wc)
         if "error" not in wc and "error" not in pci:
             ratios["pcisph_over_wcsph_speedup"] = wc["wall_s"] / pci["wall_s"]
     if "scaling" in cases:
         scal = []
         for n in sizes:
-            r = _child({"kind": "scaling", "name": f"scaling_{n}", "particles": n, "spacing": 0.02, "steps": 3 if quick else 5, "threads": threads}, args.timeout)
+            r = _child({"kind": "scaling", "name": f"scaling_{n}", "particles": n, "spacing": 0.02,
+                        "steps": 3 if quick else 5, "threads": threads}, args.timeout)
             emit(r)
             if "error" not in r:
                 scal.append(r)
@@ -309,7 +323,8 @@ def run_bench(args) -> int:
         print(f"{k}: {v:.2f}")
     import platform
 
-    machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "python": platform.python_version()}
+    machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+               "python": platform.python_version()}
     try:
         import warp
 
@@ -317,7 +332,8 @@ def run_bench(args) -> int:
     except Exception:  # pragma: no cover
         pass
     try:
-        Path(args.json).write_text(json.dumps({"machine": machine, "quick": quick, "rows": rows, "ratios": ratios}, indent=2, default=str))
+        Path(args.json).write_text(json.dumps({"machine": machine, "quick": quick, "rows": rows, "ratios": ratios},
+                                              indent=2, default=str))
     except OSError as exc:
         raise OutputError.from_os_error(args.json, exc) from None
     print(f"wrote {args.json}")
@@ -337,7 +353,8 @@ def _bench_2d(args, threads: int, quick: bool, emit, ratios: dict) -> None:
     small = _child({**second, "name": f"dam_break_2d_a{DAM_A:g}"}, args.timeout)
     emit(small)
     if "error" not in big and "error" not in small:
-        ratios[f"dam_break_2d_a{DAM_A:g}_over_a{args.a_2d:g}_wall_per_simulated_s"] = small["wall_per_simulated_s"] / big["wall_per_simulated_s"]
+        ratios[f"dam_break_2d_a{DAM_A:g}_over_a{args.a_2d:g}_wall_per_simulated_s"] = (small["wall_per_simulated_s"]
+                                                                                      / big["wall_per_simulated_s"])
     dur = 0.02 if quick else args.wcsph_2d_duration
     pci = _child({**base, "name": "wcsph_vs_pcisph_2d", "method": "pcisph", "duration": dur}, args.timeout)
     emit(pci)

@@ -90,7 +90,8 @@ def _outputs(args, scene_name: str) -> Outputs:
             taken[ckpt.resolve()] = "the checkpoint"
         clash = taken.get(stats.resolve())
         if clash or stats.resolve().parent == frames_dir_for(out).resolve():
-            raise InputError(f"--stats: '{stats}' is {clash or 'inside the frames folder of --out'}; give it its own file name")
+            raise InputError(f"--stats: '{stats}' is {clash or 'inside the frames folder of --out'}; "
+                             f"give it its own file name")
     return Outputs(out, stats, ckpt, every, bool(args.usd_boundary), bool(args.usd_points), uuid.uuid4().hex,
                    points_twin=not args.no_points_twin, surface=surface_settings(args))
 
@@ -116,7 +117,8 @@ class _Progress:
         now = time.perf_counter()
         if now - self._last > 0.25:
             rate = self._steps / (now - self._last)
-            self.bar.set_postfix_str(f"{rate:.1f} steps/s, it {rec.iterations}, comp {rec.density_error_max * 100:.2f} %", refresh=False)
+            self.bar.set_postfix_str(f"{rate:.1f} steps/s, it {rec.iterations}, "
+                                     f"comp {rec.density_error_max * 100:.2f} %", refresh=False)
             self._last, self._steps = now, 0
             self.bar.refresh()
 
@@ -188,7 +190,8 @@ def _resume(args) -> int:
 
     for flag in SCENE_FLAGS + SCENE_SWITCHES:
         if getattr(args, flag, None) not in (None, False):
-            raise InputError(f"--{flag.replace('_', '-')}: cannot be combined with --resume (the checkpoint holds the scene and its outputs)")
+            raise InputError(f"--{flag.replace('_', '-')}: cannot be combined with --resume "
+                             f"(the checkpoint holds the scene and its outputs)")
     sim = Simulation.resume(args.resume, device=args.device, threads=args.threads, duration=args.duration)
     try:
         meta = sim.checkpoint_meta
@@ -202,13 +205,15 @@ def _resume(args) -> int:
             raise InputError(f"checkpoint: '{args.resume}' was not written by 'warp-pcisph run --checkpoint-every'")
         out = Path(x["out"])
         every = args.checkpoint_every if args.checkpoint_every is not None else int(x.get("checkpoint_every") or 0)
-        outputs = Outputs(out, Path(x["stats"]) if x.get("stats") else None, out.with_name(out.name + checkpoint.SUFFIX) if every else None,
+        outputs = Outputs(out, Path(x["stats"]) if x.get("stats") else None,
+                          out.with_name(out.name + checkpoint.SUFFIX) if every else None,
                           every, bool(x.get("usd_boundary")), bool(x.get("usd_points")), str(x["run_id"]),
                           points_twin=bool(x.get("points_twin", True)), surface=x.get("surface"))
     except BaseException:
         sim.close()
         raise
-    return _drive(sim, args, outputs, append_until=int(meta["emitted"]), stats_offset=x.get("stats_offset"), duration=None)
+    return _drive(sim, args, outputs, append_until=int(meta["emitted"]), stats_offset=x.get("stats_offset"),
+                  duration=None)
 
 
 def _open_outputs(sim, o: Outputs, append_until, stats_offset):
@@ -223,7 +228,8 @@ def _open_outputs(sim, o: Outputs, append_until, stats_offset):
                 surface = reconstructor(sim.model.spacing, o.surface["cell"], o.surface["iso"], o.surface["smoothing"],
                                         sim.launcher.threads, str(sim.device))
             exporter = UsdExporter(o.out, sim.geometry, boundary_particles=o.usd_boundary, points=o.usd_points,
-                                   points_twin=o.points_twin, surface=surface, run_id=o.run_id, append_until=append_until)
+                                   points_twin=o.points_twin, surface=surface, run_id=o.run_id,
+                                   append_until=append_until)
             sim.add_frame_callback(exporter.write_frame)
         if o.stats is not None:
             stats = _StatsFile(o.stats, stats_offset if append_until is not None else None)
@@ -278,7 +284,8 @@ def _drive(sim, args, o: Outputs, append_until, stats_offset, duration) -> int:
                     saved = f"; checkpoint {o.checkpoint} (resume with: warp-pcisph run --resume {o.checkpoint})"
                 except OutputError as err:
                     saved = f"; {err}"
-            print(f"warp-pcisph: interrupted at t = {sim.time:.4f} s (step {sim.step_count}){kept}{saved}", file=sys.stderr)
+            print(f"warp-pcisph: interrupted at t = {sim.time:.4f} s (step {sim.step_count}){kept}{saved}",
+                  file=sys.stderr)
         else:
             status = EXIT_DIVERGED if isinstance(exc, SimulationDiverged) else exc.exit_code
             print(f"warp-pcisph: error: {exc}{kept}", file=sys.stderr)
@@ -292,7 +299,8 @@ def _drive(sim, args, o: Outputs, append_until, stats_offset, duration) -> int:
         if exporter.surface is not None and exporter.frames_written:
             per = exporter.surface_seconds / exporter.frames_written
             share = exporter.surface_seconds / max(t_run, 1e-9)
-            print(f"surface: {per * 1e3:.0f} ms per frame, {exporter.surface_seconds:.1f} s of the run's {t_run:.1f} s ({share:.0%})")
+            print(f"surface: {per * 1e3:.0f} ms per frame, {exporter.surface_seconds:.1f} s of the run's "
+                  f"{t_run:.1f} s ({share:.0%})")
         print(f"wrote {o.out} ({exporter.frames_written} frames at {fps_note(sim.fps)})")
     return status
 
@@ -302,17 +310,22 @@ def run_arguments(r) -> None:
     from ..sim.options import parse_assignment
     from ..solvers import METHODS
 
-    r.add_argument("scene", nargs="?", default=None, help="built-in scene name or path to a scene script (default: dam_break)")
+    r.add_argument("scene", nargs="?", default=None,
+                   help="built-in scene name or path to a scene script (default: dam_break)")
     r.add_argument("--spacing", type=inputs.positive_float_arg, help="particle spacing [m]")
-    r.add_argument("--duration", type=inputs.positive_float_arg, help="simulated time [s] (with --resume: the new end time)")
+    r.add_argument("--duration", type=inputs.positive_float_arg,
+                   help="simulated time [s] (with --resume: the new end time)")
     r.add_argument("--fps", type=inputs.positive_float_arg, help="output frames per second")
     r.add_argument("--method", choices=list(METHODS), help="pressure solver")
-    r.add_argument("--eta", type=inputs.positive_float_arg, help="PCISPH density error threshold (fraction, 0.01 = 1 %%)")
+    r.add_argument("--eta", type=inputs.positive_float_arg,
+                   help="PCISPH density error threshold (fraction, 0.01 = 1 %%)")
     r.add_argument("--error", choices=["max", "mean"], help="PCISPH stopping rule: max or mean compression")
     r.add_argument("--dt", type=inputs.positive_float_arg, help="fixed time step [s] (default: adaptive CFL)")
     r.add_argument("--set", action="append", type=parse_assignment, metavar="KEY=VALUE",
-                   help="set any scene setting by its dotted name, e.g. pcisph.eta=0.005 or settle.duration=0 (repeatable; --settings lists them)")
-    r.add_argument("--settings", action="store_true", help="print every setting of the scene (after the flags above) and exit")
+                   help="set any scene setting by its dotted name, e.g. pcisph.eta=0.005 or settle.duration=0 "
+                        "(repeatable; --settings lists them)")
+    r.add_argument("--settings", action="store_true",
+                   help="print every setting of the scene (after the flags above) and exit")
     r.add_argument("--stats", metavar="FILE.jsonl", help="write one JSON object per time step")
     r.add_argument("--out", metavar="FILE.usd", help="USD output (.usd/.usdc binary, .usda text); default SCENE.usd")
     r.add_argument("--no-out", action="store_true", help="write no USD file")
@@ -320,9 +333,12 @@ def run_arguments(r) -> None:
     r.add_argument("--usd-points", action="store_true", help="export UsdGeom.Points instead of a PointInstancer")
     run_surface_arguments(r)
     r.add_argument("--device", default="cpu", help="Warp device (default: cpu)")
-    r.add_argument("--threads", type=inputs.threads_arg, help=f"CPU worker threads (default: all cores; at most {inputs.max_threads()})")
-    r.add_argument("--max-particles", type=inputs.positive_int_arg, help="refuse scenes with more particles (default 10,000,000)")
-    r.add_argument("--allow-escape", action="store_true", help="keep running when fluid leaves the tank (default: stop, exit 3)")
+    r.add_argument("--threads", type=inputs.threads_arg,
+                   help=f"CPU worker threads (default: all cores; at most {inputs.max_threads()})")
+    r.add_argument("--max-particles", type=inputs.positive_int_arg,
+                   help="refuse scenes with more particles (default 10,000,000)")
+    r.add_argument("--allow-escape", action="store_true",
+                   help="keep running when fluid leaves the tank (default: stop, exit 3)")
     r.add_argument("--checkpoint-every", type=inputs.positive_int_arg, metavar="K",
                    help="write OUT.checkpoint every K frames and on SIGINT/SIGTERM")
     r.add_argument("--resume", metavar="FILE.checkpoint", help="continue the run of a checkpoint, appending to its USD")

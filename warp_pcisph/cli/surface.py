@@ -38,7 +38,8 @@ def surface_settings(args) -> dict | None:
     """``{"cell", "iso", "smoothing"}`` of ``run``'s flags, or None with ``--no-surface``."""
     if args.surface is False:
         return None
-    return {k: (getattr(args, f"surface_{k}") if getattr(args, f"surface_{k}") is not None else v) for k, v in SURFACE_DEFAULTS.items()}
+    return {k: (getattr(args, f"surface_{k}") if getattr(args, f"surface_{k}") is not None else v)
+            for k, v in SURFACE_DEFAULTS.items()}
 
 
 def reconstructor(spacing: float, cell: float, iso: float, smoothing: int, threads, device: str = "cpu"):
@@ -65,7 +66,8 @@ def add_parsers(sub) -> None:
     m.add_argument("file", help="a .usd/.usda/.usdc file written by warp-pcisph run")
     m.add_argument("--out", metavar="NEW.usd", help="output (default FILE_surface.usd beside FILE)")
     add_surface_arguments(m, "--")
-    m.add_argument("--threads", type=inputs.threads_arg, help=f"CPU worker threads (default: all cores; at most {inputs.max_threads()})")
+    m.add_argument("--threads", type=inputs.threads_arg,
+                   help=f"CPU worker threads (default: all cores; at most {inputs.max_threads()})")
     m.add_argument("--quiet", action="store_true", help="no per-frame lines")
 
     k = sub.add_parser("pack", help="one self-contained file with every frame (usdz, or a flattened .usdc)")

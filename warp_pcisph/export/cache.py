@@ -58,7 +58,8 @@ def read_geometry(stage) -> SceneGeometry:
     for child in parent.GetChildren() if parent else []:
         ext = UsdGeom.Mesh(child).GetExtentAttr().Get() if child.IsA(UsdGeom.Mesh) else None
         if ext is not None and len(ext) == 2:
-            c = np.asarray((child.GetCustomDataByKey("motion") or {}).get("center", (0.0, 0.0, 0.0)), dtype=np.float64)  # moving: about c
+            c = np.asarray((child.GetCustomDataByKey("motion") or {}).get("center", (0.0, 0.0, 0.0)),
+                           dtype=np.float64)  # moving: about c
             obstacles.append(Box(tuple(map(float, np.asarray(ext[0]) + c)), tuple(map(float, np.asarray(ext[1]) + c))))
     boundary = np.zeros((0, 3), dtype=np.float32)
     bprim = stage.GetPrimAtPath(BOUNDARY_PATH)
@@ -82,7 +83,8 @@ def _frame_from(get, index: int, tcps: float, pos_name: str) -> Frame:
 
     def arr(name, shape, dtype, default=0.0):
         v = get(name)
-        return np.asarray(v, dtype=dtype).reshape(shape) if v is not None and len(v) == n else np.full(shape, default, dtype)
+        return (np.asarray(v, dtype=dtype).reshape(shape) if v is not None and len(v) == n
+                else np.full(shape, default, dtype))
 
     ids = get("ids")
     return Frame(

@@ -14,7 +14,8 @@ from ..errors import InputError, OutputError
 from ..util import inputs
 from .schema import FRAME_FILE_RE, SUFFIXES, frame_file_name, frames_dir_for, pxr
 
-__all__ = ["atomic_export", "check_output_path", "clean_stale_files", "existing_frames", "frames_dir_for", "read_root_data", "remove_created"]
+__all__ = ["atomic_export", "check_output_path", "clean_stale_files", "existing_frames", "frames_dir_for",
+           "read_root_data", "remove_created"]
 
 
 def check_output_path(path) -> pathlib.Path:

@@ -136,7 +136,8 @@ def _stage_summary(stage, p: pathlib.Path) -> dict:
         "static_prims": [
             str(x.GetPath())
             for x in stage.Traverse()
-            if ((x.IsA(UsdGeom.Mesh) and str(x.GetPath()) != SURFACE_PATH) or str(x.GetPath()) == BOUNDARY_PATH) and not x.GetCustomDataByKey("motion")
+            if ((x.IsA(UsdGeom.Mesh) and str(x.GetPath()) != SURFACE_PATH) or str(x.GetPath()) == BOUNDARY_PATH)
+            and not x.GetCustomDataByKey("motion")
         ],
         "moving_prims": [_moving(x) for x in stage.Traverse() if x.GetCustomDataByKey("motion")],
     }
@@ -147,9 +148,11 @@ def _moving(prim) -> dict:
     _, _, Usd, UsdGeom, _ = pxr()
     xf = UsdGeom.Xformable(prim)
     times = sorted({t for op in xf.GetOrderedXformOps() for t in op.GetTimeSamples()})
-    centres = np.asarray([np.asarray(xf.ComputeLocalToWorldTransform(Usd.TimeCode(t)))[3, :3] for t in times]).reshape(-1, 3)
-    return {"path": str(prim.GetPath()), "target": str(prim.GetCustomDataByKey("motion").get("target", "")), "samples": len(times),
-            "min": centres.min(axis=0).tolist() if len(times) else None, "max": centres.max(axis=0).tolist() if len(times) else None}
+    centres = np.asarray([np.asarray(xf.ComputeLocalToWorldTransform(Usd.TimeCode(t)))[3, :3]
+                          for t in times]).reshape(-1, 3)
+    return {"path": str(prim.GetPath()), "target": str(prim.GetCustomDataByKey("motion").get("target", "")),
+            "samples": len(times), "min": centres.min(axis=0).tolist() if len(times) else None,
+            "max": centres.max(axis=0).tolist() if len(times) else None}
 
 
 def _attributes(fluid) -> dict:
@@ -191,7 +194,8 @@ class _FrameScan:
             "frame_indices": {"first": f[0], "last": f[-1]} if f else None,
             "time_range_s": {"start": f[0] / tcps, "end": f[-1] / tcps} if f else {"start": 0.0, "end": 0.0},
             "particles": {"min": min(c), "max": max(c)} if c else {"min": 0, "max": 0},
-            "bbox": {"min": [float(x) for x in self.lo], "max": [float(x) for x in self.hi]} if np.all(np.isfinite(self.lo)) else None,
+            "bbox": ({"min": [float(x) for x in self.lo], "max": [float(x) for x in self.hi]}
+                     if np.all(np.isfinite(self.lo)) else None),
         }
 
 
@@ -202,7 +206,8 @@ def _scan_frames(fluid, root, scan: _FrameScan) -> None:
     clips = Usd.ClipsAPI(fluid)
     has_clips = "default" in (clips.GetClips() or {})
     assets = _clip_files(clips, root) if has_clips else []  # explicit lists or a template
-    clip_attr_path = Sdf.Path(clips.GetClipPrimPath() or str(fluid.GetPath())).AppendProperty(pos_name) if has_clips else None
+    clip_attr_path = (Sdf.Path(clips.GetClipPrimPath() or str(fluid.GetPath())).AppendProperty(pos_name)
+                      if has_clips else None)
     manifest = clips.GetClipManifestAssetPath() if has_clips else None
     if manifest and manifest.path:
         mp = pathlib.Path(root.ComputeAbsolutePath(manifest.path))
@@ -244,7 +249,8 @@ def _clip_files(clips, root) -> list[pathlib.Path]:
         if m and end >= start and (end - start) / stride < 1e7:
             width = len(m.group(0))
             count = int(round((end - start) / stride)) + 1
-            names = [template[: m.start()] + f"{int(round(start + k * stride)):0{width}d}" + template[m.end():] for k in range(count)]
+            names = [template[: m.start()] + f"{int(round(start + k * stride)):0{width}d}" + template[m.end():]
+                     for k in range(count)]
             return [pathlib.Path(root.ComputeAbsolutePath(n)) for n in names]
     return [pathlib.Path(a.resolvedPath or root.ComputeAbsolutePath(a.path)) for a in (clips.GetClipAssetPaths() or [])]
 
@@ -305,7 +311,8 @@ def format_description(d: dict) -> str:
         lines.append(f"  scene        {d['scene']}")
     lines.append(
         f"  stage        upAxis {d['up_axis']}, metersPerUnit {d['meters_per_unit']:g}, "
-        f"defaultPrim {d['default_prim']}" + (", 2D (particles in the z = 0 plane)" if d.get("dimension") == 2 else ", 3D")
+        f"defaultPrim {d['default_prim']}"
+        + (", 2D (particles in the z = 0 plane)" if d.get("dimension") == 2 else ", 3D")
     )
     tr = d["time_range_s"]
     fi = d["frame_indices"]
@@ -338,7 +345,8 @@ def format_description(d: dict) -> str:
     if d["bbox"]:
         lo, hi = d["bbox"]["min"], d["bbox"]["max"]
         lines.append(
-            "  bbox         min ({:.4g}, {:.4g}, {:.4g}) max ({:.4g}, {:.4g}, {:.4g}) m over all frames".format(*lo, *hi)
+            "  bbox         min ({:.4g}, {:.4g}, {:.4g}) max ({:.4g}, {:.4g}, {:.4g}) m over all frames"
+            .format(*lo, *hi)
         )
     sf = d.get("surface")
     if sf:
@@ -350,12 +358,14 @@ def format_description(d: dict) -> str:
             + (f", cell {sf['cell_m']:g} m, iso {sf['iso']:g}" if sf.get("cell_m") else "")
         )
     if d.get("points_twin"):
-        lines.append(f"  twin         {d['points_twin']} (Points, purpose render: what Blender imports, with the attributes)")
+        lines.append(f"  twin         {d['points_twin']} (Points, purpose render: what Blender imports, "
+                     f"with the attributes)")
     if d["static_prims"]:
         lines.append("  static       " + ", ".join(d["static_prims"]))
     for m in d.get("moving_prims", []):
-        rng = "" if m["min"] is None else ", centre " + " ".join(f"{a}" + (f" {lo:.3g}" if abs(hi - lo) < 1e-9 else f" {lo:.3g}..{hi:.3g}")
-                                                                   for a, lo, hi in zip("xyz", m["min"], m["max"])) + " m"
+        rng = "" if m["min"] is None else ", centre " + " ".join(
+            f"{a}" + (f" {lo:.3g}" if abs(hi - lo) < 1e-9 else f" {lo:.3g}..{hi:.3g}")
+            for a, lo, hi in zip("xyz", m["min"], m["max"])) + " m"
         lines.append(f"  moving       {m['path']} ({m['target']}): {m['samples']} transform samples{rng}")
     dk = d["disk"]
     missing = f", {dk['clip_files_missing']} missing" if dk["clip_files_missing"] else ""

@@ -116,14 +116,16 @@ def define_obstacles(stage, geometry: SceneGeometry) -> None:
     _, _, _, UsdGeom, Vt = pxr()
     UsdGeom.Xform.Define(stage, OBSTACLES_PATH)
     obstacles = [display_box(b, geometry) for b in geometry.obstacles]
-    material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6) if obstacles or geometry.obstacle_meshes else None
+    material = (define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6)
+                if obstacles or geometry.obstacle_meshes else None)
     motions = {m.target: m for m in geometry.motions}
     for i, box in enumerate(obstacles):
         motion = motions.get(f"obstacles[{i}]")
         if motion is not None:  # points about the centre; the transform puts them in place
             c = tuple(float(v) for v in motion.center)
             box = Box(tuple(a - b for a, b in zip(box.lo, c)), tuple(a - b for a, b in zip(box.hi, c)))
-        m = define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"), False, OBSTACLE_COLOR)
+        m = define_box_mesh(stage, f"{OBSTACLES_PATH}/Obstacle_{i:02d}", box, ("-x", "+x", "-y", "+y", "-z", "+z"),
+                            False, OBSTACLE_COLOR)
         m.CreateDisplayOpacityAttr().Set(Vt.FloatArray([1.0]))
         bind_material(m, material)
         if motion is not None:
@@ -145,14 +147,15 @@ def animate(prim, motion) -> None:
 
 
 def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = None, motion=None):
-    """A placed :class:`~warp_pcisph.geometry.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in customData),
-    animated with ``motion`` (:func:`animate`; then its points are about the motion's centre)."""
+    """A placed :class:`~warp_pcisph.geometry.meshes.TriMesh` as a ``UsdGeom.Mesh`` [m] (its name and source in
+    customData), animated with ``motion`` (:func:`animate`; then its points are about the motion's centre)."""
     _, _, _, UsdGeom, Vt = pxr()
     prim = UsdGeom.Mesh.Define(stage, path)
     pts = np.ascontiguousarray(mesh.points - (0.0 if motion is None else np.asarray(motion.center)), dtype=np.float32)
     prim.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts))
     prim.CreateFaceVertexCountsAttr().Set(Vt.IntArray([3] * len(mesh.triangles)))
-    prim.CreateFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(mesh.triangles, dtype=np.int32).reshape(-1)))
+    prim.CreateFaceVertexIndicesAttr().Set(
+        Vt.IntArray.FromNumpy(np.ascontiguousarray(mesh.triangles, dtype=np.int32).reshape(-1)))
     prim.CreateExtentAttr().Set(vec3f_list([pts.min(axis=0), pts.max(axis=0)]))
     prim.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
     prim.CreateDisplayColorAttr().Set(vec3f_list([color]))
@@ -173,7 +176,8 @@ def define_meshes(stage, geometry: SceneGeometry) -> None:
         material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6)
         motions = {m.target: m for m in geometry.motions}
         for i, mesh in enumerate(geometry.obstacle_meshes):
-            prim = define_triangle_mesh(stage, f"{OBSTACLES_PATH}/Mesh_{i:02d}", mesh, OBSTACLE_COLOR, opacity=1.0, motion=motions.get(f"obstacle_meshes[{i}]"))
+            prim = define_triangle_mesh(stage, f"{OBSTACLES_PATH}/Mesh_{i:02d}", mesh, OBSTACLE_COLOR, opacity=1.0,
+                                        motion=motions.get(f"obstacle_meshes[{i}]"))
             bind_material(prim, material)
     if geometry.container_mesh is not None:
         prim = define_triangle_mesh(stage, CONTAINER_PATH, geometry.container_mesh, WALL_COLOR, opacity=WALL_OPACITY)

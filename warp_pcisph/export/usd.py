@@ -65,7 +65,8 @@ from .static import (
 __all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS", "NAME_RESERVE"]
 
 GRAVITY = 9.81  # [m/s^2], only for the default speed range of the colour map
-PRIMVAR_DOCS = {"pressure": "pressure field [Pa]: a first-order moving-least-squares fit of the particles' solver pressures over the kernel support"}
+PRIMVAR_DOCS = {"pressure": "pressure field [Pa]: a first-order moving-least-squares fit of the particles' solver "
+                            "pressures over the kernel support"}
 
 
 def _describe(attr, name: str, units: str) -> None:
@@ -122,7 +123,8 @@ class UsdExporter:
             self._lock.release()
             raise
 
-    def _start(self, geometry, points, boundary_particles, speed_range, points_twin, surface, run_id, append_until) -> None:
+    def _start(self, geometry, points, boundary_particles, speed_range, points_twin, surface, run_id,
+               append_until) -> None:
         Gf, Sdf, Usd, UsdGeom, Vt = pxr()
         fps = float(geometry.fps)
         if not math.isfinite(fps) or fps <= 0:
@@ -155,7 +157,8 @@ class UsdExporter:
         if append_until is not None:
             found = files.read_root_data(self.path).get("runId")
             if run_id is None or found != run_id:
-                raise InputError(f"--out: cannot resume into '{self.path}': it was written by another run (run id {found!r}, expected {run_id!r})")
+                raise InputError(f"--out: cannot resume into '{self.path}': it was written by another run "
+                                 f"(run id {found!r}, expected {run_id!r})")
             self._frames = files.existing_frames(self.path, self.frames_dir, int(append_until))
         if self.frames_dir.exists() and not self.frames_dir.is_dir():
             raise InputError(f"--out: '{self.frames_dir}' (frame folder) exists and is not a folder")
@@ -164,7 +167,8 @@ class UsdExporter:
             self.frames_dir.mkdir(exist_ok=True)
             self._atomic_export(layers.manifest_layer(self._prims), self.frames_dir / MANIFEST_NAME, "usda")
             if self.boundary_particles:
-                self._atomic_export(boundary_layer(self.geometry, self.points), self.frames_dir / BOUNDARY_LAYER_NAME, "usdc")
+                self._atomic_export(boundary_layer(self.geometry, self.points), self.frames_dir / BOUNDARY_LAYER_NAME,
+                                    "usdc")
             self._root = self._build_root_layer()
             self._clip_specs = [(path, self._root.GetPrimAtPath(Sdf.Path(path))) for path, _ in self._prims]
             self._write_root(self._frames, True)
@@ -341,7 +345,8 @@ class UsdExporter:
         twin.CreateExtentAttr()
         pv = UsdGeom.PrimvarsAPI(twin)
         for name, units in (("density", "kg/m^3"), ("pressure", "Pa"), ("speed", "m/s")):
-            _describe(pv.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr(), name, units)
+            _describe(pv.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr(), name,
+                      units)
         pv.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
         twin.CreatePurposeAttr().Set(UsdGeom.Tokens.render)
         twin.CreateProxyPrimRel().SetTargets([Sdf.Path(FLUID_PATH)])
@@ -371,7 +376,8 @@ class UsdExporter:
             "isoLevel": float(getattr(rec, "iso", 0.0)),
             "smoothingIterations": int(getattr(rec, "smoothing", 0)),
         })
-        bind_material(mesh, define_material(stage, "Water", WATER_COLOR, opacity=WATER_OPACITY, roughness=0.05, ior=1.33))
+        bind_material(mesh, define_material(stage, "Water", WATER_COLOR, opacity=WATER_OPACITY, roughness=0.05,
+                                            ior=1.33))
 
     def _surface_particles(self, frame: Frame):
         """Positions and velocities the surface is made of: finite, and inside the tank padded
@@ -391,7 +397,8 @@ class UsdExporter:
             return
         layer.endTimeCode = float(frames[-1]) if frames else 0.0
         for path, spec in self._clip_specs:
-            clips = layers.clip_info(self._rel_dir, path, MANIFEST_NAME, FRAME_TEMPLATE, frames, uniform, self._frame_name)
+            clips = layers.clip_info(self._rel_dir, path, MANIFEST_NAME, FRAME_TEMPLATE, frames, uniform,
+                                     self._frame_name)
             if clips is not None:
                 spec.SetInfo("clips", {"default": clips})
             elif spec.HasInfo("clips"):

@@ -48,7 +48,8 @@ class OutputLock:
                 other = _read_pid(fd)
                 os.close(fd)
                 who = f"pid {other}" if other else "another process"
-                raise InputError(f"{label}: '{Path(path)}' is being written by another run ({who}; lock file '{self.path}')") from None
+                raise InputError(f"{label}: '{Path(path)}' is being written by another run "
+                                 f"({who}; lock file '{self.path}')") from None
             try:  # the file may have been unlinked by its previous owner between open and flock
                 same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
             except FileNotFoundError:

@@ -134,8 +134,9 @@ def writable_file(name: str, path, suffixes: tuple[str, ...] | None = None, rese
         raise InputError(f"{name}: file '{p}' exists and is not writable")
     limit = _name_max(folder) - reserve
     if len(p.name.encode(errors="surrogateescape")) > limit:
-        raise InputError(f"{name}: file name is {len(p.name.encode(errors='surrogateescape'))} bytes long, at most {limit} allowed "
-                         f"(the folder allows {limit + reserve}, the writer adds up to {reserve} for its own files)")
+        raise InputError(f"{name}: file name is {len(p.name.encode(errors='surrogateescape'))} bytes long, "
+                         f"at most {limit} allowed (the folder allows {limit + reserve}, the writer adds up to "
+                         f"{reserve} for its own files)")
     return p
 
 
@@ -187,7 +188,8 @@ def threads(name: str, value) -> int:
     """A worker thread count: an integer in [1, :func:`max_threads`]."""
     integer(name, value, minimum=1)
     if value > max_threads():
-        raise InputError(f"{name}: at most {max_threads()} ({MAX_THREADS_PER_CORE} x the {os.cpu_count() or 1} cores), got {value!r}")
+        raise InputError(f"{name}: at most {max_threads()} ({MAX_THREADS_PER_CORE} x the {os.cpu_count() or 1} cores), "
+                         f"got {value!r}")
     return value
 
 
@@ -198,7 +200,8 @@ def plain_name(name: str, value) -> str:
         raise InputError(f"{name}: expected a string, got {value!r}")
     if (value in ("", ".", "..") or "/" in value or "\\" in value or "\0" in value or _has_control_characters(value)
             or value.startswith("-")):
-        raise InputError(f"{name}: must be a plain file name (no '/', '\\', control characters; not '', '.', '..'), got {value!r}")
+        raise InputError(f"{name}: must be a plain file name (no '/', '\\', control characters; not '', '.', '..'), "
+                         f"got {value!r}")
     return value
 
 
@@ -233,6 +236,7 @@ def threads_arg(text: str) -> int:
     """argparse ``type=``: a thread count in [1, :func:`max_threads`]."""
     v = positive_int_arg(text)
     if v > max_threads():
-        raise argparse.ArgumentTypeError(f"at most {max_threads()} ({MAX_THREADS_PER_CORE} x the {os.cpu_count() or 1} cores), got {text!r}")
+        raise argparse.ArgumentTypeError(f"at most {max_threads()} ({MAX_THREADS_PER_CORE} x the "
+                                         f"{os.cpu_count() or 1} cores), got {text!r}")
     return v
 

@@ -74,7 +74,8 @@ class StepRecord:
 
     def to_dict(self) -> dict:
         """One flat JSON object: the record's fields and the solver's, ``stats`` unnested."""
-        d = {"step": self.step, "t": self.t, "frame": self.frame, "wall_s": self.wall_s, "fluid_particles": self.fluid_particles}
+        d = {"step": self.step, "t": self.t, "frame": self.frame, "wall_s": self.wall_s,
+             "fluid_particles": self.fluid_particles}
         d.update(asdict(self.stats))
         return d
 
@@ -149,7 +150,8 @@ class RunStats:
         self.wall_s += wall_s
         self.removed += s.removed
 
-    def summary(self, *, fluid_particles: int, boundary_particles: int, frames: int, simulated_time: float, emitted: int = 0) -> RunSummary:
+    def summary(self, *, fluid_particles: int, boundary_particles: int, frames: int, simulated_time: float,
+                emitted: int = 0) -> RunSummary:
         n = max(1, self.steps)
         return RunSummary(
             fluid_particles=fluid_particles,

@@ -47,7 +47,8 @@ HYD_DURATION = 1.0
 HYD_AVERAGE_FROM = 0.75
 """Pressure and speeds are averaged over t >= HYD_AVERAGE_FROM * duration."""
 HYD_SKIP_SURFACE_LAYERS = 2
-"""Layers under the free surface left out of the pressure and density errors (their kernel support is cut by the surface)."""
+"""Layers under the free surface left out of the pressure and density errors (their kernel support is cut by the
+surface)."""
 
 QUICK_SPACING = 0.01
 """--quick: the tank at 0.01 m, the dam break at a/s = 5, 10 and 20."""
@@ -123,8 +124,9 @@ def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0
 
     t_end = DAM_T_END * math.sqrt(a / (2 * G))
     depth = DAM_DEPTH_LAYERS * spacing if dim == 3 else 0.0
-    sc = Scene(name="validation_dam_break" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing, viscosity=VISCOSITY,
-               rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=t_end, fps=20.0 / math.sqrt(a / (2 * G)))
+    sc = Scene(name="validation_dam_break" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing,
+               viscosity=VISCOSITY, rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=t_end,
+               fps=20.0 / math.sqrt(a / (2 * G)))
     sc.pcisph.eta = ETA
     sc.set_tank((0.0, 0.0, 0.0), (DAM_TANK_LENGTH * a, 2.5 * a, depth))
     sc.add_fluid_block((0.0, 0.0, 0.0), (a, 2 * a, depth))
@@ -135,8 +137,9 @@ def hydrostatic_scene(spacing: float, gravity_scale: float = 1.0, duration: floa
     """A pool HYD_DEPTH deep at rest in a tank HYD_WIDTH wide (3D: square; 2D: a rectangle)."""
     from ..sim.scene import Scene
 
-    sc = Scene(name="validation_hydrostatic" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing, viscosity=VISCOSITY,
-               rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=duration, fps=30.0)
+    sc = Scene(name="validation_hydrostatic" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing,
+               viscosity=VISCOSITY, rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=duration,
+               fps=30.0)
     sc.pcisph.eta = ETA
     width = HYD_WIDTH if dim == 3 else 0.0
     sc.set_tank((0.0, 0.0, 0.0), (HYD_WIDTH, 1.5 * HYD_DEPTH, width))
@@ -148,7 +151,8 @@ Configure = Callable[[object], None]
 
 
 def timed_run(sim, run: RunData):
-    """``sim.run()`` to the scene's end, its wall time into ``run.wall_s``, the simulation closed after; returns the summary."""
+    """``sim.run()`` to the scene's end, its wall time into ``run.wall_s``, the simulation closed after; returns the
+    summary."""
     t0 = time.perf_counter()
     try:
         return sim.run()
@@ -165,8 +169,8 @@ def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = Non
     sim.check_results = False  # escapes and unconverged steps are metrics here, not a reason to stop
     if configure is not None:
         configure(sim)
-    run = RunData("dam_break" + ("_2d" if dim == 2 else ""), spacing, sim.model.fluid_count, sim.model.mass, eta=sc.pcisph.eta,
-                  max_iterations=sc.pcisph.max_iterations)
+    run = RunData("dam_break" + ("_2d" if dim == 2 else ""), spacing, sim.model.fluid_count, sim.model.mass,
+                  eta=sc.pcisph.eta, max_iterations=sc.pcisph.max_iterations)
     sim.add_step_callback(run.records.append)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=True))
     summary = timed_run(sim, run)
@@ -185,9 +189,11 @@ def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = N
     if configure is not None:
         configure(sim)
     n = sim.model.fluid_count
-    run = RunData("hydrostatic" + ("_2d" if dim == 2 else ""), spacing, n, sim.model.mass, eta=sc.pcisph.eta, max_iterations=sc.pcisph.max_iterations)
+    run = RunData("hydrostatic" + ("_2d" if dim == 2 else ""), spacing, n, sim.model.mass, eta=sc.pcisph.eta,
+                  max_iterations=sc.pcisph.max_iterations)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=False))
-    sim.add_frame_callback(lambda f: run.extra.update(last_frame=(f.positions.astype(np.float64), f.pressure.astype(np.float64))))
+    sim.add_frame_callback(lambda f: run.extra.update(last_frame=(f.positions.astype(np.float64),
+                                                                  f.pressure.astype(np.float64))))
     p_sum = np.zeros(n)
     v2_sum = 0.0
     count = 0

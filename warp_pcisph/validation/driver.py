@@ -75,7 +75,8 @@ def _dam2d(level: int) -> RunFn:
 
 
 RUNS: dict[str, RunFn] = {
-    **{f"dam_{label}": (lambda k: lambda o: run_dam_break(o.spacing * k, o.device, o.threads))(k) for label, k in DAM_LEVELS},
+    **{f"dam_{label}": (lambda k: lambda o: run_dam_break(o.spacing * k, o.device, o.threads))(k)
+       for label, k in DAM_LEVELS},
     "hydrostatic": lambda o: run_hydrostatic(o.spacing, o.device, o.threads),
     "spheric2": _spheric2_run,
     **{f"dam2d_{label}": _dam2d(k) for k, (label, _) in enumerate(DAM_LEVELS)},
@@ -207,9 +208,11 @@ def _check_args(args) -> tuple[list[str], RunOptions, Path]:
         spacing = QUICK_SPACING if quick else FULL_SPACING
     spacing = _spacing_arg("--spacing", spacing)
     s2 = getattr(args, "spheric2_spacing", None)
-    s2 = _spacing_arg("--spheric2-spacing", (spheric2.QUICK_SPACING if quick else spheric2.FULL_SPACING) if s2 is None else s2)
+    s2 = _spacing_arg("--spheric2-spacing",
+                      (spheric2.QUICK_SPACING if quick else spheric2.FULL_SPACING) if s2 is None else s2)
     if s2 > SPHERIC2_MAX_SPACING:
-        raise InputError(f"--spheric2-spacing: must be <= {SPHERIC2_MAX_SPACING:g} m (the box at least 2 spacings high), got {s2!r}")
+        raise InputError(f"--spheric2-spacing: must be <= {SPHERIC2_MAX_SPACING:g} m "
+                         f"(the box at least 2 spacings high), got {s2!r}")
     # at least 4 particles across the dam column in its coarsest run, and across the pool
     coarsest = max(k for label, k in DAM_LEVELS if label == "fine" or "surge_front" in cases)
     largest = min(DAM_A / 4 / coarsest, HYD_DEPTH / 4)

@@ -116,8 +116,8 @@ def front_change(a_run: tuple[np.ndarray, np.ndarray], b_run: tuple[np.ndarray, 
     return float(np.abs(zb - za).mean())
 
 
-def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a: float = DAM_A, case: str = "surge_front",
-                  mae_tol: float | None = None):
+def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a: float = DAM_A,
+                  case: str = "surge_front", mae_tol: float | None = None):
     """Metrics of the surge front; returns (metrics, data for the report and plot).
 
     ``runs`` maps the labels of :data:`DAM_LEVELS` ("coarse", "medium", "fine") to their
@@ -161,10 +161,12 @@ def surge_metrics(runs: dict[str, RunData | None], ref: dict[str, np.ndarray], a
     if "fine" not in curves:
         raise ValueError("surge_metrics needs the fine run")
     if "coarse" in curves and "medium" in curves:
-        metrics.append(Metric(case, "MAE(medium) - MAE(coarse)", mae["medium"] - mae["coarse"], TOL["surge_refine_gain"],
-                              note="halving the spacing from 2M to M must improve the agreement"))
+        metrics.append(Metric(case, "MAE(medium) - MAE(coarse)", mae["medium"] - mae["coarse"],
+                              TOL["surge_refine_gain"], note="halving the spacing from 2M to M must improve "
+                                                             "the agreement"))
         metrics.append(Metric(case, "MAE(fine) - MAE(medium)", mae["fine"] - mae["medium"], float("inf"),
-                              note="reported: once the front has converged this is the model's error, not the spacing's"))
+                              note="reported: once the front has converged this is the model's error, "
+                                   "not the spacing's"))
         d1 = front_change(curves["coarse"], curves["medium"])
         d2 = front_change(curves["medium"], curves["fine"])
         ratio = d2 / d1 if d1 > 0 else float("inf")
@@ -207,19 +209,21 @@ def hydrostatic_metrics(run: RunData, case: str = "hydrostatic"):
     ref = RHO0 * G * (H - xf[under, 1])
     frame_l2 = float(np.sqrt(((pf[under] - ref) ** 2).sum() / (ref**2).sum()))
     metrics = [
-        Metric(case, f"pressure rel. L2 error (below top {HYD_SKIP_SURFACE_LAYERS} layers), s={s:g}", l2, TOL["pressure_l2"],
-               note="binned time-averaged p vs rho0 g (H - y)"),
-        Metric(case, "last frame's pressure field, rel. L2 error per particle (below top 3 layers)", frame_l2, TOL["frame_pressure_l2"],
-               note="Frame.pressure (the primvar) vs rho0 g (H - y)"),
+        Metric(case, f"pressure rel. L2 error (below top {HYD_SKIP_SURFACE_LAYERS} layers), s={s:g}", l2,
+               TOL["pressure_l2"], note="binned time-averaged p vs rho0 g (H - y)"),
+        Metric(case, "last frame's pressure field, rel. L2 error per particle (below top 3 layers)", frame_l2,
+               TOL["frame_pressure_l2"], note="Frame.pressure (the primvar) vs rho0 g (H - y)"),
         Metric(case, "|dp/dy / (-rho0 g) - 1| (linear fit)", abs(slope_ratio - 1), TOL["pressure_slope"],
                note=f"fit slope ratio {slope_ratio:.4f}, p = 0 at y = {-icpt / slope:.4f} m (H = {H} m)"),
         Metric(case, "max |rho_bin/rho0 - 1| (below surface layers)", dens_dev, TOL["density_dev"]),
         Metric(case, "late RMS speed / sqrt(2 g H)", rms, TOL["rest_speed"],
-               note=f"RMS speed {run.extra['rms_speed_late'] * 1e3:.2f} mm/s over t >= {HYD_AVERAGE_FROM * HYD_DURATION:g} s"),
+               note=f"RMS speed {run.extra['rms_speed_late'] * 1e3:.2f} mm/s over t >= "
+                    f"{HYD_AVERAGE_FROM * HYD_DURATION:g} s"),
     ]
     data = {"spacing": s, "depth": H, "fluid_particles": run.fluid_count,
             "bins": [dict(zip(("layer", "y", "n", "p", "p_ref", "rho"), row)) for row in bins],
-            "pressure_l2": l2, "frame_pressure_l2": frame_l2, "slope_ratio": slope_ratio, "p_zero_at": float(-icpt / slope), "rms_speed_late": run.extra["rms_speed_late"]}
+            "pressure_l2": l2, "frame_pressure_l2": frame_l2, "slope_ratio": slope_ratio,
+            "p_zero_at": float(-icpt / slope), "rms_speed_late": run.extra["rms_speed_late"]}
     return metrics, data
 
 
@@ -233,8 +237,9 @@ def compression_metrics(run: RunData, label: str):
                note=f"max {max_conv * 100:.3f} % vs eta {run.eta * 100:g} % over {len(conv)} converged steps"),
         Metric("incompressibility", f"{label}: steps at max_iterations (fraction)", n_unconv / max(1, len(recs)),
                TOL["unconverged_fraction"], note=f"{n_unconv} of {len(recs)} steps unconverged"),
-        Metric("incompressibility", f"{label}: mean iterations per step", float(np.mean([r.iterations for r in recs])) if recs else 0.0,
-               TOL["mean_iterations"], note=f"min_iterations 3, max seen {max((r.iterations for r in recs), default=0)}"),
+        Metric("incompressibility", f"{label}: mean iterations per step",
+               float(np.mean([r.iterations for r in recs])) if recs else 0.0, TOL["mean_iterations"],
+               note=f"min_iterations 3, max seen {max((r.iterations for r in recs), default=0)}"),
     ]
     data = {
         "steps": len(recs), "unconverged_steps": n_unconv, "max_compression_converged": max_conv,
@@ -244,7 +249,8 @@ def compression_metrics(run: RunData, label: str):
         "max_iterations_seen": int(max((r.iterations for r in recs), default=0)),
         "mean_dt": float(np.mean([r.dt for r in recs])) if recs else 0.0,
         "min_dt": float(min((r.dt for r in recs), default=0.0)),
-        "t": [r.t for r in recs], "max": [r.density_error_max for r in recs], "mean": [r.density_error_mean for r in recs],
+        "t": [r.t for r in recs], "max": [r.density_error_max for r in recs],
+        "mean": [r.density_error_mean for r in recs],
         "iterations": [r.iterations for r in recs], "dt": [r.dt for r in recs],
     }
     return metrics, data
@@ -260,12 +266,14 @@ def conservation_metrics(runs: list[tuple[str, RunData]], rest: RunData | None):
         mass0 = run.fluid_count * run.mass
         mass_dev = float(np.abs(counts * run.mass - mass0).max() / mass0)
         metrics += [
-            Metric("conservation", f"{label}: particle count change", float(np.abs(counts - run.fluid_count).max()), 0, "=="),
+            Metric("conservation", f"{label}: particle count change",
+                   float(np.abs(counts - run.fluid_count).max()), 0, "=="),
             Metric("conservation", f"{label}: escaped particles (max over steps)", float(escaped), 0, "=="),
             Metric("conservation", f"{label}: non-finite particles (max over frames)", float(nonfinite), 0, "=="),
             Metric("conservation", f"{label}: total mass relative change", mass_dev, 0, "=="),
         ]
-        data[label] = {"fluid_particles": run.fluid_count, "mass": mass0, "max_escaped": escaped, "frames": len(run.frame_t)}
+        data[label] = {"fluid_particles": run.fluid_count, "mass": mass0, "max_escaped": escaped,
+                       "frames": len(run.frame_t)}
     if rest is not None:
         t = np.asarray(rest.frame_t)
         ke = np.asarray(rest.frame_ke)
@@ -275,7 +283,8 @@ def conservation_metrics(runs: list[tuple[str, RunData]], rest: RunData | None):
         ratio = float(late / early) if early > 0 else float("inf")
         metrics.append(Metric("conservation", "tank at rest: late/early mean kinetic energy", ratio, TOL["ke_ratio"],
                               note=f"early {early:.3e} J, late {late:.3e} J"))
-        data["kinetic_energy"] = {"t": t.tolist(), "ke": ke.tolist(), "early": float(early), "late": float(late), "ratio": ratio}
+        data["kinetic_energy"] = {"t": t.tolist(), "ke": ke.tolist(), "early": float(early), "late": float(late),
+                                  "ratio": ratio}
     return metrics, data
 
 

@@ -32,7 +32,8 @@ def write_plots(out_dir: Path, report: dict, ref: dict[str, np.ndarray], dpi: in
     if "surge_front" in cases or "surge_front_2d" in cases:
         fig, ax = plt.subplots(figsize=(5.5, 4))
         for series, pts in ref.items():
-            ax.plot(pts[:, 0], pts[:, 1], "o" if series == REFERENCE_SERIES else "s", mfc="none", label=f"Martin & Moyce {series}")
+            ax.plot(pts[:, 0], pts[:, 1], "o" if series == REFERENCE_SERIES else "s", mfc="none",
+                    label=f"Martin & Moyce {series}")
         for case, style, kind in (("surge_front", "-", "slab"), ("surge_front_2d", "--", "2D")):
             for label, run in cases.get(case, {"runs": {}})["runs"].items():
                 ax.plot(run["T"], run["Z_over_a"], style, label=f"PCISPH {kind} a/s = {run['a_over_s']:g}")
@@ -109,8 +110,8 @@ def _spheric2_plot(d: dict, path: Path, dpi: int, plt) -> str:
         scale = 1.0 if name[0] == "H" else 1e-3
         ax.plot(t, np.array(d["exp"][name]) * scale, "k-", lw=1.0, label="Kleefsman et al. 2005 (5 ms mean)")
         ax.plot(t, np.array(d["sim"][name]) * scale, "-", color="C3", lw=1.0, label=f"PCISPH s = {d['spacing']:g} m")
-        ax.set_title(f"{name}: MAE {d['mae'][name] * (1e2 if name[0] == 'H' else 1e-3):.2f} {'cm' if name[0] == 'H' else 'kPa'}",
-                     fontsize=9)
+        ax.set_title(f"{name}: MAE {d['mae'][name] * (1e2 if name[0] == 'H' else 1e-3):.2f} "
+                     f"{'cm' if name[0] == 'H' else 'kPa'}", fontsize=9)
         ax.set_ylabel("height [m]" if name[0] == "H" else "pressure [kPa]", fontsize=8)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
@@ -193,14 +194,15 @@ def _surge_section(d: dict, title: str = "quasi-2D slab") -> list[str]:
     for label, run in d["runs"].items():
         for series, e in run["errors"].items():
             pts = ", ".join(f"T={t:.2f}: {err:+.3f}" for t, err in zip(e["T"], e["error"]))
-            md.append(f"- {label} (a/s = {run['a_over_s']:g}) vs {series}: MAE {e['mae']:.3f}, mean {e['mean_signed']:+.3f}; {pts}")
+            md.append(f"- {label} (a/s = {run['a_over_s']:g}) vs {series}: MAE {e['mae']:.3f}, "
+                      f"mean {e['mean_signed']:+.3f}; {pts}")
     md.append("")
     conv = d.get("convergence")
     if conv:
-        md += [f"Self-convergence of the simulated front: mean |dZ/a| coarse -> medium {conv['change_coarse_medium']:.4f}, "
-               f"medium -> fine {conv['change_medium_fine']:.4f} (ratio {conv['ratio']:.2f}, observed order "
-               f"{conv['observed_order']:.2f}); estimated remaining discretisation error of the fine front "
-               f"{conv['fine_error_estimate']:.4f} in Z/a.", ""]
+        md += [f"Self-convergence of the simulated front: mean |dZ/a| coarse -> medium "
+               f"{conv['change_coarse_medium']:.4f}, medium -> fine {conv['change_medium_fine']:.4f} (ratio "
+               f"{conv['ratio']:.2f}, observed order {conv['observed_order']:.2f}); estimated remaining discretisation "
+               f"error of the fine front {conv['fine_error_estimate']:.4f} in Z/a.", ""]
     return md
 
 

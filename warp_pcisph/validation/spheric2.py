@@ -71,7 +71,8 @@ PHI_WET = 0.5
 (the continuum value; the initial lattice gives 0.50 to within 0.1 %)."""
 
 
-def _kernel_weights(positions: np.ndarray, point, spacing: float, mask=None, dim: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def _kernel_weights(positions: np.ndarray, point, spacing: float, mask=None,
+                    dim: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the particles within the support h = 2 s of ``point`` and their W [1/m^dim]."""
     h = 2.0 * spacing
     d = positions - np.asarray(point, dtype=np.float64)

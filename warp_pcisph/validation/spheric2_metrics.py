@@ -107,8 +107,8 @@ def spheric2_metrics(run, ref: dict, quick: bool = False):
     for k in HEIGHT_PROBES:
         mae[k] = float(np.nanmean(np.abs(sim[k][hw] - exp[k][hw])))
         x = HEIGHT_PROBES[k]
-        metrics.append(Metric("spheric2", f"{k} (x={x:g} m) MAE over 0-{min(HEIGHT_WINDOW, t_end):g} s, {label}", mae[k],
-                              tol["height_mae"] if k in ("H1", "H2") else float("inf"), unit="m",
+        metrics.append(Metric("spheric2", f"{k} (x={x:g} m) MAE over 0-{min(HEIGHT_WINDOW, t_end):g} s, {label}",
+                              mae[k], tol["height_mae"] if k in ("H1", "H2") else float("inf"), unit="m",
                               note="water height at 5 ms frames vs 5 ms means of the data"))
     for k in PRESSURE_SENSORS:
         mae[k] = float(np.nanmean(np.abs(sim[k] - exp[k])))
@@ -137,14 +137,17 @@ def _p1_metrics(t, p1, p1_exp, ref, tol, label) -> list[Metric]:
     t_arr, t_arr_ref = arrival_time(t, p1), arrival_time(ref["t"], ref["P1"])
     window = f"0-{min(SMOOTH_WINDOW, float(t[-1])):g} s"
     return [
-        Metric("spheric2", f"|P1 first-impact peak / measured - 1|, {label}", abs(peak / ref_peak - 1.0), tol["peak_rel"],
-               note=f"{peak / 1e3:.2f} kPa vs {ref_peak / 1e3:.2f} kPa (largest P1 over t <= {IMPACT_WINDOW:g} s)"),
+        Metric("spheric2", f"|P1 first-impact peak / measured - 1|, {label}", abs(peak / ref_peak - 1.0),
+               tol["peak_rel"], note=f"{peak / 1e3:.2f} kPa vs {ref_peak / 1e3:.2f} kPa "
+                                     f"(largest P1 over t <= {IMPACT_WINDOW:g} s)"),
         Metric("spheric2", f"|P1 peak time - measured|, {label}", abs(t_peak - ref_t), tol["peak_dt"], unit="s",
                note=f"{t_peak:.3f} s vs {ref_t:.3f} s"),
-        Metric("spheric2", f"P1 total variation / measured ({window}), {label}", tv_sim / tv_exp if tv_exp > 0 else float("inf"),
-               tol["tv_ratio"], note=f"{tv_sim / 1e3:.1f} kPa vs {tv_exp / 1e3:.1f} kPa; frame-to-frame jumps raise it"),
-        Metric("spheric2", f"P1 largest frame-to-frame jump / measured peak ({window}), {label}", jump / ref_peak, float("inf"),
-               note=f"{jump / 1e3:.2f} kPa; measured 5 ms series {jump_exp / 1e3:.2f} kPa ({jump_exp / ref_peak:.2f})"),
-        Metric("spheric2", f"P1 arrival (first frame > {ARRIVAL_PRESSURE / 1e3:g} kPa) - measured, {label}", t_arr - t_arr_ref,
-               float("inf"), unit="s", note=f"{t_arr:.3f} s vs {t_arr_ref:.3f} s"),
+        Metric("spheric2", f"P1 total variation / measured ({window}), {label}",
+               tv_sim / tv_exp if tv_exp > 0 else float("inf"), tol["tv_ratio"],
+               note=f"{tv_sim / 1e3:.1f} kPa vs {tv_exp / 1e3:.1f} kPa; frame-to-frame jumps raise it"),
+        Metric("spheric2", f"P1 largest frame-to-frame jump / measured peak ({window}), {label}", jump / ref_peak,
+               float("inf"), note=f"{jump / 1e3:.2f} kPa; measured 5 ms series {jump_exp / 1e3:.2f} kPa "
+                                  f"({jump_exp / ref_peak:.2f})"),
+        Metric("spheric2", f"P1 arrival (first frame > {ARRIVAL_PRESSURE / 1e3:g} kPa) - measured, {label}",
+               t_arr - t_arr_ref, float("inf"), unit="s", note=f"{t_arr:.3f} s vs {t_arr_ref:.3f} s"),
     ]
