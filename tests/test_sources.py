@@ -10,7 +10,7 @@ from test_hardening import one_line, run_main
 
 import warp_pcisph as wps
 from warp_pcisph import InputError, Scene, Simulation
-from warp_pcisph.sim.sources import layer_offsets
+from warp_pcisph.sim.emitters import layer_offsets
 
 S = 0.05
 
@@ -238,7 +238,8 @@ def test_an_emitter_under_water_does_not_overlap_the_pool():
     """A nozzle 0.1 m under a pool's surface: points of a layer closer than OVERLAP s to the water
     there are not emitted. Placed anyway (before), the overlaps compressed the pool by tens of per
     cent: 97 of 610 steps unconverged and a particle at 118 m/s within 0.5 s (measured)."""
-    from warp_pcisph.sim.sources import OVERLAP, layer_offsets, layers_due
+    from warp_pcisph.sim.emitters import layer_offsets, layers_due
+    from warp_pcisph.sim.sources import OVERLAP
 
     s = 0.03
     sc = Scene(name="submerged", spacing=s, duration=0.5, fps=10.0)

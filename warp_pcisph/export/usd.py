@@ -82,19 +82,9 @@ class UsdExporter:
     holding all frames written so far. A failed write raises :class:`~warp_pcisph.errors.OutputError`.
     """
 
-    def __init__(
-        self,
-        path: str | os.PathLike,
-        geometry: SceneGeometry,
-        *,
-        boundary_particles: bool = False,
-        points: bool = False,
-        speed_range: tuple[float, float] | None = None,
-        points_twin: bool = True,
-        surface=None,
-        run_id: str | None = None,
-        append_until: int | None = None,
-    ):
+    def __init__(self, path: str | os.PathLike, geometry: SceneGeometry, *, boundary_particles: bool = False,
+                 points: bool = False, speed_range: tuple[float, float] | None = None, points_twin: bool = True,
+                 surface=None, run_id: str | None = None, append_until: int | None = None):
         self.path = check_output_path(path)
         self._lock = OutputLock(self.path)
         try:

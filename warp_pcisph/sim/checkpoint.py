@@ -167,3 +167,19 @@ def restore_arrays(saved: dict, targets: dict, n: int, capacity: int) -> None:
             raise InputError(f"checkpoint: '{key}' is missing or does not match the scene "
                              f"({None if got is None else got.shape} vs {want.shape})")
         arr.assign(got)
+
+
+def particle_counts(meta: dict, fluid_count: int, emitters: int, capacity: int) -> tuple[int, int, list, int, object]:
+    """(active, next_id, layers per emitter, emitted, held ranges) of a checkpoint's ``meta``, checked against
+    the scene (its initial ``fluid_count``, its number of ``emitters``, its ``capacity``)."""
+    counts = meta.get("particles", {"active": fluid_count, "next_id": fluid_count, "layers": [0] * emitters,
+                                    "emitted": 0})
+    try:
+        n, next_id = int(counts["active"]), int(counts["next_id"])
+        layers, emitted = [int(k) for k in counts["layers"]], int(counts["emitted"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"checkpoint: its particle counts are unreadable ({type(exc).__name__}: {exc})") from None
+    if not 0 <= n <= capacity or len(layers) != emitters:
+        raise InputError(f"checkpoint: {n} particles and {len(layers)} emitters do not fit the scene "
+                         f"(capacity {capacity}, {emitters} emitters)")
+    return n, next_id, layers, emitted, counts.get("held")

@@ -14,7 +14,7 @@ from ..errors import InputError
 from ..geometry.motion import pose
 from ..sph.state import CORE_FIELDS, State
 from ..util.frame import Box, ObstacleMotion, SceneGeometry
-from .sources import emitted_total, emitter_height, layer_offsets
+from .emitters import emitted_total, emitter_height, layer_offsets
 
 
 def grid_dims(lo, hi, cell: float, cap: int = 128, dim: int = 3) -> tuple[int, int, int]:
@@ -70,9 +70,9 @@ class Model:
             (:class:`~warp_pcisph.boundary.escape.MeshTally`, empty without meshes).
         fluid_count: the initial fluid particles.
         capacity: the length of every per-particle array: ``fluid_count`` plus what the
-            emitters add over the run (:func:`~warp_pcisph.sim.sources.emitted_total`); equal to
+            emitters add over the run (:func:`~warp_pcisph.sim.emitters.emitted_total`); equal to
             ``fluid_count`` without emitters.
-        emitters: the scene's :class:`~warp_pcisph.sim.sources.Emitter` s.
+        emitters: the scene's :class:`~warp_pcisph.sim.emitters.Emitter` s.
         sink_lo / sink_hi: per sink, its box [m] (2D: z from -s to s); a fluid particle
             whose centre ends a step inside one is removed.
         initial_positions: fluid particle centres at t = 0 [m], shape (fluid_count, 3).

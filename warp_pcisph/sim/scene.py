@@ -34,7 +34,8 @@ from ..util.sizes import approx as _approx
 from ..util.sizes import gib as _gib
 from .settle import SettleConfig
 from .simulation import Simulation
-from .sources import Emitter, check_sources, emitted_total, make_emitter
+from .emitters import Emitter, check_sources, emitted_total, make_emitter
+from .boxes import box_inside, box_text, boxes_overlap, check_box
 from .timestep import TimeStepConfig
 
 
@@ -325,10 +326,10 @@ class Scene:
         if self.tank is not None and self.container_mesh is not None:
             raise InputError("container_mesh: the scene has both a tank and a container mesh (set one of them)")
         if self.tank is not None:
-            _box("tank", self.tank, d)  # before the mesh checks read its corners
+            check_box("tank", self.tank, d)  # before the mesh checks read its corners
         check_scene_meshes(self)
         tank = self.tank if self.container_mesh is None else Box(self.container_mesh.lo, self.container_mesh.hi)
-        _box("tank", tank, d)
+        check_box("tank", tank, d)
         if min(tank.size[:d]) < 2 * self.spacing:
             raise InputError(f"tank: every side must be at least 2 spacings ({2 * self.spacing} m), "
                              f"got size {tank.size[:d]}")
@@ -341,23 +342,23 @@ class Scene:
         eps = 1e-9
         for k, b in enumerate(self.fluid_blocks):
             name = f"fluid_blocks[{k}]"
-            _box(name, b, d)
-            if not _inside(b, tank, eps, d):
-                raise InputError(f"{name}: {_fmt(b)} is not inside the tank {_fmt(tank)}")
+            check_box(name, b, d)
+            if not box_inside(b, tank, eps, d):
+                raise InputError(f"{name}: {box_text(b)} is not inside the tank {box_text(tank)}")
             if min(b.size[:d]) < self.spacing * (1 - 1e-6):
                 raise InputError(f"{name}: every side must be at least one spacing ({self.spacing} m), "
                                  f"got size {b.size[:d]}")
             for m, other in enumerate(self.fluid_blocks[:k]):
-                if _overlap(b, other, eps, d):
-                    raise InputError(f"{name}: {_fmt(b)} overlaps fluid_blocks[{m}] {_fmt(other)}")
+                if boxes_overlap(b, other, eps, d):
+                    raise InputError(f"{name}: {box_text(b)} overlaps fluid_blocks[{m}] {box_text(other)}")
         for k, ob in enumerate(self.obstacles):
             name = f"obstacles[{k}]"
-            _box(name, ob, d)
-            if not _inside(ob, tank, eps, d):
-                raise InputError(f"{name}: {_fmt(ob)} is not inside the tank {_fmt(tank)}")
+            check_box(name, ob, d)
+            if not box_inside(ob, tank, eps, d):
+                raise InputError(f"{name}: {box_text(ob)} is not inside the tank {box_text(tank)}")
             for m, b in enumerate(self.fluid_blocks):
-                if _overlap(ob, b, eps, d):
-                    raise InputError(f"{name}: {_fmt(ob)} overlaps fluid_blocks[{m}] {_fmt(b)}")
+                if boxes_overlap(ob, b, eps, d):
+                    raise InputError(f"{name}: {box_text(ob)} overlaps fluid_blocks[{m}] {box_text(b)}")
         check_scene_motions(self)
         check_sources(self, tank)
 
@@ -373,32 +374,3 @@ class Scene:
         self.validate()
         self.check_memory()
         return Simulation(copy.deepcopy(self), device=device, threads=threads)
-
-
-# -- validation helpers -------------------------------------------------------------------
-def _box(name: str, b: Box, dim: int = 3) -> None:
-    if not isinstance(b, Box):
-        raise InputError(f"{name}: expected a Box (use the scene's set_/add_ methods), got {b!r}")
-    inputs.point(f"{name}.lo", b.lo, dim)
-    inputs.point(f"{name}.hi", b.hi, dim)
-    if len(b.lo) != 3 or len(b.hi) != 3:
-        raise InputError(f"{name}: expected a Box of 3-component corners (use the scene's set_/add_ methods), "
-                         f"got {_fmt(b)}")
-    for d in range(dim):
-        if not b.hi[d] > b.lo[d]:
-            raise InputError(f"{name}: hi must exceed lo on every axis, got {_fmt(b)}")
-
-
-def _inside(inner: Box, outer: Box, eps: float, dim: int = 3) -> bool:
-    return all(inner.lo[d] >= outer.lo[d] - eps and inner.hi[d] <= outer.hi[d] + eps for d in range(dim))
-
-
-def _overlap(a: Box, b: Box, eps: float, dim: int = 3) -> bool:
-    return all(min(a.hi[d], b.hi[d]) - max(a.lo[d], b.lo[d]) > eps for d in range(dim))
-
-
-def _fmt(b: Box) -> str:
-    def f(v):
-        return "(" + ", ".join(f"{x:g}" for x in v) + ")"
-
-    return f"[{f(b.lo)}, {f(b.hi)}]"

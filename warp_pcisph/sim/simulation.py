@@ -22,7 +22,7 @@ from . import checkpoint
 from .model import Model
 from .settle import settle as settle_run
 from .sources import Sources
-from .timestep import dt_bounds, viscous_dt
+from .timestep import check_first_dt, dt_bounds, smallest_bound, viscous_dt
 
 FrameCallback = Callable[[Frame], None]
 StepCallback = Callable[[StepRecord], None]
@@ -131,38 +131,18 @@ class Simulation:
                          signal_speed=self.solver.signal_speed(speed),
                          solver_bound=self.solver.max_dt(self.fluid_height))
 
-    _BOUND_TEXT = {
-        "time.dt_max": "time.dt_max",
-        "viscous": "the explicit-viscosity bound time.viscous_factor s^2 / viscosity",
-        "cfl": "the CFL bound time.cfl s / speed",
-    }
-
-    def _bound_text(self, which: str) -> str:
-        return self.solver.bound_text if which == "pressure" else self._BOUND_TEXT[which]
-
     def _check_first_dt(self) -> None:
         """A step below ``dt_min`` before anything moved is bad input, not a divergence: name the bound."""
-        bounds = self.dt_bounds()
-        which = min(bounds, key=bounds.get)
-        dt_min = self.scene.time.dt_min
-        if bounds[which] < dt_min:
-            field = {"pressure": self.solver.bound_field, "viscous": "viscosity"}.get(which, which)
-            raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, "
-                             f"set by {self._bound_text(which)}, below time.dt_min = {dt_min:g} s "
-                             f"(viscosity {self.model.viscosity:g} m^2/s, with the artificial viscosity "
-                             f"{self.solver.effective_viscosity():g} m^2/s, spacing {self.model.spacing:g} m)")
+        check_first_dt(self.dt_bounds(), self.scene.time, self.solver.bound_field, self.solver.bound_text,
+                       self.model.viscosity, self.solver.effective_viscosity(), self.model.spacing)
 
     def _target_dt(self) -> float:
         cfg = self.scene.time
         if cfg.dt is not None:
             return float(cfg.dt)
-        bounds = self.dt_bounds()
-        which = min(bounds, key=bounds.get)
-        dt = bounds[which]
-        if dt < cfg.dt_min:
-            raise SimulationDiverged(f"time step {dt:.3g} s, set by {self._bound_text(which)}, is below time.dt_min "
-                                     f"{cfg.dt_min:g} s (largest speed {self.max_speed:.3g} m/s)", self.step_count,
-                                     self.time)
+        dt, why = smallest_bound(self.dt_bounds(), cfg, self.solver.bound_text)
+        if why:
+            raise SimulationDiverged(f"{why} (largest speed {self.max_speed:.3g} m/s)", self.step_count, self.time)
         return dt
 
     # -- stepping --------------------------------------------------------------------------
@@ -385,20 +365,12 @@ class Simulation:
 
     def _restore(self, arrays: dict, meta: dict) -> None:
         cap = self.model.capacity
-        counts = meta.get("particles", {"active": self.model.fluid_count, "next_id": self.model.fluid_count,
-                                        "layers": [0] * len(self.sources.layers), "emitted": 0})
-        try:
-            n, next_id, layers, emitted = (int(counts["active"]), int(counts["next_id"]),
-                                           [int(k) for k in counts["layers"]], int(counts["emitted"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(f"checkpoint: its particle counts are unreadable ({type(exc).__name__}: {exc})") from None
-        if not 0 <= n <= cap or len(layers) != len(self.sources.layers):
-            raise InputError(f"checkpoint: {n} particles and {len(layers)} emitters do not fit the scene "
-                             f"(capacity {cap}, {len(self.sources.layers)} emitters)")
+        n, next_id, layers, emitted, held = checkpoint.particle_counts(meta, self.model.fluid_count,
+                                                                       len(self.sources.layers), cap)
         checkpoint.restore_arrays(arrays, self.state.checkpoint_arrays(), n, cap)
         self.state.active, self.state.next_id = n, next_id
         self.sources.layers[:], self.sources.emitted = layers, emitted
-        self.sources.set_held_ranges(counts.get("held"))
+        self.sources.set_held_ranges(held)
         try:
             self.frame, self._since_frame, self.step_count = (int(meta["frame"]), float(meta["since_frame"]),
                                                               int(meta["step_count"]))

@@ -82,3 +82,34 @@ def adaptive_dt(config: TimeStepConfig, *, spacing: float, viscosity: float, sig
     """
     return min(dt_bounds(config, spacing=spacing, viscosity=viscosity, signal_speed=signal_speed,
                          solver_bound=solver_bound).values())
+
+
+BOUND_TEXT = {
+    "time.dt_max": "time.dt_max",
+    "viscous": "the explicit-viscosity bound time.viscous_factor s^2 / viscosity",
+    "cfl": "the CFL bound time.cfl s / speed",
+}
+"""Each bound of :func:`dt_bounds` in words (the solver's ``pressure`` bound describes itself)."""
+
+
+def smallest_bound(bounds: dict[str, float], config: TimeStepConfig, solver_text: str) -> tuple[float, str]:
+    """(the smallest bound [s], why it is not a step: empty, or the sentence saying it is below ``time.dt_min``)."""
+    which = min(bounds, key=bounds.get)
+    dt = bounds[which]
+    text = solver_text if which == "pressure" else BOUND_TEXT[which]
+    if dt < config.dt_min:
+        return dt, f"time step {dt:.3g} s, set by {text}, is below time.dt_min {config.dt_min:g} s"
+    return dt, ""
+
+
+def check_first_dt(bounds: dict[str, float], config: TimeStepConfig, solver_field: str, solver_text: str,
+                   viscosity: float, effective_viscosity: float, spacing: float) -> None:
+    """Raise :class:`InputError` naming the input that sets a first step below ``time.dt_min`` (bad input, not
+    a divergence): the solver's field for its bound, ``viscosity`` for the viscous one."""
+    which = min(bounds, key=bounds.get)
+    if bounds[which] < config.dt_min:
+        field = {"pressure": solver_field, "viscous": "viscosity"}.get(which, which)
+        text = solver_text if which == "pressure" else BOUND_TEXT[which]
+        raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, set by {text}, below "
+                         f"time.dt_min = {config.dt_min:g} s (viscosity {viscosity:g} m^2/s, with the artificial "
+                         f"viscosity {effective_viscosity:g} m^2/s, spacing {spacing:g} m)")

@@ -52,24 +52,12 @@ def boundary_kernels(boundary_cls) -> SimpleNamespace:
         return mass * s + b_density(i, xi, rho0, nl, bd)
 
     @wp.kernel(module="unique")
-    def compute_pressure_accel(
-        offset: int,
-        chunk: int,
-        x: wp.array(dtype=wp.vec3),
-        v: wp.array(dtype=wp.vec3),
-        rho: wp.array(dtype=wp.float32),
-        p: wp.array(dtype=wp.float32),
-        a_nonp: wp.array(dtype=wp.vec3),
-        nl: NeighborLists,
-        bd: Data,
-        mass: float,
-        rho0: float,
-        rest_density_force: int,
-        dt: float,
-        # outputs
-        a_p: wp.array(dtype=wp.vec3),
-        x_pred: wp.array(dtype=wp.vec3),
-    ):
+    def compute_pressure_accel(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                               rho: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32),
+                               a_nonp: wp.array(dtype=wp.vec3), nl: NeighborLists, bd: Data, mass: float, rho0: float,
+                               rest_density_force: int, dt: float,
+                               # outputs
+                               a_p: wp.array(dtype=wp.vec3), x_pred: wp.array(dtype=wp.vec3)):
         """a_i = -Σ_j m (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij minus the boundary's pressure acceleration; then
         x* = x + dt (v + dt (a_nonp + a_p)).
 
@@ -125,26 +113,12 @@ def nonpressure_kernel(boundary_cls, hook=None) -> wp.Kernel:
     fn = hook if has_hook else _no_hook
 
     @wp.kernel(module="unique")
-    def compute_nonpressure_accel(
-        offset: int,
-        chunk: int,
-        x: wp.array(dtype=wp.vec3),
-        v: wp.array(dtype=wp.vec3),
-        rho: wp.array(dtype=wp.float32),
-        nl: NeighborLists,
-        bd: Data,
-        gravity: wp.vec3,
-        nu: float,
-        alpha_ch: float,
-        mass: float,
-        rho0: float,
-        dt: float,
-        factor: float,
-        # outputs
-        a_nonp: wp.array(dtype=wp.vec3),
-        x_pred: wp.array(dtype=wp.vec3),
-        hook_out: wp.array(dtype=wp.float32),
-    ):
+    def compute_nonpressure_accel(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                                  rho: wp.array(dtype=wp.float32), nl: NeighborLists, bd: Data, gravity: wp.vec3,
+                                  nu: float, alpha_ch: float, mass: float, rho0: float, dt: float, factor: float,
+                                  # outputs
+                                  a_nonp: wp.array(dtype=wp.vec3), x_pred: wp.array(dtype=wp.vec3),
+                                  hook_out: wp.array(dtype=wp.float32)):
         i = wp.tid() + offset
         xi = x[i]
         vi = v[i]
@@ -186,19 +160,11 @@ def _no_hook(i: int, xi: wp.vec3, sf: wp.vec3, s2: float, nl: NeighborLists, bd:
 
 
 @wp.kernel
-def integrate(
-    offset: int,
-    chunk: int,
-    a_nonp: wp.array(dtype=wp.vec3),
-    a_p: wp.array(dtype=wp.vec3),
-    dt: float,
-    t: StepTally,
-    # outputs
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    keep: wp.array(dtype=wp.int32),
-    partial: wp.array2d(dtype=wp.float32),
-):
+def integrate(offset: int, chunk: int, a_nonp: wp.array(dtype=wp.vec3), a_p: wp.array(dtype=wp.vec3), dt: float,
+              t: StepTally,
+              # outputs
+              x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), keep: wp.array(dtype=wp.int32),
+              partial: wp.array2d(dtype=wp.float32)):
     """Symplectic Euler: v += dt a, x += dt v; then the step tally
     (:func:`~warp_pcisph.boundary.tally.tally_particle`)."""
     i = wp.tid() + offset
@@ -210,16 +176,10 @@ def integrate(
 
 
 @wp.kernel
-def pressure_field(
-    offset: int,
-    chunk: int,
-    x: wp.array(dtype=wp.vec3),
-    p: wp.array(dtype=wp.float32),
-    nl: NeighborLists,
-    planar: int,
-    # outputs
-    out: wp.array(dtype=wp.float32),
-):
+def pressure_field(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.float32),
+                   nl: NeighborLists, planar: int,
+                   # outputs
+                   out: wp.array(dtype=wp.float32)):
     """The pressure field at each particle [Pa]: a first-order moving-least-squares fit of the
     particle pressures over the kernel support (Dilts 1999; as Colagrossi & Landrini 2003
     reinitialise density), ``max(c_0, 0)`` of min Σ_j W_ij (p_j - c_0 - c · (x_j - x_i))², self

@@ -96,24 +96,12 @@ def pcisph_kernels(boundary_cls):
         return 1.0 / wp.max(a, 1.0)
 
     @wp.kernel(module="unique")
-    def update_pressure_pcisph(
-        offset: int,
-        chunk: int,
-        x_pred: wp.array(dtype=wp.vec3),
-        nl: NeighborLists,
-        bd: Data,
-        mass: float,
-        rho0: float,
-        delta: float,
-        delta_within: float,
-        knee: float,
-        scale: wp.array(dtype=wp.float32),
-        p_in: wp.array(dtype=wp.float32),
-        # outputs
-        rho_pred: wp.array(dtype=wp.float32),
-        p: wp.array(dtype=wp.float32),
-        partial: wp.array2d(dtype=wp.float32),
-    ):
+    def update_pressure_pcisph(offset: int, chunk: int, x_pred: wp.array(dtype=wp.vec3), nl: NeighborLists, bd: Data,
+                               mass: float, rho0: float, delta: float, delta_within: float, knee: float,
+                               scale: wp.array(dtype=wp.float32), p_in: wp.array(dtype=wp.float32),
+                               # outputs
+                               rho_pred: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32),
+                               partial: wp.array2d(dtype=wp.float32)):
         """PCISPH correction: rho* at x*, p = p_in + scale_i δ(rho* - rho0) clamped >= 0; reduces the compression.
 
         δ(e) = ``delta_within`` e for the error e up to ``knee`` [kg/m^3] and ``delta`` beyond it

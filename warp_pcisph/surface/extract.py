@@ -63,23 +63,11 @@ def _cell_codes(
 
 
 @wp.kernel
-def _write_vertices(
-    offset: int,
-    active: wp.array(dtype=wp.int32),
-    codes: wp.array(dtype=wp.int32),
-    vert_offsets: wp.array(dtype=wp.int32),
-    blocks: wp.array(dtype=wp.vec3i),
-    table: wp.array(dtype=wp.int32),
-    bdims: wp.vec3i,
-    field: wp.array(dtype=wp.vec3),
-    iso: float,
-    origin: wp.vec3,
-    cell: float,
-    edge_vertex: wp.array(dtype=wp.int32),
-    points: wp.array(dtype=wp.vec3),
-    vspeed: wp.array(dtype=float),
-    vfraction: wp.array(dtype=float),
-):
+def _write_vertices(offset: int, active: wp.array(dtype=wp.int32), codes: wp.array(dtype=wp.int32),
+                    vert_offsets: wp.array(dtype=wp.int32), blocks: wp.array(dtype=wp.vec3i),
+                    table: wp.array(dtype=wp.int32), bdims: wp.vec3i, field: wp.array(dtype=wp.vec3), iso: float,
+                    origin: wp.vec3, cell: float, edge_vertex: wp.array(dtype=wp.int32),
+                    points: wp.array(dtype=wp.vec3), vspeed: wp.array(dtype=float), vfraction: wp.array(dtype=float)):
     """The vertices on this node's +x, +y, +z edges that cross the iso level."""
     a = wp.tid() + offset
     n = active[a]
@@ -123,20 +111,11 @@ def _write_vertices(
 
 
 @wp.kernel
-def _write_triangles(
-    offset: int,
-    active: wp.array(dtype=wp.int32),
-    codes: wp.array(dtype=wp.int32),
-    tri_offsets: wp.array(dtype=wp.int32),
-    blocks: wp.array(dtype=wp.vec3i),
-    table: wp.array(dtype=wp.int32),
-    bdims: wp.vec3i,
-    case_to_range: wp.array(dtype=wp.int32),
-    tri_edges: wp.array(dtype=wp.int32),
-    edge_owner: wp.array(dtype=wp.vec4i),
-    edge_vertex: wp.array(dtype=wp.int32),
-    faces: wp.array(dtype=wp.int32),
-):
+def _write_triangles(offset: int, active: wp.array(dtype=wp.int32), codes: wp.array(dtype=wp.int32),
+                     tri_offsets: wp.array(dtype=wp.int32), blocks: wp.array(dtype=wp.vec3i),
+                     table: wp.array(dtype=wp.int32), bdims: wp.vec3i, case_to_range: wp.array(dtype=wp.int32),
+                     tri_edges: wp.array(dtype=wp.int32), edge_owner: wp.array(dtype=wp.vec4i),
+                     edge_vertex: wp.array(dtype=wp.int32), faces: wp.array(dtype=wp.int32)):
     a = wp.tid() + offset
     n = active[a]
     code = codes[n]
