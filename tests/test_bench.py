@@ -11,6 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_bench_quick_runs_and_writes_json(tmp_path):
     out = tmp_path / "bench.json"

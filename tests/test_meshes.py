@@ -292,6 +292,7 @@ def at_rest_pair():
     return _at_rest(False), _at_rest(True)
 
 
+@pytest.mark.slow
 def test_water_at_rest_in_a_cylinder_mesh_is_as_quiet_as_the_box_tank(at_rest_pair):
     # both settled before t = 0: mean speed over the last 0.5 s 1.78 mm/s (cylinder) against 1.21 (box), a ratio
     # of 1.47; before settling 7.3 against 3.8 (1.89) and 8.3 against 3.8 before the denser mesh sampling
@@ -299,6 +300,7 @@ def test_water_at_rest_in_a_cylinder_mesh_is_as_quiet_as_the_box_tank(at_rest_pa
     assert speed < 2.0 * box_speed
 
 
+@pytest.mark.slow
 def test_water_at_rest_in_a_cylinder_mesh_stays_at_rest(at_rest_pair):
     (_, box_speed, box_p99, box_esc, _, box_ratios), (sim, speed, p99, esc, late, ratios) = at_rest_pair
     # measured (mean speed over the 16 frames of the last 0.5 s of 2 s), with the published PCISPH and boundary

@@ -80,6 +80,7 @@ def settled_start_speeds():
 STEPS = (1e-5, 1e-4, 1e-3, None)
 
 
+@pytest.mark.slow
 def test_settled_tank_start_does_not_depend_on_the_step(settled_start_speeds):
     """The step-independence target, met by the scene's settling: measured dt = 1e-5 / 1e-4 /
     1e-3 s / adaptive: 7.82 / 6.90 / 6.73 / 6.67 mm/s (cold start 149 / 148 / 135 / 108 mm/s). The

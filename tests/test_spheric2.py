@@ -187,6 +187,7 @@ def quick(tmp_path_factory, device):
     return rc, json.loads((out / "report.json").read_text()), out
 
 
+@pytest.mark.slow
 def test_quick_spheric2_runs_and_reads_every_probe(quick):
     _, report, out = quick
     d = report["cases"]["spheric2"]
@@ -205,6 +206,7 @@ def test_quick_spheric2_runs_and_reads_every_probe(quick):
         assert (out / "validation_spheric2.png").stat().st_size < 300_000
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "known gap: P1 at the impact alternates between frames (the water bounces off the box face) and the surge "
     "arrives late; at the quick spacing (0.05 m) the P1 peak is 43.2 kPa at 0.505 s and its total variation "

@@ -249,6 +249,7 @@ def cli(*args, cwd=None, timeout=600):
                           env=env, timeout=timeout)
 
 
+@pytest.mark.slow
 @pytest.mark.subprocess
 def test_cli_run_surface_then_surface_and_pack(tmp_path):
     proc = cli("run", "dam_break", "--spacing", "0.06", "--duration", "0.1", "--fps", "20", "--threads", "1",

@@ -64,6 +64,7 @@ WATER_FAILS = pytest.mark.xfail(strict=True, reason=(
     "kinetic energy 0.28 (<= 0.25). The tolerances stay; a change that meets them must remove this mark."))
 
 
+@pytest.mark.slow
 @WATER_FAILS
 def test_quick_validation_passes(quick):
     rc, report, out = quick
@@ -81,6 +82,7 @@ def test_quick_validation_passes(quick):
         assert (out / name).is_file() and (out / name).stat().st_size < 200_000
 
 
+@pytest.mark.slow
 @WATER_FAILS
 def test_quick_surge_front_metrics(quick):
     _, report, _ = quick
@@ -100,6 +102,7 @@ def test_quick_surge_front_metrics(quick):
     assert Z.max() >= 5.0 and Z.max() < V.DAM_TANK_LENGTH
 
 
+@pytest.mark.slow
 def test_quick_hydrostatic_metrics(quick):
     _, report, _ = quick
     d = report["cases"]["hydrostatic"]
@@ -110,6 +113,7 @@ def test_quick_hydrostatic_metrics(quick):
     assert all(abs(b["rho"] / V.RHO0 - 1) <= V.TOL["density_dev"] for b in bins)
 
 
+@pytest.mark.slow
 def test_quick_surge_front_meets_its_target(quick):
     """The surge-front target with the default (water) viscosity and no time shift: MAE of Z/a <= 0.15
     at the medium level, improving from coarse to medium (measured 0.204 -> 0.115)."""
@@ -120,6 +124,7 @@ def test_quick_surge_front_meets_its_target(quick):
     assert medium["mae"] < coarse["mae"]
 
 
+@pytest.mark.slow
 def test_quick_incompressibility_and_conservation(quick):
     _, report, _ = quick
     for label, d in report["cases"]["incompressibility"].items():
@@ -132,6 +137,7 @@ def test_quick_incompressibility_and_conservation(quick):
             assert d["max_escaped"] == 0, key
 
 
+@pytest.mark.slow
 @WATER_FAILS
 def test_quick_tank_kinetic_energy_decays(quick):
     """Measured 0.28 (0.048 at nu = 0.01); builds that differed only in the rounding order of a sum
@@ -184,6 +190,7 @@ def test_front_moving_away_from_data_fails_refinement():
     assert all(m.passed for m in ok), [m for m in ok if not m.passed]
 
 
+@pytest.mark.slow
 def test_viscosity_that_scales_with_spacing_fails_convergence(device):
     """Catches a resolution-dependent term: a Morris viscosity that lost the |x_ij|^2 of
     x_ij . grad W_ij is 1/s^2 too strong (here: nu = 0.01 m^2/s scaled by (M/s)^2 on the quick

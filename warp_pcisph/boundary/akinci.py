@@ -133,6 +133,7 @@ class AkinciBoundary(Boundary):
     pressure_accel = akinci_pressure_accel
     friction = akinci_friction
     supports_moving = True
+    has_samples = True
 
     def __init__(self, model, scene):
         super().__init__(model, scene)

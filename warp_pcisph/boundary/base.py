@@ -79,6 +79,9 @@ class Boundary:
     friction: ClassVar[wp.Function]
     supports_moving: ClassVar[bool] = False
     """Whether the model can move obstacles (a scene with motions is refused otherwise)."""
+    has_samples: ClassVar[bool] = False
+    """Whether the model hands samples to the neighbour search, whose list build then adds their density
+    (False: :meth:`add_density` adds the model's ``density`` after each build)."""
 
     def __init__(self, model, scene):
         self.model = model
@@ -100,7 +103,7 @@ class Boundary:
     # -- per step ---------------------------------------------------------------------------
     def add_density(self, state, lists: NeighborLists, launcher) -> None:
         """Add the boundary's density to ``state.rho`` after a list build (models without samples)."""
-        if self.count == 0:
+        if not self.has_samples:
             launcher.launch(add_boundary_density(type(self)), state.particle_count,
                             [state.x, lists, self.model.rest_density, self.data, state.rho])
 

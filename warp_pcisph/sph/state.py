@@ -8,7 +8,8 @@ Everything that moves particles between rows goes through the field list, so a n
 needs no edit anywhere else:
 
 - :meth:`State.gather` (reordering by grid cell) and :meth:`State.compact` (dropping the
-  particles a sink took) move every ``permuted`` field;
+  particles a sink took) move every ``permuted`` field (the core ones in one fused pass, the
+  others one launch each);
 - emitters write the core fields of a new particle and :meth:`State.init_rows` sets the
   other fields to their ``initial`` value;
 - checkpoints save and restore every ``checkpoint`` field (``state/<name>``).
@@ -79,6 +80,42 @@ def scatter_kept(offset: int, chunk: int, keep: wp.array(dtype=wp.int32), dest: 
     if keep[i] != 0:
         dst[dest[i]] = src[i]
 
+
+@wp.kernel
+def gather_core_by_cell(offset: int, chunk: int, grid: wp.uint64, x: wp.array(dtype=wp.vec3),
+                        v: wp.array(dtype=wp.vec3), ids: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32),
+                        # outputs
+                        x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
+                        ids_out: wp.array(dtype=wp.int32), p_out: wp.array(dtype=wp.float32)):
+    """:func:`gather_by_cell` of the four permuted core fields in one pass (the step's reorder)."""
+    i = wp.tid() + offset
+    src = wp.hash_grid_point_id(grid, i)
+    x_out[i] = x[src]
+    v_out[i] = v[src]
+    ids_out[i] = ids[src]
+    p_out[i] = p[src]
+
+
+@wp.kernel
+def scatter_core_kept(offset: int, chunk: int, keep: wp.array(dtype=wp.int32), dest: wp.array(dtype=wp.int32),
+                      x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), ids: wp.array(dtype=wp.int32),
+                      p: wp.array(dtype=wp.float32),
+                      # outputs
+                      x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3), ids_out: wp.array(dtype=wp.int32),
+                      p_out: wp.array(dtype=wp.float32)):
+    """:func:`scatter_kept` of the four permuted core fields in one pass."""
+    i = wp.tid() + offset
+    if keep[i] != 0:
+        k = dest[i]
+        x_out[k] = x[i]
+        v_out[k] = v[i]
+        ids_out[k] = ids[i]
+        p_out[k] = p[i]
+
+
+FUSED = ("x", "v", "ids", "p")
+"""The permuted core fields, moved by one fused kernel (:func:`gather_core_by_cell`, :func:`scatter_core_kept`);
+every other permuted field by the generic one."""
 
 for _t in DTYPES.values():
     wp.overload(gather_by_cell, {"src": wp.array(dtype=_t), "dst": wp.array(dtype=_t)})
@@ -164,13 +201,21 @@ class State:
         self._spare[f.name] = self.array(f.name)
         setattr(self, f.name, spare)
 
+    def _moved(self) -> tuple[list[Field], list[Field]]:
+        """(the fused core fields, the other permuted fields)."""
+        by_name = {f.name: f for f in self.fields}
+        return [by_name[name] for name in FUSED], [f for f in self.fields if f.permuted and f.name not in FUSED]
+
     def gather(self, grid: wp.HashGrid, launcher) -> None:
         """Reorder the present rows into ``grid``'s cell order (every permuted field)."""
         n = self.particle_count
-        for f in self.fields:
-            if f.permuted:
-                launcher.launch(gather_by_cell, n, [wp.uint64(grid.id), self.array(f.name), self._spare_of(f)])
-                self._swap(f)
+        core, rest = self._moved()
+        launcher.launch(gather_core_by_cell, n,
+                        [grid.id] + [self.array(f.name) for f in core] + [self._spare_of(f) for f in core])
+        for f in rest:
+            launcher.launch(gather_by_cell, n, [wp.uint64(grid.id), self.array(f.name), self._spare_of(f)])
+        for f in core + rest:
+            self._swap(f)
         self.version += 1
 
     def compact(self, keep: wp.array, removed: int, launcher, views) -> None:
@@ -182,10 +227,13 @@ class State:
         if self._dest is None:
             self._dest = wp.zeros(self.capacity, dtype=wp.int32, device=self.x.device)
         wp.utils.array_scan(views(keep, n), views(self._dest, n), inclusive=False)
-        for f in self.fields:
-            if f.permuted:
-                launcher.launch(scatter_kept, n, [keep, self._dest, self.array(f.name), self._spare_of(f)])
-                self._swap(f)
+        core, rest = self._moved()
+        launcher.launch(scatter_core_kept, n, [keep, self._dest] + [self.array(f.name) for f in core]
+                        + [self._spare_of(f) for f in core])
+        for f in rest:
+            launcher.launch(scatter_kept, n, [keep, self._dest, self.array(f.name), self._spare_of(f)])
+        for f in core + rest:
+            self._swap(f)
         self.active = n - removed
         self.version += 1
 
