@@ -71,3 +71,19 @@ def test_bad_vector_is_refused():
         wps.Scene().set_tank((0, float("inf"), 0), (1, 1, 1))
     with pytest.raises(wps.InputError, match="fluid_block.hi: expected 3 numbers"):
         wps.Scene().add_fluid_block((0, 0, 0), (1, 1))
+
+
+def test_builtin_scenes_are_found_from_a_source_checkout(monkeypatch):
+    """Run from a checkout (``python -m pytest`` imports the source tree, where no ``warp_pcisph.scenes``
+    package exists), the built-in scenes are the checkout's ``scenes/`` folder, every one of them."""
+    import importlib.util
+    from pathlib import Path
+
+    from warp_pcisph.sim import scripts
+
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
+    folder = scripts.builtin_dir()
+    assert folder == Path(__file__).resolve().parents[1] / "scenes"
+    names = set(scripts.builtin_scenes())
+    assert {"dam_break", "hydrostatic_tank", "paddle", "glass"} <= names
+    assert names == {p.stem for p in folder.glob("*.py") if not p.stem.startswith("_")}

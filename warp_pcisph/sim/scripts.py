@@ -30,7 +30,7 @@ def builtin_dir() -> Path:
         spec = None
     if spec is not None and spec.submodule_search_locations:
         return Path(next(iter(spec.submodule_search_locations)))
-    return Path(__file__).resolve().parent.parent / "scenes"
+    return Path(__file__).resolve().parents[2] / "scenes"  # warp_pcisph/sim/scripts.py -> the checkout
 
 
 def _first_doc_line(module) -> str:
