@@ -48,10 +48,10 @@ html_title = f"warp-pcisph {release}"
 
 # --- Docstrings -------------------------------------------------------------------------------
 # The package's docstrings are plain text with reStructuredText inline literals, and they write
-# absolute values as |g| and |x_ij|. reST reads |...| as a substitution reference (an error:
-# "Undefined substitution referenced", e.g. Scene.artificial_viscosity, SolverPCISPH.max_dt),
-# and an inline literal followed directly by a letter or digit (``bound_factor``², in
-# SolverPCISPH.delta_within) as one without an end-string. Rather than silencing those warnings,
+# absolute values as |g| and |x_ib| (the boundary models' formulas). reST reads |...| as a
+# substitution reference (an error: "Undefined substitution referenced"), and an inline literal
+# followed directly by a letter or digit (``f``²) as one without an end-string. Rather than
+# silencing those warnings,
 # this hook makes the docstrings render as written: every "|" outside inline literals and
 # literal blocks is escaped, and an escaped space is put after an inline literal that is
 # followed by something other than whitespace or punctuation.

@@ -19,6 +19,7 @@ from warp_pcisph.sph.kernels import cubic_w_np
 from warp_pcisph.sph.neighbors import NeighborLists
 
 TABLE = 257
+trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy 1.x (the blender extra pins it) has only trapz
 
 
 @wp.struct
@@ -80,8 +81,8 @@ def half_space_tables(h: float, n: int = TABLE) -> tuple[np.ndarray, np.ndarray]
     phi, dphi = np.empty(n), np.empty(n)
     for k, dk in enumerate(np.abs(d)):
         m = r >= dk
-        phi[k] = 2 * np.pi * np.trapezoid(w[m] * r[m] * (r[m] - dk), r[m])
-        dphi[k] = -2 * np.pi * np.trapezoid(w[m] * r[m], r[m])
+        phi[k] = 2 * np.pi * trapezoid(w[m] * r[m] * (r[m] - dk), r[m])
+        dphi[k] = -2 * np.pi * trapezoid(w[m] * r[m], r[m])
     phi = np.where(d < 0, 1.0 - phi, phi)
     return phi, dphi
 
@@ -138,7 +139,7 @@ def test_half_space_integral_is_one_inside_and_half_at_the_face():
             and phi[-1] == pytest.approx(0.0, abs=1e-6))
     # dΦ/dd integrates back to Φ
     d = np.linspace(-0.04, 0.04, TABLE)
-    assert np.trapezoid(dphi, d) == pytest.approx(-1.0, abs=2e-3)
+    assert trapezoid(dphi, d) == pytest.approx(-1.0, abs=2e-3)
 
 
 def _tank(method: str) -> wps.Scene:
