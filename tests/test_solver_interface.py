@@ -72,3 +72,14 @@ def test_a_declared_field_follows_the_particles(tagged, tmp_path):
     ids2, tag2 = _tag_by_id(again)
     assert np.array_equal(ids2, ids) and np.array_equal(tag2, tag)
     again.close()
+
+
+def test_the_methods_options_are_part_of_the_scene_fingerprint(tagged):
+    """A checkpoint's scene check sees a registered method's options, whether or not they were used yet."""
+    from warp_pcisph.sim.checkpoint import fingerprint
+
+    a, b = _scene(), _scene()
+    fa = fingerprint(a)
+    assert fingerprint(b) == fa and b.tagged.label == 1.0 and fingerprint(b) == fa
+    b.tagged.label = 2.0
+    assert fingerprint(b) != fa

@@ -77,10 +77,15 @@ def _registered_config(module: str, name: str):
 
 
 def fingerprint(scene) -> str:
-    """A hash of what makes the physics of ``scene`` (every field but duration, description and limits)."""
+    """A hash of what makes the physics of ``scene`` (every field but duration, description and limits, and the
+    options of registered methods without a field of their own)."""
     d = dataclasses.asdict(scene)
     for key in ("duration", "description", "max_particles", "allow_escape"):
         d.pop(key, None)
+    from ..solvers import METHODS
+
+    for name in sorted(set(METHODS) - set(d)):  # made on first use: the same whether used yet or not
+        d[name] = dataclasses.asdict(getattr(scene, name))
     return hashlib.sha256(repr(sorted(d.items())).encode()).hexdigest()
 
 
