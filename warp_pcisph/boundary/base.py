@@ -4,17 +4,13 @@ A boundary model is a subclass of :class:`Boundary`. The solver never looks insi
 kernels take the model's data as one Warp struct (:attr:`Boundary.Data`) and call the
 model's Warp functions for each fluid particle ``i`` at position ``xi``:
 
-=====================  ===========================================================  ===============
-function               what it returns                                              unit
-=====================  ===========================================================  ===============
-``density``            the boundary's part of ρ_i, with the boundary at the step's  kg/m^3
-                       end (the density prediction sees it where the step leaves it)
-``density_gradients``  (∇_i ρ_b, the gradient the boundary's pressure term acts     kg/m^4
-                       through): PCISPH's per-particle diagonal uses both
-``pressure_accel``     the boundary's pressure acceleration, subtracted from the    m/s^2
-                       fluid's (given p_i [Pa] and 1/ρ_i² [m^6/kg^2])
-``friction``           the boundary's viscous acceleration, added to the fluid's    m/s^2
-=====================  ===========================================================  ===============
+- ``density``: the boundary's part of ρ_i [kg/m^3], with the boundary at the step's end (the
+  density prediction sees it where the step leaves it);
+- ``density_gradients``: (∇_i ρ_b, the gradient the boundary's pressure term acts through)
+  [kg/m^4]; PCISPH's per-particle diagonal uses both;
+- ``pressure_accel``: the boundary's pressure acceleration [m/s^2], subtracted from the fluid's
+  (given p_i [Pa] and 1/ρ_i² [m^6/kg^2]);
+- ``friction``: the boundary's viscous acceleration [m/s^2], added to the fluid's.
 
 Their signatures (``nl`` is the step's :class:`~warp_pcisph.sph.neighbors.NeighborLists`,
 ``bd`` the model's struct)::
