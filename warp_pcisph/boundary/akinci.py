@@ -32,7 +32,6 @@ from ..sph.neighbors import NeighborLists
 from .base import Boundary
 from .moving import MovingBoundary, moving_bodies, moving_tally, rigid_volumes
 from .sampling import boundary_volumes, sample_boundaries, sample_tank, tank_corner_factors, wall_pressure_gain
-from .tally import step_tally
 
 
 @wp.struct
@@ -136,16 +135,16 @@ class AkinciBoundary(Boundary):
     has_samples = True
 
     def __init__(self, model, scene):
-        super().__init__(model, scene)
         m, d, s, dim = model, model.device, model.spacing, model.dim
         static = tuple(ob for k, ob in enumerate(m.obstacles) if f"obstacles[{k}]" not in getattr(scene, "motions", {}))
         bx = sample_boundaries(m.tank, static, s, dim, walls=m.container_mesh is None)
         bx = np.concatenate([bx, m.meshes.boundary_points], axis=0)
-        self.moving_first = len(bx)
-        self.bodies = moving_bodies(scene, s, dim, m.meshes, self.moving_first)
-        bx = np.concatenate([bx] + [b.rest for b in self.bodies], axis=0)
+        first = len(bx)
+        bodies = moving_bodies(scene, s, dim, m.meshes, first)
         entries = [m.meshes.moving_entries[k] for k in sorted(m.meshes.moving_entries)]
-        self.tally = step_tally(m, moving_tally(self.bodies, entries, d), m.up)
+        super().__init__(model, scene, moving_tally(bodies, entries, d))
+        self.moving_first, self.bodies = first, bodies
+        bx = np.concatenate([bx] + [b.rest for b in self.bodies], axis=0)
         self.positions = bx
         self.count = int(bx.shape[0])
         self.x = wp.array(bx, dtype=wp.vec3, device=d) if len(bx) else wp.zeros(0, dtype=wp.vec3, device=d)

@@ -44,7 +44,7 @@ import numpy as np
 import warp as wp
 
 from ..sph.neighbors import NeighborLists
-from .moving import moving_tally
+from .moving import MovingTally, moving_tally
 from .tally import StepTally, step_tally
 
 
@@ -54,6 +54,8 @@ class Boundary:
     Args:
         model: the built :class:`~warp_pcisph.sim.model.Model` (geometry, spacing, device).
         scene: the validated scene (its ``boundary`` config and motions).
+        moving: the escape test of the model's moving bodies (:class:`~warp_pcisph.boundary.moving.MovingTally`);
+            ``None``: none move.
 
     Attributes:
         data: the model's :attr:`Data` struct, passed to every solver kernel.
@@ -79,7 +81,7 @@ class Boundary:
     """Whether the model hands samples to the neighbour search, whose list build then adds their density
     (False: :meth:`add_density` adds the model's ``density`` after each build)."""
 
-    def __init__(self, model, scene):
+    def __init__(self, model, scene, moving: "MovingTally | None" = None):
         self.model = model
         self.device = model.device
         self.sample_x = wp.zeros(0, dtype=wp.vec3, device=self.device)
@@ -87,9 +89,9 @@ class Boundary:
         self.sample_slots = 1
         self.moving_samples: tuple[int, int] | None = None
         self.count = 0
-        self.bodies: list = []
         self.time = 0.0
-        self.tally: StepTally = step_tally(model, moving_tally([], [], self.device), model.up)
+        self.tally: StepTally = step_tally(model, moving if moving is not None else moving_tally([], [], self.device),
+                                           model.up)
 
     # -- geometry for exporters -----------------------------------------------------------
     def export_points(self) -> np.ndarray:

@@ -109,18 +109,21 @@ def moving_tally(bodies, mesh_entries, device) -> MovingTally:
     return mv
 
 
+def _moving_obstacles(scene):
+    """(is_box, index, obstacle, field, motion, center) of each moving obstacle, boxes then meshes."""
+    motions = getattr(scene, "motions", {})
+    for prefix, items in (("obstacles", scene.obstacles), ("obstacle_meshes", scene.obstacle_meshes)):
+        for k, ob in enumerate(items):
+            key = f"{prefix}[{k}]"
+            if key in motions:
+                box = prefix == "obstacles"
+                yield box, k, ob, key, motions[key], body_center(box_corners(ob.lo, ob.hi) if box else ob.points)
+
+
 def body_motions(scene) -> list[tuple[str, object, np.ndarray]]:
     """``(field, motion, center)`` of the scene's moving obstacles, boxes then meshes (the order of
     :func:`moving_bodies`)."""
-    motions = getattr(scene, "motions", {})
-    out = []
-    for k, ob in enumerate(scene.obstacles):
-        if f"obstacles[{k}]" in motions:
-            out.append((f"obstacles[{k}]", motions[f"obstacles[{k}]"], body_center(box_corners(ob.lo, ob.hi))))
-    for k, mesh in enumerate(scene.obstacle_meshes):
-        if f"obstacle_meshes[{k}]" in motions:
-            out.append((f"obstacle_meshes[{k}]", motions[f"obstacle_meshes[{k}]"], body_center(mesh.points)))
-    return out
+    return [(key, motion, center) for _, _, _, key, motion, center in _moving_obstacles(scene)]
 
 
 def moving_bodies(scene, spacing: float, dim: int, meshes, first: int) -> list[MovingBody]:
@@ -130,27 +133,20 @@ def moving_bodies(scene, spacing: float, dim: int, meshes, first: int) -> list[M
     layer box); its core in 2D spans z = ±s (a 2D particle lies at z = 0). A mesh's samples and
     escape entry are those ``meshes`` (:class:`~warp_pcisph.boundary.mesh_sampling.MeshBoundary`) kept aside.
     """
-    motions = getattr(scene, "motions", {})
     bodies: list[MovingBody] = []
-    for k, ob in enumerate(scene.obstacles):
-        key = f"obstacles[{k}]"
-        if key in motions:
+    entries = sorted(meshes.moving_entries)
+    for box, k, ob, key, motion, center in _moving_obstacles(scene):
+        if box:
             core = obstacle_layer_box(ob, spacing, dim)
             rest = (sample_box_surface if dim == 3 else sample_rect_outline)(core.lo, core.hi, spacing)
             lo, hi = list(core.lo), list(core.hi)
             if dim == 2:
                 lo[2], hi[2] = -spacing, spacing
-            bodies.append(MovingBody(key, motions[key], body_center(box_corners(ob.lo, ob.hi)), rest, first,
-                                     (tuple(lo), tuple(hi))))
-            first += len(rest)
-    entries = sorted(meshes.moving_entries)
-    for k, mesh in enumerate(scene.obstacle_meshes):
-        key = f"obstacle_meshes[{k}]"
-        if key in motions:
+            bodies.append(MovingBody(key, motion, center, rest, first, (tuple(lo), tuple(hi))))
+        else:
             rest = meshes.moving_samples[k]
-            bodies.append(MovingBody(key, motions[key], body_center(mesh.points), rest, first, None,
-                                     entries.index(k) if k in entries else -1))
-            first += len(rest)
+            bodies.append(MovingBody(key, motion, center, rest, first, None, entries.index(k) if k in entries else -1))
+        first += len(rest)
     return bodies
 
 
