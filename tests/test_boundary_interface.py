@@ -189,5 +189,5 @@ def test_the_solver_pushes_through_the_models_pressure_function(monkeypatch):
 def test_an_unknown_boundary_model_is_refused():
     s = _tank("pcisph")
     s.boundary.model = "nope"
-    with pytest.raises(wps.InputError, match="boundary.model: expected one of akinci2012"):
+    with pytest.raises(wps.InputError, match="boundary.model: expected one of particles, implicit"):
         s.validate()

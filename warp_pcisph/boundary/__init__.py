@@ -9,8 +9,9 @@ here; the solvers' kernels are made for it without an edit (docs/architecture.md
 from ..errors import InputError
 from .akinci import AkinciBoundary
 from .base import Boundary
+from .implicit import ImplicitBoundary
 
-MODELS: dict[str, type[Boundary]] = {"akinci2012": AkinciBoundary}
+MODELS: dict[str, type[Boundary]] = {"particles": AkinciBoundary, "implicit": ImplicitBoundary}
 """Model name -> boundary class."""
 
 
@@ -27,4 +28,4 @@ def build(model, scene) -> Boundary:
     return cls(model, scene)
 
 
-__all__ = ["MODELS", "AkinciBoundary", "Boundary", "build"]
+__all__ = ["MODELS", "AkinciBoundary", "Boundary", "ImplicitBoundary", "build"]

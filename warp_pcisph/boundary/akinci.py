@@ -125,7 +125,7 @@ class AkinciBoundary(Boundary):
         bodies: the moving obstacles (:class:`~warp_pcisph.boundary.moving.MovingBody`).
     """
 
-    name = "akinci2012"
+    name = "particles"
     Data = AkinciData
     density = akinci_density
     density_gradients = akinci_density_gradients

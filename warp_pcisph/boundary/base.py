@@ -120,6 +120,14 @@ class Boundary:
     def commit(self) -> None:
         """After the integration: the moving bodies move to where :meth:`predict` put them (nothing by default)."""
 
+    def after_integrate(self, state, launcher, dt: float) -> None:
+        """Right after the solver's integration of a step of ``dt`` [s], before its tally is read: a model's
+        position correction (nothing by default; the implicit model puts centres found beyond a surface back on it)."""
+
+    def projections(self) -> int:
+        """How many particle centres :meth:`after_integrate` put back on a surface since the start (0 by default)."""
+        return 0
+
 
 @functools.cache
 def add_boundary_density(cls: type[Boundary]) -> wp.Kernel:

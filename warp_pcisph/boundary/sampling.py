@@ -45,9 +45,10 @@ BOUNDARY_PRESSURES = ("hydrostatic", "mirror")
 class BoundaryConfig:
     """How walls and obstacles act on the fluid (``Scene.boundary``)."""
 
-    model: str = "akinci2012"
-    """The boundary model, a key of :data:`warp_pcisph.boundary.MODELS`: ``"akinci2012"``, one
-    sampled layer of boundary particles (Akinci et al. 2012). The fields below are its options."""
+    model: str = "particles"
+    """The boundary model, a key of :data:`warp_pcisph.boundary.MODELS`: ``"particles"``, one
+    sampled layer of boundary particles (Akinci et al. 2012), or ``"implicit"``, exact kernel
+    integrals over the solid (:mod:`warp_pcisph.boundary.implicit`; box tanks and box obstacles)."""
     pressure: str = "hydrostatic"
     """Pressure of a boundary particle b seen from fluid particle i. ``"hydrostatic"``:
     p_b = max(p_i + ρ0 g·(x_b − x_i), 0), the fluid's pressure extrapolated to b with the
@@ -56,6 +57,9 @@ class BoundaryConfig:
     of fluid along a vertical wall gets 86.5 % of the support it needs against gravity (a
     lattice sum, docs/validation.md) and a tank at rest turns over in a slow convection cell
     (sinking along the walls); the floor layer gets 51 % and its pressure rises to make up."""
+    slip: str = "free"
+    """Static walls in the implicit model: ``"free"`` (free slip: pressure only) or ``"no-slip"``
+    (the wall viscosity that moving bodies always have). The particle model is free-slip at static walls."""
     corner_volumes: bool = True
     """Scale the volumes of the tank's edge and corner boundary particles so that fluid
     filling the tank's edges and corners starts at the rest density
@@ -73,6 +77,7 @@ class BoundaryConfig:
         if not isinstance(self.model, str):  # the name is checked against the registry by Scene.validate
             raise InputError(f"boundary.model: expected a model name, got {self.model!r}")
         inputs.choice("boundary.pressure", self.pressure, BOUNDARY_PRESSURES)
+        inputs.choice("boundary.slip", self.slip, ("free", "no-slip"))
         if not isinstance(self.corner_volumes, bool):
             raise InputError(f"boundary.corner_volumes: expected True or False, got {self.corner_volumes!r}")
 

@@ -15,7 +15,7 @@ from . import signals
 from .surface import fps_note, reconstructor, run_surface_arguments, surface_settings
 
 # flags that change the scene or its outputs: a resumed run takes them from its checkpoint
-SCENE_FLAGS = ("spacing", "fps", "method", "eta", "error", "dt", "max_particles", "out", "stats", "set")
+SCENE_FLAGS = ("spacing", "fps", "method", "boundary", "eta", "error", "dt", "max_particles", "out", "stats", "set")
 SCENE_SWITCHES = ("no_out", "usd_boundary", "usd_points", "allow_escape", "no_points_twin", "surface",
                   "surface_cell", "surface_iso", "surface_smoothing")
 
@@ -52,6 +52,8 @@ def _scene_from_args(args):
                         ("max_particles", "max_particles")):
         if getattr(args, flag) is not None:
             setattr(scene, field, getattr(args, flag))
+    if args.boundary is not None:
+        scene.boundary.model = args.boundary
     if args.eta is not None:
         scene.pcisph.eta = args.eta
     if args.error is not None:
@@ -308,6 +310,7 @@ def _drive(sim, args, o: Outputs, append_until, stats_offset, duration) -> int:
 def run_arguments(r) -> None:
     """The flags of ``run`` (added to its sub-parser)."""
     from ..sim.options import parse_assignment
+    from ..boundary import MODELS as BOUNDARY_MODELS
     from ..solvers import METHODS
 
     r.add_argument("scene", nargs="?", default=None,
@@ -317,6 +320,8 @@ def run_arguments(r) -> None:
                    help="simulated time [s] (with --resume: the new end time)")
     r.add_argument("--fps", type=inputs.positive_float_arg, help="output frames per second")
     r.add_argument("--method", choices=list(METHODS), help="pressure solver")
+    r.add_argument("--boundary", choices=list(BOUNDARY_MODELS),
+                   help="boundary model: particles (sampled walls) or implicit (exact integrals over the solid)")
     r.add_argument("--eta", type=inputs.positive_float_arg,
                    help="PCISPH density error threshold (fraction, 0.01 = 1 %%)")
     r.add_argument("--error", choices=["max", "mean"], help="PCISPH stopping rule: max or mean compression")

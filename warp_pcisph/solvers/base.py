@@ -163,6 +163,7 @@ class SolverBase:
         wp.copy(self.tally_partial, self._tally_init)
         self.launcher.launch(K.integrate, state.particle_count, [self.a_nonp, self.a_p, dt, self.boundary.tally,
                                                                  state.x, state.v, self.keep, self.tally_partial])
+        self.boundary.after_integrate(state, self.launcher, dt)
         state.version += 1
         return self._read_tally()
 

@@ -1,0 +1,298 @@
+"""The implicit boundary: walls and obstacles as exact kernel integrals over the solid, no boundary particles.
+
+The founding report's "better neighbour approximation instead of virtual boundary particles", after
+the density maps of Koschier & Bender (SCA 2017) and the volume maps of Bender, Kugelstadt, Weiler &
+Koschier (IEEE TVCG 26(7), 2020): a solid's share of fluid particle i's density is ρ0 Λ(x_i),
+
+    Λ(x) = ∫_solid W(|x − y|) dy,
+
+the fluid mass the solid would hold within the kernel's support, and its pressure acts along ∇Λ. For
+boxes (the tank, static and moving obstacle boxes) Λ, ∇Λ and the moments below are exact integrals,
+read from orthant tables independent of the geometry (:mod:`warp_pcisph.boundary.implicit_tables`,
+:mod:`warp_pcisph.boundary.implicit_funcs`): edges, corners and thin plates need no corner factors.
+
+The :class:`~warp_pcisph.boundary.base.Boundary` functions for fluid particle i:
+
+- density: ρ0 Σ_bodies Λ(x_i) with each moving body at the step's end pose (the density that PCISPH
+  predicts sees the boundary where the step leaves it);
+- density gradients: (ρ0 ∇Λ, γ ρ0 ∇Λ) at the step's start positions and poses, fixed for the step
+  (computed once per step with the density, :meth:`ImplicitBoundary.add_density`), so that the per-particle
+  diagonal A_ii of PCISPH includes the wall;
+- pressure: (ρ0/ρ_i²) (γ p_i ∇Λ + ½ γ_h ρ0 Q), the continuum form of the particle model's
+  ρ0 Σ_b ψ_b ((p_i + p_b)/2) ∇W_ib with the hydrostatic boundary pressure p_b = p_i + ρ0 g·(y − x_i)
+  (Adami, Hu & Adams 2012): Q = ∫_solid g·(y − x) ∇_x W dy, for static bodies; a body that Q would pull
+  the particle toward (a lid above it, where the particle model's p_b >= 0 clamps) gets none, as do all
+  with ``Scene.boundary.pressure = "mirror"`` or gravity off an axis. γ and γ_h are the gains that make a
+  first fluid layer on a lattice balance uniform pressure and, on a floor, feel the bulk's hydrostatic
+  gradient (:func:`~warp_pcisph.boundary.implicit_tables.wall_constants`; 3D: 2.41 and 2.58; matching
+  vertical walls' tangential moment on the lattice too, 2.08, left a settled tank 3x less at rest);
+- friction: a moving body's (and with ``Scene.boundary.slip = "no-slip"`` every wall's) viscosity
+  2 ν_w (v_i − v_b(x_i)) ∫_solid (x − y)·∇W / (|x − y|² + 0.01 h²) dy, Morris et al. (1997) with the
+  solid as the neighbour, ν_w = ν + α c h / 10 (the artificial viscosity's equivalent, Monaghan 2005).
+
+The integration surface sits the wall offset δ behind each face (3D: 0.086 s) so that a filled tank's
+first layer starts at ρ0 (:func:`~warp_pcisph.boundary.implicit_tables.wall_constants`). No particle is
+moved inside the pressure iteration: after the integration a particle whose centre ended beyond a
+surface is put back on it and its velocity into the wall removed (:meth:`ImplicitBoundary.after_integrate`),
+and counted (:meth:`ImplicitBoundary.projections`).
+"""
+
+import numpy as np
+import warp as wp
+
+from ..errors import InputError
+from ..sph.neighbors import NeighborLists
+from .base import Boundary
+from .implicit_funcs import ImplicitData, body_lambda, body_moment, body_viscous, box_push
+from .implicit_tables import orthant_tables, wall_constants
+from ..geometry.motion import pose, quat_matrix
+from .moving import moving_bodies, moving_tally, world_to_body
+
+
+@wp.func
+def implicit_density(i: int, xi: wp.vec3, rho0: float, nl: NeighborLists, bd: ImplicitData):
+    """ρ0 Σ_b Λ_b(x_i) with the bodies at the step's end pose [kg/m^3]."""
+    s = float(0.0)
+    for b in range(bd.kind.shape[0]):
+        s += body_lambda(bd, b, wp.transform_point(bd.xf1[b], xi))[0]
+    return rho0 * s
+
+
+@wp.func
+def implicit_density_gradients(i: int, xi: wp.vec3, rho0: float, nl: NeighborLists, bd: ImplicitData):
+    """(ρ0 ∇Λ, γ ρ0 ∇Λ) at the step's start [kg/m^4] (the step's cached value)."""
+    g = bd.grad[i]
+    return g, g * bd.gain
+
+
+@wp.func
+def implicit_pressure_accel(i: int, xi: wp.vec3, pp: float, inv_ri2: float, rho0: float, nl: NeighborLists,
+                            bd: ImplicitData):
+    """(1/ρ_i²) (γ p_i ρ0 ∇Λ + ½ ρ0 (γ_h ρ0 Q)) [m/s^2]; the solver subtracts it."""
+    return (bd.grad[i] * (bd.gain * pp) + bd.moment[i] * (0.5 * rho0)) * inv_ri2
+
+
+@wp.func
+def _body_velocity(bd: ImplicitData, b: int, x: wp.vec3):
+    """Velocity of body ``b``'s material point at ``x`` over the step [m/s] (zero for a static body)."""
+    if bd.dynamic[b] == 0:
+        return wp.vec3(0.0, 0.0, 0.0)
+    x1 = wp.transform_point(bd.fwd1[b], wp.transform_point(bd.xf0[b], x))
+    return (x1 - x) * bd.inv_dt
+
+
+@wp.func
+def implicit_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float, eps: float, nl: NeighborLists,
+                      bd: ImplicitData):
+    """2 ν_w Σ_b (v_i − v_b) ∫_b (x − y)·∇W/(|x − y|² + ε) over moving bodies (every body with no-slip) [m/s^2]."""
+    a = wp.vec3(0.0, 0.0, 0.0)
+    nu_w = nu + 0.1 * alpha_ch
+    for b in range(bd.kind.shape[0]):
+        if bd.dynamic[b] != 0 or bd.slip != 0:
+            v = body_viscous(bd, b, wp.transform_point(bd.xf0[b], xi))
+            if v != 0.0:
+                a += (vi - _body_velocity(bd, b, xi)) * (2.0 * nu_w * v)
+    return a
+
+
+@wp.kernel
+def implicit_start(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho0: float, bd: ImplicitData,
+                   # outputs
+                   rho: wp.array(dtype=wp.float32), grad: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+    """At the step's start: ρ_i += ρ0 Σ Λ, and the step's ρ0 ∇Λ and ρ0 Q (world frame) per particle."""
+    i = wp.tid() + offset
+    xi = x[i]
+    lam = float(0.0)
+    g = wp.vec3(0.0, 0.0, 0.0)
+    q = wp.vec3(0.0, 0.0, 0.0)
+    for b in range(bd.kind.shape[0]):
+        xf = bd.xf0[b]
+        y = wp.transform_point(xf, xi)
+        r = body_lambda(bd, b, y)
+        if r[0] != 0.0:
+            lam += r[0]
+            gb = wp.vec3(r[1], r[2], r[3])
+            g += wp.quat_rotate_inv(wp.transform_get_rotation(xf), gb)
+            if bd.hydro != 0 and bd.dynamic[b] == 0:
+                qb = body_moment(bd, b, y)
+                # the raised pressure below the particle pushes it up; a body that this would pull the particle
+                # toward (a lid above it) gets the mirrored pressure, as the particle model's p_b >= 0 gives there
+                if wp.dot(qb, gb) >= -0.05 * wp.length(qb) * wp.length(gb):
+                    q += qb
+    rho[i] = rho[i] + rho0 * lam
+    grad[i] = g * rho0
+    moment[i] = q * (rho0 * bd.gmag * bd.gain_h)
+
+
+@wp.kernel
+def implicit_project(offset: int, chunk: int, bd: ImplicitData, dt: float,
+                     # outputs
+                     x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
+    """After the integration: a centre that ended beyond a surface or whose step's path crossed one (at the step's
+    end pose) goes back onto it, its velocity into the surface (relative to the body) is removed, and
+    ``bd.projected`` counts it. The step's start is x − Δt v (symplectic Euler)."""
+    i = wp.tid() + offset
+    xi = x[i]
+    x0 = xi - v[i] * dt
+    for b in range(bd.kind.shape[0]):
+        xf = bd.xf1[b]
+        y = wp.transform_point(xf, xi)
+        y1 = box_push(bd, b, wp.transform_point(xf, x0), y)
+        d = y1 - y
+        if wp.dot(d, d) > 0.0:
+            back = wp.transform_inverse(xf)
+            x1 = wp.transform_point(back, y1)
+            n = wp.normalize(x1 - xi)
+            vb = _body_velocity(bd, b, xi)
+            u = wp.dot(v[i] - vb, n)
+            if u < 0.0:
+                v[i] = v[i] - n * u
+            xi = x1
+            x[i] = x1
+            wp.atomic_add(bd.projected, 0, 1)
+
+
+class ImplicitBoundary(Boundary):
+    """Walls and obstacles as exact kernel integrals over boxes (see the module doc).
+
+    The tank is a container box; each obstacle box is a solid body, static or moving (its map in the body
+    frame: the scene's frame at t = 0, placed by its motion). Meshes are not supported by this model yet
+    (:class:`~warp_pcisph.errors.InputError` at build).
+
+    Attributes:
+        offset: the wall offset δ [m]; gain, gain_h: γ and γ_h [1] (:func:`wall_constants`).
+        bodies: the moving obstacles (:class:`~warp_pcisph.boundary.moving.MovingBody`).
+    """
+
+    name = "implicit"
+    Data = ImplicitData
+    density = implicit_density
+    density_gradients = implicit_density_gradients
+    pressure_accel = implicit_pressure_accel
+    friction = implicit_friction
+    supports_moving = True
+    has_samples = False
+
+    def __init__(self, model, scene):
+        m, dev, s, dim = model, model.device, model.spacing, model.dim
+        if m.obstacle_meshes or m.container_mesh is not None:
+            raise InputError("boundary.model: 'implicit' supports box tanks and box obstacles; the scene has "
+                             "meshes (use boundary.model = 'particles')")
+        bodies = moving_bodies(scene, s, dim, m.meshes, 0)
+        super().__init__(model, scene, moving_tally(bodies, [], dev))
+        self.bodies = bodies
+        self.offset, self.gain, self.gain_h = wall_constants(s, m.h, dim)
+        g = np.asarray(m.gravity, float)
+        axis = int(np.argmax(np.abs(g)))
+        on_axis = m.gravity_norm > 0 and np.count_nonzero(g) == 1
+        tabs = orthant_tables(m.h, dim, axis)
+        shape = tabs["G"].shape[:dim] + ((1,) if dim == 2 else ())
+        boxes = [(m.tank, 0, -1)] + [(ob, 1, k) for k, ob in enumerate(m.obstacles)]
+        moving = {b.field: j for j, b in enumerate(bodies)}
+        self._moving_index = [moving.get(f"obstacles[{k}]", -1) if k >= 0 else -1 for _, _, k in boxes]
+        lo, hi = integration_boxes([(b.lo, b.hi, kind) for b, kind, _ in boxes], self.offset, dim)
+        d = ImplicitData()
+        d.G = wp.array(tabs["G"].reshape(shape + (4,)), dtype=wp.vec4, device=dev)
+        d.M = wp.array(np.concatenate([tabs["T"], tabs["V"][..., None]], axis=-1).reshape(shape + (4,)),
+                       dtype=wp.vec4, device=dev)
+        d.h, d.n, d.planar = float(m.h), int(tabs["G"].shape[0]), int(dim == 2)
+        vec = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=dev)  # noqa: E731
+        d.box_lo, d.box_hi = vec(lo), vec(hi)
+        d.face_lo = vec([b.lo for b, _, _ in boxes])
+        d.face_hi = vec([b.hi for b, _, _ in boxes])
+        d.kind = wp.array(np.array([k for _, k, _ in boxes], np.int32), dtype=wp.int32, device=dev)
+        d.dynamic = wp.array(np.array([int(j >= 0) for j in self._moving_index], np.int32), dtype=wp.int32,
+                             device=dev)
+        ident = [wp.transform_identity()] * len(boxes)
+        d.xf0 = wp.array(ident, dtype=wp.transform, device=dev)
+        d.xf1 = wp.array(ident, dtype=wp.transform, device=dev)
+        d.fwd1 = wp.array(ident, dtype=wp.transform, device=dev)
+        d.inv_dt = 0.0
+        d.gain, d.gain_h = float(self.gain), float(self.gain_h)
+        d.hydro = int(on_axis and scene.boundary.pressure == "hydrostatic")
+        d.gaxis, d.gsign, d.gmag = axis, float(np.sign(g[axis]) or -1.0), float(m.gravity_norm)
+        d.slip = int(getattr(scene.boundary, "slip", "free") == "no-slip")
+        d.grad = wp.zeros(m.capacity, dtype=wp.vec3, device=dev)
+        d.moment = wp.zeros(m.capacity, dtype=wp.vec3, device=dev)
+        d.projected = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.data = d
+        n = len(boxes)
+        self._stage = [np.array([np.array(wp.transform_identity(), np.float32)] * n) for _ in range(3)]
+        self._time_end = 0.0
+
+    # -- per step ---------------------------------------------------------------------------
+    def add_density(self, state, lists: NeighborLists, launcher) -> None:
+        """ρ_i += ρ0 Σ Λ at the step's start, and the step's fixed ∇Λ and hydrostatic moment per particle."""
+        d = self.data
+        launcher.launch(implicit_start, state.particle_count,
+                        [state.x, self.model.rest_density, d, state.rho, d.grad, d.moment])
+
+    def after_integrate(self, state, launcher, dt: float) -> None:
+        """Put centres that ended beyond a surface, or crossed one, back on it (tallied in :meth:`projections`)."""
+        launcher.launch(implicit_project, state.particle_count, [self.data, float(dt), state.x, state.v])
+
+    def projections(self) -> int:
+        """How many times a particle's centre was put back on a surface since the start (a host read)."""
+        return int(self.data.projected.numpy()[0])
+
+    @property
+    def moving(self) -> bool:
+        return bool(self.bodies)
+
+    def _poses(self, t: float, which: tuple[int, ...]) -> None:
+        """World-to-body (and body-to-world) transforms of the moving bodies at ``t`` into ``which`` stages."""
+        for k, j in enumerate(self._moving_index):
+            if j < 0:
+                continue
+            b = self.bodies[j]
+            tr, q = pose(f"{b.field}.motion", b.motion, t, self.model.dim)
+            inv = world_to_body(b.center, tr, q)
+            fwd = np.concatenate([b.center + tr - _rotate(q, b.center), q])
+            for w in which:
+                self._stage[w][k] = inv if w < 2 else fwd
+
+    def _upload(self, which) -> None:
+        d = self.data
+        for w in which:
+            (d.xf0, d.xf1, d.fwd1)[w].assign(self._stage[w])
+
+    def place(self, t: float) -> None:
+        if self.bodies:
+            self._poses(t, (0, 1, 2))
+            self._upload((0, 1, 2))
+            self.tally.moving.box_xf.assign(self._stage[1][[k for k, j in enumerate(self._moving_index) if j >= 0]])
+        self.time = float(t)
+
+    def predict(self, t_end: float, dt: float) -> None:
+        if self.bodies:
+            self._poses(t_end, (1, 2))
+            self._upload((1, 2))
+            self.tally.moving.box_xf.assign(self._stage[1][[k for k, j in enumerate(self._moving_index) if j >= 0]])
+            self.data.inv_dt = 1.0 / dt
+            self._time_end = float(t_end)
+
+    def commit(self) -> None:
+        if self.bodies:
+            self._stage[0][:] = self._stage[1]
+            self._upload((0,))
+            self.time = self._time_end
+
+
+def integration_boxes(boxes, offset: float, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The boxes the integrals run over [m]: a container's ``(lo, hi, 0)`` grown by the wall offset, a solid's
+    ``(lo, hi, 1)`` shrunk by it, or by a quarter of its thickness where that is less (a plate thinner than
+    4 δ keeps half its thickness instead of vanishing)."""
+    lo, hi = [], []
+    for a, b, kind in boxes:
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        grow = np.array([offset if k < dim else 0.0 for k in range(3)])
+        if kind != 0:
+            grow = -np.minimum(grow, 0.25 * (b - a))
+        lo.append(a - grow)
+        hi.append(b + grow)
+    return np.array(lo), np.array(hi)
+
+
+def _rotate(q, p) -> np.ndarray:
+    """R(q) p for a unit quaternion (x, y, z, w) and a point (3,)."""
+    return quat_matrix(q) @ np.asarray(p, float)

@@ -1,0 +1,163 @@
+"""Exact kernel integrals over boxes, for the implicit boundary: the orthant tables and the wall constants.
+
+For the cubic spline w(y) = W(|y|) of support h, the integral of any function of y over an
+axis-aligned box [A, B] (coordinates relative to the fluid particle, so that the box is
+``lo − x`` to ``hi − x``) is an inclusion–exclusion over the box's corners of the integral
+over an orthant O(a) = {y : y_k > a_k for every axis k}::
+
+    ∫_[A,B] f = Σ_corners c  (−1)^(number of c_k = B_k) F(c),    F(a) = ∫_O(a) f(y) dy.
+
+F needs a table only on [−h, h]^dim: beyond h along an axis the orthant misses the support
+(F = 0), below −h it holds all of it along that axis (F(a) = F(a with a_k = −h)). So one table
+per integrand, independent of the geometry, gives exact integrals (up to the table's
+interpolation) over boxes of any size, edges, corners and thin plates included; a rotated or
+moving box is the same integral in its own frame. The tables (:func:`orthant_tables`):
+
+- ``G`` = (F[w], ∂F[w]/∂a_1, ∂F[w]/∂a_2, ∂F[w]/∂a_3): the density integral Λ and its gradient,
+  ∂/∂x of F(c − x) being −∂F/∂a;
+- ``T`` = F[y_k ∇w(y)] for the gravity axis k: the first moment that the hydrostatic wall
+  pressure integrates (:mod:`warp_pcisph.boundary.implicit`);
+- ``V`` = F[|y| w'(|y|) / (|y|² + ε)]: the wall viscosity's integral (Morris et al. 1997 with
+  the wall as the neighbour), ε = 0.01 h².
+
+They are built once per (h, dimension, gravity axis) by reverse cumulative sums of the
+integrand on a fine grid of cell-centred samples (the midpoint rule on cells of h/64 in 3D,
+h/256 in 2D: errors of order 1e-4 of the integral), then kept every few nodes.
+
+The wall constants follow from a particle of a full lattice beside a flat wall
+(:func:`wall_constants`): the surface offset that gives that particle the lattice's density,
+and the gains that balance uniform and hydrostatic pressure on it (Koschier & Bender 2017
+calibrate nothing; these constants make the implicit wall agree with the lattice SPH sums
+that the fluid side of the same particle uses).
+"""
+
+import functools
+import math
+
+import numpy as np
+
+from ..sph.kernels import cubic_grad_w_np, cubic_w_np
+
+FINE = {3: 128, 2: 512}
+"""Fine cells per axis over [−h, h] for the cumulative sums."""
+NODES = {3: 65, 2: 129}
+"""Table nodes per axis over [−h, h] (3D: a node every h/32 = s/16, 8.8 MB for the two tables; 2D: every h/64;
+with h/16 in 3D the gradient's interpolation error reached 0.69 % of its largest value)."""
+
+
+def _reverse_cumsum(f: np.ndarray, axes) -> np.ndarray:
+    """Σ over index ≥ i along each of ``axes``, with a zero appended (the sums at the cells' lower faces)."""
+    for ax in axes:
+        f = np.flip(np.cumsum(np.flip(f, axis=ax), axis=ax), axis=ax)
+        pad = [(0, 0)] * f.ndim
+        pad[ax] = (0, 1)
+        f = np.pad(f, pad)
+    return f
+
+
+@functools.cache
+def orthant_tables(h: float, dim: int, gravity_axis: int = 1) -> dict[str, np.ndarray]:
+    """The orthant tables for support ``h`` [m] in ``dim`` dimensions (module doc), float32.
+
+    Returns ``{"G": (n,)*dim + (4,), "T": (n,)*dim + (3,), "V": (n,)*dim}`` on the nodes
+    ``linspace(−h, h, n)`` per axis (2D: the z components are 0). ``G[..., 0]`` is dimensionless,
+    ``G[..., 1:]`` [1/m], ``T`` [1] (y [m] times ∇w [1/m^(dim+1)] over m^dim), ``V`` [1/m^2].
+    """
+    nf, n = FINE[dim], NODES[dim]
+    step = (nf // (n - 1))
+    dy = 2.0 * h / nf
+    centres = -h + (np.arange(nf) + 0.5) * dy
+    faces = -h + np.arange(nf + 1) * dy
+    grids = np.meshgrid(*([centres] * dim), indexing="ij")
+    y = np.stack(grids, axis=-1)
+    r = np.linalg.norm(y, axis=-1)
+    w = cubic_w_np(r, h, dim)
+    vol = dy**dim
+    keep = (slice(None, None, step),) * dim
+    g = _reverse_cumsum(w * vol, range(dim))[keep]
+    # ∂F/∂a_1 = −∫ over the other axes of w(a_1, ...) at the face a_1
+    yf = np.stack(np.meshgrid(faces, *([centres] * (dim - 1)), indexing="ij"), axis=-1)
+    d1 = -_reverse_cumsum(cubic_w_np(np.linalg.norm(yf, axis=-1), h, dim) * dy ** (dim - 1), range(1, dim))
+    d1 = d1[keep]
+    grads = [d1, np.swapaxes(d1, 0, 1)] + ([np.swapaxes(d1, 0, 2)] if dim == 3 else [])  # F is symmetric in a
+    gw = cubic_grad_w_np(y, h, dim)
+    moment = y[..., gravity_axis:gravity_axis + 1] * gw
+    t = np.stack([_reverse_cumsum(moment[..., k] * vol, range(dim))[keep] for k in range(dim)], axis=-1)
+    eps = 0.01 * h * h
+    radial = np.einsum("...k,...k->...", y, gw)  # |y| w'(|y|) = y · ∇w
+    v = _reverse_cumsum(radial / (r * r + eps) * vol, range(dim))[keep]
+    out_g = np.zeros((n,) * dim + (4,), np.float32)
+    out_g[..., 0] = g
+    for k, gk in enumerate(grads):
+        out_g[..., 1 + k] = gk
+    out_t = np.zeros((n,) * dim + (3,), np.float32)
+    out_t[..., :dim] = t
+    return {"G": out_g, "T": out_t, "V": v.astype(np.float32)}
+
+
+def half_space(d: np.ndarray, h: float, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(Λ, dΛ/dd) of a solid half-space at signed distance ``d`` [m] (positive outside the solid), from the
+    G table: the orthant integral with every other axis at −h."""
+    tab = orthant_tables(h, dim)["G"]
+    nodes = np.linspace(-h, h, NODES[dim])
+    line = tab[(slice(None),) + (0,) * (dim - 1)]
+    dd = np.clip(np.asarray(d, float), -h, h)
+    return np.interp(dd, nodes, line[:, 0]), np.interp(dd, nodes, line[:, 1])
+
+
+def _lattice(spacing: float, h: float, dim: int) -> np.ndarray:
+    r = int(math.ceil(h / spacing))
+    k = np.arange(-r, r + 1) * spacing
+    off = np.stack(np.meshgrid(*([k] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
+    return off[(np.linalg.norm(off, axis=1) < h) & (np.linalg.norm(off, axis=1) > 0)]
+
+
+def _missing(spacing: float, h: float, dim: int, axis: int):
+    """Lattice offsets x_j − x_i of a particle s/2 from a wall normal to ``axis`` that lie beyond the wall,
+    and their ∇_i W(x_i − x_j)."""
+    off = _lattice(spacing, h, dim)
+    m = off[off[:, axis] < -0.5 * spacing]
+    return m, cubic_grad_w_np(-m, h, dim)
+
+
+@functools.cache
+def wall_constants(spacing: float, h: float, dim: int) -> tuple[float, float, float]:
+    """(offset [m], γ, γ_h) of a flat implicit wall, from a particle of a full ``spacing`` lattice whose centre is
+    s/2 from the wall's face (the first layer of a filled tank).
+
+    - offset δ: the integration surface sits δ behind the face so that ρ0 Λ(s/2 + δ) equals the density of the
+      lattice points missing beyond the face, m Σ W (bisection; the exact integral at δ = 0 gives that particle
+      a few per cent more than the lattice);
+    - γ: the gain on the wall's p_i ∇Λ term that balances uniform pressure on that particle: the fluid side's
+      −(2 p m / ρ0²) Σ_present ∇W equals (2 p m / ρ0²) Σ_missing ∇W (a full lattice sums to zero);
+    - γ_h: the gain on the hydrostatic moment that makes the same particle on a floor feel the hydrostatic
+      pressure gradient as the bulk of a lattice does, p_j = p_i + ρ0 g (z_i − z_j): the missing neighbours'
+      (m/ρ0) Σ (z_i − z_j) ∇W_ij against the floor's moment ∫_solid (z_i − z) ∇W dz.
+    """
+    s = spacing
+    m_over_rho = s**dim
+    up = dim - 1  # the floor is normal to the last lattice axis, gravity along it
+    miss, grads = _missing(s, h, dim, up)
+    target = float(cubic_w_np(np.linalg.norm(miss, axis=1), h, dim).sum()) * m_over_rho
+    lo, hi = -0.5 * s, h
+    for _ in range(60):  # Λ falls with the distance
+        mid = 0.5 * (lo + hi)
+        lam, _ = half_space(0.5 * s + mid, h, dim)
+        lo, hi = (mid, hi) if lam > target else (lo, mid)
+    offset = 0.5 * (lo + hi)
+    d = 0.5 * s + offset
+    _, dlam = half_space(d, h, dim)
+    gamma = 2.0 * float(grads[:, up].sum()) * m_over_rho / float(dlam)
+    need = float((-miss[:, up] * grads[:, up]).sum()) * m_over_rho  # Σ (z_i − z_j) ∂W/∂z_i over the missing
+    return offset, gamma, 2.0 * need / _wall_moment(d, h, dim, up)
+
+
+def _wall_moment(d: float, h: float, dim: int, axis: int) -> float:
+    """∫_solid (z_i − z) ∂W/∂z_i dz for a half-space solid beyond ``d`` [m] along −``axis`` (z the last axis), by the
+    T table: F[u_z ∂w/∂u_z] over u_axis < −d (z_i − z = −u_z and ∂W/∂z_i = −∂w/∂u_z: the signs cancel)."""
+    tab = orthant_tables(h, dim, dim - 1)["T"]
+    nodes = np.linspace(-h, h, NODES[dim])
+    index = [0] * dim
+    index[axis] = slice(None)
+    line = tab[tuple(index)][:, dim - 1]
+    return float(line[0] - np.interp(-d, nodes, line))
