@@ -2,39 +2,40 @@
 
 The founding report's "better neighbour approximation instead of virtual boundary particles", after
 the density maps of Koschier & Bender (SCA 2017) and the volume maps of Bender, Kugelstadt, Weiler &
-Koschier (IEEE TVCG 26(7), 2020): a solid's share of fluid particle i's density is ρ0 Λ(x_i),
+Koschier (IEEE TVCG 26(7), 2020): a solid's share of fluid particle i's density is ρ0 c Λ(x_i),
 
-    Λ(x) = ∫_solid W(|x − y|) dy,
+    Λ(x) = ∫_solid W_w(|x − y|) dy,
 
-the fluid mass the solid would hold within the kernel's support, and its pressure acts along ∇Λ. For
-boxes (the tank, static and moving obstacle boxes) Λ, ∇Λ and the moments below are exact integrals,
-read from orthant tables independent of the geometry (:mod:`warp_pcisph.boundary.implicit_tables`,
-:mod:`warp_pcisph.boundary.implicit_funcs`): edges, corners and thin plates need no corner factors.
+the fluid mass the solid would hold within the wall kernel's support, and its pressure acts along ∇Λ.
+W_w is the fluid's cubic spline with a support h_w of its own; the scale c, h_w and how far the
+integration surface lies behind each face (δ) are fitted in code to a lattice filling a box tank
+(:func:`~warp_pcisph.boundary.implicit_tables.wall_constants`: the first layer's density and density
+gradient and a corner's density; 3D δ = 0.019 s, c = 1.067, h_w = 1.71 s). For boxes (the tank, static
+and moving obstacle boxes) Λ, ∇Λ and the moments below are exact integrals read from orthant tables
+independent of the geometry (:mod:`warp_pcisph.boundary.implicit_tables`,
+:mod:`warp_pcisph.boundary.implicit_funcs`): edges, corners and plates need no corner factors.
 
 The :class:`~warp_pcisph.boundary.base.Boundary` functions for fluid particle i:
 
-- density: ρ0 Σ_bodies Λ(x_i) with each moving body at the step's end pose (the density that PCISPH
+- density: ρ0 c Σ_bodies Λ(x_i) with each moving body at the step's end pose (the density that PCISPH
   predicts sees the boundary where the step leaves it);
-- density gradients: (ρ0 ∇Λ, γ ρ0 ∇Λ) at the step's start positions and poses, fixed for the step
+- density gradients: (ρ0 c ∇Λ, γ ρ0 c ∇Λ) at the step's start positions and poses, fixed for the step
   (computed once per step with the density, :meth:`ImplicitBoundary.add_density`), so that the per-particle
   diagonal A_ii of PCISPH includes the wall;
-- pressure: (ρ0/ρ_i²) (γ p_i ∇Λ + ½ γ_h ρ0 Q), the continuum form of the particle model's
+- pressure: (ρ0 c/ρ_i²) (γ p_i ∇Λ + ½ γ_h ρ0 Q), the continuum form of the particle model's
   ρ0 Σ_b ψ_b ((p_i + p_b)/2) ∇W_ib with the hydrostatic boundary pressure p_b = p_i + ρ0 g·(y − x_i)
-  (Adami, Hu & Adams 2012): Q = ∫_solid g·(y − x) ∇_x W dy, for static bodies; a body that Q would pull
+  (Adami, Hu & Adams 2012): Q = ∫_solid g·(y − x) ∇_x W_w dy, for static bodies; a body that Q would pull
   the particle toward (a lid above it, where the particle model's p_b >= 0 clamps) gets none, as do all
-  with ``Scene.boundary.pressure = "mirror"`` or gravity off an axis. γ and γ_h are the gains that make a
-  first fluid layer on a lattice balance uniform pressure and, on a floor, feel the bulk's hydrostatic
-  gradient (:func:`~warp_pcisph.boundary.implicit_tables.wall_constants`; 3D: 2.41 and 2.58; matching
-  vertical walls' tangential moment on the lattice too, 2.08, left a settled tank 3x less at rest);
+  with ``Scene.boundary.pressure = "mirror"`` or gravity off an axis. γ = 2 (the missing neighbours'
+  symmetric term at p_j = p_i, once the gradient matches) and γ_h (3D 2.47) make the first layer balance
+  uniform pressure and, on a floor, feel the bulk's hydrostatic gradient;
 - friction: a moving body's (and with ``Scene.boundary.slip = "no-slip"`` every wall's) viscosity
-  2 ν_w (v_i − v_b(x_i)) ∫_solid (x − y)·∇W / (|x − y|² + 0.01 h²) dy, Morris et al. (1997) with the
-  solid as the neighbour, ν_w = ν + α c h / 10 (the artificial viscosity's equivalent, Monaghan 2005).
+  2 ν_w (v_i − v_b(x_i)) c ∫_solid (x − y)·∇W_w / (|x − y|² + 0.01 h_w²) dy, Morris et al. (1997) with the
+  solid as the neighbour, ν_w = ν + α c_s h / 10 (the artificial viscosity's equivalent, Monaghan 2005).
 
-The integration surface sits the wall offset δ behind each face (3D: 0.086 s) so that a filled tank's
-first layer starts at ρ0 (:func:`~warp_pcisph.boundary.implicit_tables.wall_constants`). No particle is
-moved inside the pressure iteration: after the integration a particle whose centre ended beyond a
-surface is put back on it and its velocity into the wall removed (:meth:`ImplicitBoundary.after_integrate`),
-and counted (:meth:`ImplicitBoundary.projections`).
+No particle is moved inside the pressure iteration: after the integration a centre that ended beyond a
+surface, or whose step's path crossed a solid, is put back on the surface and its velocity into it removed
+(:meth:`ImplicitBoundary.after_integrate`), and counted (:meth:`ImplicitBoundary.projections`).
 """
 
 import numpy as np
@@ -55,7 +56,7 @@ def implicit_density(i: int, xi: wp.vec3, rho0: float, nl: NeighborLists, bd: Im
     s = float(0.0)
     for b in range(bd.kind.shape[0]):
         s += body_lambda(bd, b, wp.transform_point(bd.xf1[b], xi))[0]
-    return rho0 * s
+    return rho0 * bd.scale * s
 
 
 @wp.func
@@ -89,7 +90,7 @@ def implicit_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: flo
     nu_w = nu + 0.1 * alpha_ch
     for b in range(bd.kind.shape[0]):
         if bd.dynamic[b] != 0 or bd.slip != 0:
-            v = body_viscous(bd, b, wp.transform_point(bd.xf0[b], xi))
+            v = body_viscous(bd, b, wp.transform_point(bd.xf0[b], xi)) * bd.scale
             if v != 0.0:
                 a += (vi - _body_velocity(bd, b, xi)) * (2.0 * nu_w * v)
     return a
@@ -119,9 +120,10 @@ def implicit_start(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho0: fl
                 # toward (a lid above it) gets the mirrored pressure, as the particle model's p_b >= 0 gives there
                 if wp.dot(qb, gb) >= -0.05 * wp.length(qb) * wp.length(gb):
                     q += qb
-    rho[i] = rho[i] + rho0 * lam
-    grad[i] = g * rho0
-    moment[i] = q * (rho0 * bd.gmag * bd.gain_h)
+    c = rho0 * bd.scale
+    rho[i] = rho[i] + c * lam
+    grad[i] = g * c
+    moment[i] = q * (c * bd.gmag * bd.gain_h)
 
 
 @wp.kernel
@@ -160,7 +162,6 @@ class ImplicitBoundary(Boundary):
     (:class:`~warp_pcisph.errors.InputError` at build).
 
     Attributes:
-        offset: the wall offset δ [m]; gain, gain_h: γ and γ_h [1] (:func:`wall_constants`).
         bodies: the moving obstacles (:class:`~warp_pcisph.boundary.moving.MovingBody`).
     """
 
@@ -181,21 +182,22 @@ class ImplicitBoundary(Boundary):
         bodies = moving_bodies(scene, s, dim, m.meshes, 0)
         super().__init__(model, scene, moving_tally(bodies, [], dev))
         self.bodies = bodies
-        self.offset, self.gain, self.gain_h = wall_constants(s, m.h, dim)
+        self.constants = wall = wall_constants(s, m.h, dim)
+        """The wall's constants (:class:`~warp_pcisph.boundary.implicit_tables.WallConstants`)."""
         g = np.asarray(m.gravity, float)
         axis = int(np.argmax(np.abs(g)))
         on_axis = m.gravity_norm > 0 and np.count_nonzero(g) == 1
-        tabs = orthant_tables(m.h, dim, axis)
+        tabs = orthant_tables(wall.support, dim, axis)
         shape = tabs["G"].shape[:dim] + ((1,) if dim == 2 else ())
         boxes = [(m.tank, 0, -1)] + [(ob, 1, k) for k, ob in enumerate(m.obstacles)]
         moving = {b.field: j for j, b in enumerate(bodies)}
         self._moving_index = [moving.get(f"obstacles[{k}]", -1) if k >= 0 else -1 for _, _, k in boxes]
-        lo, hi = integration_boxes([(b.lo, b.hi, kind) for b, kind, _ in boxes], self.offset, dim)
+        lo, hi = integration_boxes([(b.lo, b.hi, kind) for b, kind, _ in boxes], wall.offset, dim)
         d = ImplicitData()
         d.G = wp.array(tabs["G"].reshape(shape + (4,)), dtype=wp.vec4, device=dev)
         d.M = wp.array(np.concatenate([tabs["T"], tabs["V"][..., None]], axis=-1).reshape(shape + (4,)),
                        dtype=wp.vec4, device=dev)
-        d.h, d.n, d.planar = float(m.h), int(tabs["G"].shape[0]), int(dim == 2)
+        d.h, d.n, d.planar = float(wall.support), int(tabs["G"].shape[0]), int(dim == 2)
         vec = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=dev)  # noqa: E731
         d.box_lo, d.box_hi = vec(lo), vec(hi)
         d.face_lo = vec([b.lo for b, _, _ in boxes])
@@ -208,7 +210,7 @@ class ImplicitBoundary(Boundary):
         d.xf1 = wp.array(ident, dtype=wp.transform, device=dev)
         d.fwd1 = wp.array(ident, dtype=wp.transform, device=dev)
         d.inv_dt = 0.0
-        d.gain, d.gain_h = float(self.gain), float(self.gain_h)
+        d.scale, d.gain, d.gain_h = float(wall.scale), float(wall.gain), float(wall.gain_h)
         d.hydro = int(on_axis and scene.boundary.pressure == "hydrostatic")
         d.gaxis, d.gsign, d.gmag = axis, float(np.sign(g[axis]) or -1.0), float(m.gravity_norm)
         d.slip = int(getattr(scene.boundary, "slip", "free") == "no-slip")

@@ -15,7 +15,8 @@ class ImplicitData:
     """The implicit boundary as the solver kernels see it.
 
     Tables (:func:`~warp_pcisph.boundary.implicit_tables.orthant_tables`) on ``n`` nodes per axis over
-    [−h, h]: ``G`` = (F[w], ∇_a F[w]), ``M`` = (F[y_k ∇w], F[y · ∇w / (|y|² + ε)]) for the gravity axis k.
+    [−h, h], ``h`` the wall kernel's support h_w [m]: ``G`` = (F[w], ∇_a F[w]),
+    ``M`` = (F[y_k ∇w], F[y · ∇w / (|y|² + ε)]) for the gravity axis k.
 
     Bodies b (boxes in their frame [m]): ``box_lo``/``box_hi`` the integration box (the tank's grown, an
     obstacle's shrunk by the wall offset), ``face_lo``/``face_hi`` the surface, ``kind`` 0 container
@@ -42,6 +43,7 @@ class ImplicitData:
     xf1: wp.array(dtype=wp.transform)
     fwd1: wp.array(dtype=wp.transform)
     inv_dt: float
+    scale: float
     gain: float
     gain_h: float
     hydro: int

@@ -32,7 +32,9 @@ that the fluid side of the same particle uses).
 """
 
 import functools
+import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,14 +57,24 @@ def _reverse_cumsum(f: np.ndarray, axes) -> np.ndarray:
     return f
 
 
-@functools.cache
 def orthant_tables(h: float, dim: int, gravity_axis: int = 1) -> dict[str, np.ndarray]:
     """The orthant tables for support ``h`` [m] in ``dim`` dimensions (module doc), float32.
 
     Returns ``{"G": (n,)*dim + (4,), "T": (n,)*dim + (3,), "V": (n,)*dim}`` on the nodes
     ``linspace(−h, h, n)`` per axis (2D: the z components are 0). ``G[..., 0]`` is dimensionless,
-    ``G[..., 1:]`` [1/m], ``T`` [1] (y [m] times ∇w [1/m^(dim+1)] over m^dim), ``V`` [1/m^2].
+    ``G[..., 1:]`` [1/m], ``T`` [1] (y [m] times ∇w [1/m^(dim+1)] over m^dim), ``V`` [1/m^2]. Built once
+    per dimension for a unit support and scaled: F[w](a) does not change with h at a/h, ∇ scales as 1/h,
+    T not at all and V (with ε = 0.01 h²) as 1/h².
     """
+    unit = _unit_tables(dim, gravity_axis)
+    g = unit["G"].copy()
+    g[..., 1:] /= h
+    return {"G": g, "T": unit["T"], "V": (unit["V"] / (h * h)).astype(np.float32)}
+
+
+@functools.cache
+def _unit_tables(dim: int, gravity_axis: int) -> dict[str, np.ndarray]:
+    h = 1.0
     nf, n = FINE[dim], NODES[dim]
     step = (nf // (n - 1))
     dy = 2.0 * h / nf
@@ -95,9 +107,24 @@ def orthant_tables(h: float, dim: int, gravity_axis: int = 1) -> dict[str, np.nd
     return {"G": out_g, "T": out_t, "V": v.astype(np.float32)}
 
 
+def table_value(tab: np.ndarray, a: np.ndarray, h: float) -> np.ndarray:
+    """Multilinear value of an orthant table (support ``h`` [m]) at corner ``a`` [m] (each component clamped to
+    [−h, h]), as the Warp side reads it."""
+    dim = tab.ndim - 1
+    n = tab.shape[0]
+    u = (np.clip(np.asarray(a, float)[:dim], -h, h) + h) / (2.0 * h) * (n - 1)
+    i = np.minimum(u.astype(int), n - 2)
+    f = u - i
+    out = 0.0
+    for corner in itertools.product((0, 1), repeat=dim):
+        w = np.prod([f[k] if corner[k] else 1.0 - f[k] for k in range(dim)])
+        out = out + w * tab[tuple(i[k] + corner[k] for k in range(dim))]
+    return out
+
+
 def half_space(d: np.ndarray, h: float, dim: int) -> tuple[np.ndarray, np.ndarray]:
     """(Λ, dΛ/dd) of a solid half-space at signed distance ``d`` [m] (positive outside the solid), from the
-    G table: the orthant integral with every other axis at −h."""
+    G table of support ``h``: the orthant integral with every other axis at −h."""
     tab = orthant_tables(h, dim)["G"]
     nodes = np.linspace(-h, h, NODES[dim])
     line = tab[(slice(None),) + (0,) * (dim - 1)]
@@ -112,44 +139,96 @@ def _lattice(spacing: float, h: float, dim: int) -> np.ndarray:
     return off[(np.linalg.norm(off, axis=1) < h) & (np.linalg.norm(off, axis=1) > 0)]
 
 
-def _missing(spacing: float, h: float, dim: int, axis: int):
-    """Lattice offsets x_j − x_i of a particle s/2 from a wall normal to ``axis`` that lie beyond the wall,
-    and their ∇_i W(x_i − x_j)."""
+def _missing(spacing: float, h: float, dim: int, walls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lattice offsets x_j − x_i of a particle s/2 from the walls normal to ``walls`` (axes; beyond each the solid)
+    that lie in the solid, their m/ρ0 W and their m/ρ0 ∇_i W(x_i − x_j)."""
     off = _lattice(spacing, h, dim)
-    m = off[off[:, axis] < -0.5 * spacing]
-    return m, cubic_grad_w_np(-m, h, dim)
+    m = off[(off[:, list(walls)] < -0.5 * spacing).any(axis=1)]
+    vol = spacing**dim
+    return m, cubic_w_np(np.linalg.norm(m, axis=1), h, dim) * vol, cubic_grad_w_np(-m, h, dim) * vol
+
+
+@dataclass(frozen=True)
+class WallConstants:
+    """The implicit wall's constants (:func:`wall_constants`)."""
+
+    offset: float
+    """δ: how far the integration surface lies behind each face [m]."""
+    scale: float
+    """c: the wall's density is ρ0 c Λ [1]."""
+    support: float
+    """h_w: the support of the wall's kernel [m]."""
+    gain: float
+    """γ: the gain on the wall's p_i ∇Λ pressure term [1]."""
+    gain_h: float
+    """γ_h: the gain on its hydrostatic moment [1]."""
 
 
 @functools.cache
-def wall_constants(spacing: float, h: float, dim: int) -> tuple[float, float, float]:
-    """(offset [m], γ, γ_h) of a flat implicit wall, from a particle of a full ``spacing`` lattice whose centre is
-    s/2 from the wall's face (the first layer of a filled tank).
+def wall_constants(spacing: float, h: float, dim: int) -> WallConstants:
+    """The constants of the implicit wall, from a full ``spacing`` lattice filling a box tank (particle centres s/2
+    from the faces), which a run of the fluid's h = 2 s sums sees as at rest.
 
-    - offset δ: the integration surface sits δ behind the face so that ρ0 Λ(s/2 + δ) equals the density of the
-      lattice points missing beyond the face, m Σ W (bisection; the exact integral at δ = 0 gives that particle
-      a few per cent more than the lattice);
-    - γ: the gain on the wall's p_i ∇Λ term that balances uniform pressure on that particle: the fluid side's
-      −(2 p m / ρ0²) Σ_present ∇W equals (2 p m / ρ0²) Σ_missing ∇W (a full lattice sums to zero);
-    - γ_h: the gain on the hydrostatic moment that makes the same particle on a floor feel the hydrostatic
-      pressure gradient as the bulk of a lattice does, p_j = p_i + ρ0 g (z_i − z_j): the missing neighbours'
-      (m/ρ0) Σ (z_i − z_j) ∇W_ij against the floor's moment ∫_solid (z_i − z) ∇W dz.
+    The wall's share of ρ_i is ρ0 c Λ_w, Λ_w the integral over the solid of the cubic spline of support h_w, the
+    solid's faces δ behind the tank's. Three lattice conditions fix (δ, c, h_w): the first layer at a face gets the
+    density and the density gradient of the lattice points missing beyond the face (m/ρ0 Σ W and m/ρ0 Σ ∇W: what
+    PCISPH's prediction and its linearisation see of the neighbours the wall stands for), and a particle in a corner
+    the missing points' density. Then the second layer, which a lattice's h = 2 s support leaves without missing
+    neighbours, gets almost none from the wall either (h_w < 1.5 s + δ), and edges start within 0.01 %. In 3D at
+    h = 2 s: δ = 0.03 s, c = 1.07, h_w = 1.71 s (with the fluid's kernel, h_w = h and c = 1: δ = 0.084 s, the
+    wall's gradient 0.84 of the lattice's, the second layer +0.056 %, edges −0.17 % and corners −0.41 %; a
+    settled tank then moved at twice the speed and 50x more particles reached the walls' surface).
+
+    - γ: the gain on p_i ∇Λ that balances uniform pressure on the first layer: the fluid side's
+      −(2 p m / ρ0²) Σ_present ∇W equals (2 p m / ρ0²) Σ_missing ∇W (a full lattice sums to zero); with the
+      gradient matched it is 2, the symmetric pressure term of the missing neighbours at p_j = p_i;
+    - γ_h: the gain on the hydrostatic moment that makes the first layer on a floor feel the hydrostatic pressure
+      gradient as the lattice's bulk does, p_j = p_i + ρ0 g (z_i − z_j): the missing neighbours'
+      (m/ρ0) Σ (z_i − z_j) ∇W_ij against the floor's moment c ∫_solid (z_i − z) ∇W_w dz.
     """
     s = spacing
-    m_over_rho = s**dim
     up = dim - 1  # the floor is normal to the last lattice axis, gravity along it
-    miss, grads = _missing(s, h, dim, up)
-    target = float(cubic_w_np(np.linalg.norm(miss, axis=1), h, dim).sum()) * m_over_rho
-    lo, hi = -0.5 * s, h
-    for _ in range(60):  # Λ falls with the distance
+    miss, w_face, g_face = _missing(s, h, dim, (up,))
+    face, slope = float(w_face.sum()), float(g_face[:, up].sum())
+    corner = float(_missing(s, h, dim, range(dim))[1].sum())
+
+    unit = _unit_tables(dim, 1)["G"]
+
+    def lam_at(pos: np.ndarray, delta: float, hw: float) -> np.ndarray:
+        """(Λ, ∇Λ) inside a container whose faces (through the origin, solid beyond) are ``pos`` + δ away."""
+        r = table_value(unit, -(np.asarray(pos, float) + delta) / hw, 1.0)
+        return np.concatenate([[1.0 - r[0]], r[1:] / hw])
+
+    far = np.full(dim, 10.0 * h)
+    at_face = far.copy()
+    at_face[up] = 0.5 * s
+
+    def delta_for(c: float, hw: float) -> float:
+        lo, hi = -0.45 * s, 0.9 * s  # Λ falls with the distance
+        for _ in range(32):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if c * lam_at(at_face, mid, hw)[0] > face else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    def fit(hw: float) -> tuple[float, float, float]:
+        lo, hi = 0.8, 2.0  # the corner's density rises with c (δ following the face)
+        for _ in range(24):
+            mid = 0.5 * (lo + hi)
+            d = delta_for(mid, hw)
+            lo, hi = (lo, mid) if mid * lam_at(np.full(dim, 0.5 * s), d, hw)[0] > corner else (mid, hi)
+        c = 0.5 * (lo + hi)
+        d = delta_for(c, hw)
+        return c, d, c * float(lam_at(at_face, d, hw)[1 + up]) / slope
+
+    lo, hi = 1.2 * s, h  # the gradient ratio falls as the support grows
+    for _ in range(24):
         mid = 0.5 * (lo + hi)
-        lam, _ = half_space(0.5 * s + mid, h, dim)
-        lo, hi = (mid, hi) if lam > target else (lo, mid)
-    offset = 0.5 * (lo + hi)
-    d = 0.5 * s + offset
-    _, dlam = half_space(d, h, dim)
-    gamma = 2.0 * float(grads[:, up].sum()) * m_over_rho / float(dlam)
-    need = float((-miss[:, up] * grads[:, up]).sum()) * m_over_rho  # Σ (z_i − z_j) ∂W/∂z_i over the missing
-    return offset, gamma, 2.0 * need / _wall_moment(d, h, dim, up)
+        lo, hi = (mid, hi) if fit(mid)[2] > 1.0 else (lo, mid)
+    hw = 0.5 * (lo + hi)
+    c, d, _ = fit(hw)
+    g_w = c * float(lam_at(at_face, d, hw)[1 + up])
+    need = float((-miss[:, up] * g_face[:, up]).sum())  # m/ρ0 Σ (z_i − z_j) ∂W/∂z_i over the missing
+    return WallConstants(d, c, hw, 2.0 * slope / g_w, 2.0 * need / (c * _wall_moment(0.5 * s + d, hw, dim, up)))
 
 
 def _wall_moment(d: float, h: float, dim: int, axis: int) -> float:
