@@ -30,7 +30,7 @@ import warp as wp
 
 FAR = 1.0e6
 """|Φ| [m] reported where no node is stored."""
-T_STEP = 1.0
+T_STEP = 2.0
 """Longest piece of an edge, in t = asinh(u/σ), that one Gauss-Legendre rule covers."""
 NODES_PER_BLOCK = 729
 """Nodes of one block: 8³ cells with a one-node apron, 9³."""
@@ -115,11 +115,13 @@ def flat_lambda(d: float, h: float) -> float:
 
 @wp.func
 def edge_terms(pa: wp.vec3, pb: wp.vec3, xp: wp.vec3, n: wp.vec3, p: float, s: float, h: float,
-               gl: wp.array(dtype=wp.vec2)) -> wp.vec3:
+               gl: wp.array(dtype=wp.vec2), shared: int) -> wp.vec3:
     """(Λ part, ∫ W dA [1/m], 0) of the sub-triangle (x', pa, pb) of a face with normal ``n``.
 
-    ``p`` [m] is the face's plane distance (y − x)·n, ``s`` the sign used for p = 0, ``xp`` the foot point;
-    M(r) = ∫_h^r W t dt. The sub-triangle is signed (positive counter-clockwise about n).
+    ``p`` [m] is the face's plane distance (y − x)·n, ``s`` the sign used for p = 0, ``xp`` the foot point.
+    The sub-triangle is signed (positive counter-clockwise about n). ``shared``: the edge is shared with a
+    coplanar face, whose opposite term cancels this one; both are left out when the edge comes within h of x
+    (then both faces are visited).
     """
     edge = pb - pa
     length = wp.length(edge)
@@ -134,6 +136,10 @@ def edge_terms(pa: wp.vec3, pb: wp.vec3, xp: wp.vec3, n: wp.vec3, p: float, s: f
     if wp.abs(de) <= 1.0e-6 * ap or de == 0.0:
         return out  # a sub-triangle of no area
     sig2 = p * p + de * de
+    if shared == 1:
+        uc = wp.where(u0 > 0.0, u0, wp.where(u1 < 0.0, u1, 0.0))
+        if sig2 + uc * uc < 0.998 * h * h:
+            return out
     sig = wp.sqrt(sig2)
     dphi_all = wp.atan(u1 / de) - wp.atan(u0 / de)
     qp = ap / h
@@ -222,9 +228,9 @@ def edge_moment(pa: wp.vec3, pb: wp.vec3, xp: wp.vec3, p: float, h: float, gl: w
 @wp.func
 def polygon_terms(v0: wp.vec3, v1: wp.vec3, v2: wp.vec3, v3: wp.vec3, count: int, xp: wp.vec3, n: wp.vec3,
                   p: float, s: float, h: float, gl: wp.array(dtype=wp.vec2), gdir: wp.vec3,
-                  with_moment: int) -> wp.vec3:
+                  with_moment: int, shared: int) -> wp.vec3:
     """(Λ part, ∫ W dA [1/m], ĝ·∫ (y − x') W dA [1] when ``with_moment``) of a convex polygon of 3 or 4 vertices
-    (counter-clockwise about ``n``)."""
+    (counter-clockwise about ``n``); bit k of ``shared``: edge k is shared with a coplanar face."""
     il = float(0.0)
     iw = float(0.0)
     mom = float(0.0)
@@ -242,7 +248,7 @@ def polygon_terms(v0: wp.vec3, v1: wp.vec3, v2: wp.vec3, v3: wp.vec3, count: int
         elif k == 3:
             a = v3
             b = v0
-        t = edge_terms(a, b, xp, n, p, s, h, gl)
+        t = edge_terms(a, b, xp, n, p, s, h, gl, (shared >> k) & 1)
         il += t[0]
         iw += t[1]
         edge = b - a
@@ -267,7 +273,7 @@ def half_space_terms(a: wp.vec3, b: wp.vec3, c: wp.vec3, x: wp.vec3, xp: wp.vec3
     inside = int(da > 0.0) + int(db > 0.0) + int(dc > 0.0)
     out = wp.vec3(0.0, 0.0, 0.0)
     if inside == 3:
-        out = polygon_terms(a, b, c, c, 3, xp, n, p, s, h, gl, gdir, 1)
+        out = polygon_terms(a, b, c, c, 3, xp, n, p, s, h, gl, gdir, 1, 0)
     elif inside > 0:
         # rotate so that the odd vertex out (the lone one in H, or the lone one outside) comes first
         p0 = a
@@ -294,15 +300,15 @@ def half_space_terms(a: wp.vec3, b: wp.vec3, c: wp.vec3, x: wp.vec3, xp: wp.vec3
         q01 = clip_point(p0, p1, d0, d1)
         q20 = clip_point(p2, p0, d2, d0)
         if inside == 1:
-            out = polygon_terms(p0, q01, q20, q20, 3, xp, n, p, s, h, gl, gdir, 1)
+            out = polygon_terms(p0, q01, q20, q20, 3, xp, n, p, s, h, gl, gdir, 1, 0)
         else:
-            out = polygon_terms(q01, p1, p2, q20, 4, xp, n, p, s, h, gl, gdir, 1)
+            out = polygon_terms(q01, p1, p2, q20, 4, xp, n, p, s, h, gl, gdir, 1, 0)
     return out
 
 
 @wp.func
-def node_integrals(mesh: wp.uint64, x: wp.vec3, inside: int, h: float, gl: wp.array(dtype=wp.vec2),
-                   gdir: wp.vec3, with_moment: int) -> wp.mat33:
+def node_integrals(mesh: wp.uint64, coplanar: wp.array(dtype=wp.int32), x: wp.vec3, inside: int, h: float,
+                   gl: wp.array(dtype=wp.vec2), gdir: wp.vec3, with_moment: int) -> wp.mat33:
     """Rows: (Λ, ΛH, 0), ∇Λ, Q of the mesh's inside at ``x`` [m] (ΛH = ∫_{S∩H} W, only with ``with_moment``)."""
     lam = float(inside)
     lam_h = 0.5 * float(inside)
@@ -325,7 +331,7 @@ def node_integrals(mesh: wp.uint64, x: wp.vec3, inside: int, h: float, gl: wp.ar
             continue
         s = wp.where(p > 0.0, 1.0, wp.where(p < 0.0, -1.0, s_default))
         xp = x + p * n
-        full = polygon_terms(a, b, c, c, 3, xp, n, p, s, h, gl, gdir, 0)
+        full = polygon_terms(a, b, c, c, 3, xp, n, p, s, h, gl, gdir, 0, coplanar[f])
         lam += full[0]
         grad -= n * full[1]
         if with_moment == 1:
@@ -353,10 +359,12 @@ def block_phi(mesh: wp.uint64, origin: wp.vec3, step: float, dims: wp.vec3i, out
 
 
 @wp.kernel
-def node_values(mesh: wp.uint64, blocks: wp.array(dtype=wp.vec3i), first: int, origin: wp.vec3, cell: float,
+def node_values(mesh: wp.uint64, coplanar: wp.array(dtype=wp.int32), blocks: wp.array(dtype=wp.vec3i), first: int,
+                origin: wp.vec3, cell: float,
                 h: float, gl: wp.array(dtype=wp.vec2), gdir: wp.vec3, with_moment: int, container: int,
                 lam: wp.array(dtype=wp.vec4), phi: wp.array(dtype=wp.vec4), mom: wp.array(dtype=wp.vec3)):
-    """(Λ, ∇Λ), (Φ, ∇Φ) and Q of the nodes of blocks ``first``...; Φ > 0 on the fluid side."""
+    """(Λ, ∇Λ), (Φ, ∇Φ) and Q of the nodes of blocks ``first``...; Φ > 0 on the fluid side. ``coplanar``: per
+    face, bit k set where edge k (vertex k to k + 1) is shared with a face in the same plane."""
     tid = wp.tid() + first * NODES_PER_BLOCK
     blk = blocks[tid // NODES_PER_BLOCK]
     loc = tid % NODES_PER_BLOCK
@@ -375,7 +383,7 @@ def node_values(mesh: wp.uint64, blocks: wp.array(dtype=wp.vec3i), first: int, o
             gphi = q.sign * (x - cp) / dist
         else:
             gphi = wp.mesh_eval_face_normal(mesh, q.face)
-    r = node_integrals(mesh, x, inside, h, gl, gdir, with_moment)
+    r = node_integrals(mesh, coplanar, x, inside, h, gl, gdir, with_moment)
     sg = wp.where(container == 1, -1.0, 1.0)
     val = wp.where(container == 1, 1.0 - r[0, 0], r[0, 0])
     lam[tid] = wp.vec4(val, sg * r[1, 0], sg * r[1, 1], sg * r[1, 2])

@@ -17,7 +17,7 @@ import numpy as np
 import warp as wp
 
 from ..errors import InputError
-from .map_build import (EMPTY_FLUID, EMPTY_SOLID, GL_NODES, NODES_PER_BLOCK, MeshMap, block_phi, node_values)
+from .map_build import EMPTY_FLUID, EMPTY_SOLID, GL_NODES, NODES_PER_BLOCK, MeshMap, block_phi, node_values
 
 FORMAT = 1
 """Version of the map's content and file; part of the cache key."""
@@ -25,6 +25,8 @@ GRID_SHIFT = np.array([0.2371, 0.3119, 0.4173])
 """Offset of the node grid from the padded bounding box, in cells: keeps nodes off the faces and edges of meshes
 with round coordinates (a node exactly on an edge line has no well-defined one-sided limit there)."""
 CHUNK_BLOCKS = 32
+PROGRESS_AFTER = 1.0
+"""Seconds of build after which `progress` is called (between launches)."""
 """Blocks per launch of the node quadrature (progress is reported between launches)."""
 
 
@@ -79,6 +81,27 @@ class DensityMap:
                               if k in ("table", "lam", "phi", "mom")))
 
 
+def coplanar_edges(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Per face, bit k set where its edge k is shared with a face of the same plane (a quad's diagonal, a fan's
+    spoke): such pairs' edge terms cancel, and leaving both out is exact and saves most of a fine-cut face's work."""
+    a, b, c = (points[tris[:, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    directed = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    face = np.tile(np.arange(len(tris)), 3)
+    bit = np.repeat(np.arange(3), len(tris))
+    _, inv, cnt = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    order = np.argsort(inv, kind="stable")
+    pair = cnt[inv[order]] == 2
+    first, second = order[pair][0::2], order[pair][1::2]
+    flat = np.einsum("ij,ij->i", n[face[first]], n[face[second]]) > 1.0 - 1e-10
+    mask = np.zeros(len(tris), dtype=np.int32)
+    for sel in (first[flat], second[flat]):
+        np.bitwise_or.at(mask, face[sel], 1 << bit[sel])
+    return mask
+
+
 def _layout(wmesh, points, h, cell, device):
     """Padded grid origin, blocks per axis, block-centre distances (negative inside) [m]."""
     band = h + 2.0 * cell
@@ -128,14 +151,16 @@ def _compute(pts, tris, h, cell, fluid_inside, g, device, progress) -> dict:
     mom = wp.zeros(n if g is not None else 1, dtype=wp.vec3, device=device)
     blocks = wp.array(bijk.astype(np.int32), dtype=wp.vec3i, device=device)
     gl = wp.array(GL_NODES, dtype=wp.vec2, device=device)
+    coplanar = wp.array(coplanar_edges(pts, tris), dtype=wp.int32, device=device)
     gdir = wp.vec3(*(g.astype(np.float32) if g is not None else (0.0, 0.0, 0.0)))
     start = time.perf_counter()
     for first in range(0, nb, CHUNK_BLOCKS):
         count = min(CHUNK_BLOCKS, nb - first)
         wp.launch(node_values, dim=count * NODES_PER_BLOCK,
-                  inputs=[wmesh.id, blocks, first, wp.vec3(*origin.astype(np.float32)), float(cell), float(h), gl, gdir,
-                          int(g is not None), int(bool(fluid_inside))], outputs=[lam, phi, mom], device=device)
-        if progress is not None and time.perf_counter() - start > 1.0:
+                  inputs=[wmesh.id, coplanar, blocks, first, wp.vec3(*origin.astype(np.float32)), float(cell), float(h),
+                          gl, gdir, int(g is not None), int(bool(fluid_inside))],
+                  outputs=[lam, phi, mom], device=device)
+        if progress is not None and time.perf_counter() - start > PROGRESS_AFTER:
             wp.synchronize_device(device)
             progress((first + count) / nb)
     return {"origin": origin, "cell": np.float64(cell), "h": np.float64(h), "dims": dims.astype(np.int64),

@@ -38,6 +38,33 @@ def cylinder_mesh(center, radius: float, height: float, segments: int = 48) -> t
     return pts, np.asarray(tris, dtype=np.int32)
 
 
+def drinking_glass_mesh(center, radius: float, height: float, wall: float, base: float,
+                        segments: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """An open-topped cup along y as one closed solid [m]: bottom disc centred at ``center``, outer ``radius`` and
+    ``height``, side walls ``wall`` thick (inner radius ``radius - wall``) and a base ``base`` thick; the rim is the
+    annulus joining the inner and outer walls at the top."""
+    if not (0.0 < wall < radius and 0.0 < base < height):
+        raise ValueError(f"drinking_glass_mesh: need 0 < wall < radius and 0 < base < height, got wall = {wall!r}, "
+                         f"radius = {radius!r}, base = {base!r}, height = {height!r}")
+    cx, cy, cz = center
+    ang = 2.0 * math.pi * np.arange(segments) / segments
+    unit = np.stack([np.cos(ang), np.zeros(segments), np.sin(ang)], axis=1)
+    inner = radius - wall
+    rings = [unit * radius + (cx, cy, cz), unit * radius + (cx, cy + height, cz),
+             unit * inner + (cx, cy + height, cz), unit * inner + (cx, cy + base, cz)]
+    pts = np.concatenate(rings + [[(cx, cy, cz), (cx, cy + base, cz)]])
+    ob, ot, it, ib = (r * segments for r in range(4))
+    cb, cf = 4 * segments, 4 * segments + 1
+    tris = []
+    for k in range(segments):
+        j = (k + 1) % segments
+        tris += [(ob + k, ot + k, ob + j), (ob + j, ot + k, ot + j)]  # outer wall, facing out
+        tris += [(ot + k, it + k, ot + j), (ot + j, it + k, it + j)]  # rim, facing up
+        tris += [(it + k, ib + k, it + j), (it + j, ib + k, ib + j)]  # inner wall, facing the axis
+        tris += [(cb, ob + k, ob + j), (cf, ib + j, ib + k)]  # bottom (down) and inner floor (up)
+    return pts, np.asarray(tris, dtype=np.int32)
+
+
 def wedge_mesh(x0: float, x1: float, height: float, z0: float, z1: float) -> tuple[np.ndarray, np.ndarray]:
     """A triangular prism on the floor y = 0: a ramp rising from x0 to a vertical face at x1 (``height``), z0..z1
     [m]."""
