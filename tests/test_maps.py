@@ -8,16 +8,23 @@ radii. Its own error, at a point on a flat face (its worst case): 1.5e-4 in Λ a
 directions. Errors are maxima over random points in the band |Φ| < h + 2 cell, relative to
 max Λ = 1 and max |∇Λ| = 1.4/h (a flat wall at d = 0), with h = 2 s = 0.04 m.
 
-Measured (map_lambda, the Hermite interpolation; cell = h/6 = s/3 unless stated):
+Measured max errors, Λ / ∇Λ (map_lambda, the Hermite interpolation), by node spacing:
 
-=================  ========  ========  ======================================
-case               Λ         ∇Λ        notes
-=================  ========  ========  ======================================
-box                1.9e-4    0.23 %    h/4: 0.13 % and 0.87 %; h/8: 0.12 % ∇Λ
-stored nodes, box  3.3e-6    1.7e-5    the quadrature alone (Q: 1.2e-5)
-=================  ========  ========  ======================================
+=============  ===================  ===================  ===================
+case           cell = h/4 = s/2     cell = h/6 = s/3     cell = h/8 = s/4
+=============  ===================  ===================  ===================
+box            8.6e-4 / 0.76 %      2.2e-4 / 0.27 %      6.1e-5 / 0.10 %
+cylinder       1.6e-3 / 1.08 %      3.5e-4 / 0.31 %      2.8e-4 / 0.12 %
+wedge          1.1e-3 / 0.96 %      2.3e-4 / 0.32 %      1.7e-4 / 0.13 %
+rotated wedge  1.1e-3 / 1.28 %      2.8e-4 / 0.37 %      2.2e-4 / 0.13 %
+container      8.1e-4 / 0.76 %      2.2e-4 / 0.27 %      9.4e-5 / 0.10 %
+glass          1.5e-3 / 1.13 %      2.6e-4 / 0.34 %      8.6e-5 / 0.17 %
+=============  ===================  ===================  ===================
 
-The other cases are listed in each test's docstring.
+So Λ meets 0.5 % from s/2 on, ∇Λ from s/3 on: the tests run at s/3. Q (trilinear), of max |Q| = 1/2:
+3.2e-2 (s/2), 1.4e-2 (s/3), 8.4e-3 (s/4). Plain trilinear interpolation (map_lambda_linear) at s/3: Λ 1.5 %,
+∇Λ 3.4-5.0 %; at s/2: 3-7 % and 8-10 %. The stored nodes alone (the quadrature) are within 3.3e-6 (Λ),
+1.7e-5 (∇Λ, of max) and 1.2e-5 (Q) of the reference: the interpolation is the whole error.
 """
 
 import math
@@ -186,7 +193,7 @@ def test_flat_face_is_exact(box_map):
 
 
 def test_box_against_reference(box_map):
-    """Box 0.2 x 0.15 x 0.1 m, 300 points: Λ 1.9e-4, ∇Λ 0.23 % (at cell = h/4: 0.13 %, 0.87 %)."""
+    """Box 0.2 x 0.15 x 0.1 m, 300 points: Λ 2.2e-4, ∇Λ 0.27 %."""
     x = band_points(box_map, *BOX, 300)
     el, eg, _ = errors(box_map, x, difference(convex_planes(*box_mesh(*BOX)), None))
     assert el < TOL and eg < TOL, (el, eg)
@@ -211,12 +218,11 @@ CYL = ((0.1, 0.0, 0.1), 0.06, 0.12)
 
 
 def test_cylinder_against_reference(device):
-    """cylinder_mesh r = 0.06 m, 0.12 m high, 48 sides (fan caps), 250 points: Λ 1.1e-4, ∇Λ 0.19 %."""
+    """cylinder_mesh r = 0.06 m, 0.12 m high, 48 sides (fan caps), 250 points: Λ 3.5e-4, ∇Λ 0.31 %."""
     pts, tris = cylinder_mesh(*CYL)
     dmap = maps.build_mesh_map(pts, tris, H, CELL, False, device, cache_dir=False)
     x = band_points(dmap, pts.min(axis=0), pts.max(axis=0), 250)
     el, eg, _ = errors(dmap, x, difference(convex_planes(pts, tris), None), axis=(0.1, 0.1))
-    print("cylinder", el, eg)
     assert el < TOL and eg < TOL, (el, eg)
 
 
@@ -226,35 +232,33 @@ def wedge():
 
 
 def test_wedge_and_its_moment_against_reference(device):
-    """data/wedge.obj (a 34° ramp edge, 0.3 x 0.2 x 0.3 m), 250 points: Λ 1.2e-4, ∇Λ 0.21 %, Q 1.1e-2."""
+    """data/wedge.obj (a 34° ramp edge, 0.3 x 0.2 x 0.3 m), 250 points: Λ 2.3e-4, ∇Λ 0.32 %, Q 1.4e-2."""
     m = wedge()
     dmap = maps.build_mesh_map(m.points, m.triangles, H, CELL, False, device, gravity_dir=DOWN, cache_dir=False)
     x = band_points(dmap, m.lo, m.hi, 250)
     el, eg, eq = errors(dmap, x, difference(convex_planes(m.points, m.triangles), None), gdir=DOWN)
-    print("wedge", el, eg, eq)
     assert el < TOL and eg < TOL and eq < 0.02, (el, eg, eq)
 
 
 def test_rotated_wedge_gives_rotated_values(device):
     """The wedge built rotated by (30°, 50°, -20°) and queried at rotated points: the same Λ and rotated ∇Λ, against
-    the unrotated reference: Λ 1.3e-4, ∇Λ 0.22 %."""
+    the unrotated reference: Λ 2.8e-4, ∇Λ 0.37 %."""
     m = wedge()
     rot = rotation_matrix((30.0, 50.0, -20.0))
     dmap = maps.build_mesh_map(m.points @ rot.T, m.triangles, H, CELL, False, device, cache_dir=False)
     flat = maps.build_mesh_map(m.points, m.triangles, H, CELL, False, device, cache_dir=False)
     x = band_points(flat, m.lo, m.hi, 200, seed=5)
     el, eg, _ = errors(dmap, x, difference(convex_planes(m.points, m.triangles), None), rot=rot)
-    print("rotated", el, eg)
     assert el < TOL and eg < TOL, (el, eg)
 
 
 def test_container_against_reference(device):
-    """A box container (the solid is outside the mesh), 250 points: Λ 1.9e-4, ∇Λ 0.23 %; deep in the wall Λ = 1."""
+    """A box container (the solid is outside the mesh), 250 points: Λ 2.2e-4, ∇Λ 0.27 %, Q 1.3e-2;
+    deep in the wall Λ = 1, ∇Λ = 0, Q = ĝ/2."""
     pts, tris = box_mesh(*BOX)
     dmap = maps.build_mesh_map(pts, tris, H, CELL, True, device, gravity_dir=DOWN, cache_dir=False)
     x = band_points(dmap, *BOX, 250)
     el, eg, eq = errors(dmap, x, complement(convex_planes(pts, tris)), gdir=DOWN)
-    print("container", el, eg, eq)
     assert el < TOL and eg < TOL and eq < 0.02, (el, eg, eq)
     lam, phi, mom = maps.sample(dmap, np.array([[0.1, 0.075, 0.05], [0.1, 0.075, 0.5], [5.0, 5.0, 5.0]]))
     assert np.allclose(lam, [[0, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]], atol=1e-6)
@@ -267,7 +271,7 @@ GLASS = ((0.12, 0.0, 0.12), 0.1, 0.15, 0.01, 0.015)
 
 def test_glass_against_reference(device):
     """drinking_glass_mesh r = 0.1 m, 0.15 m high, 1 cm walls (thinner than h) and a 1.5 cm base, 250 points in
-    the band, in the cup and outside: Λ 1.4e-4, ∇Λ 0.25 %."""
+    the band, in the cup and outside: Λ 2.6e-4, ∇Λ 0.34 %."""
     (cx, cy, cz), radius, height, wall, base = GLASS
     pts, tris = drinking_glass_mesh(*GLASS)
     dmap = maps.build_mesh_map(pts, tris, H, CELL, False, device, cache_dir=False)
@@ -276,9 +280,25 @@ def test_glass_against_reference(device):
     ipts, itris = cylinder_mesh((cx, cy + base, cz), radius - wall, height)  # the cavity, past the rim
     el, eg, _ = errors(dmap, x, difference(convex_planes(opts, otris), convex_planes(ipts, itris)), axis=(cx, cz))
     inside = np.hypot(x[:, 0] - cx, x[:, 2] - cz) < radius - wall
-    print("glass", el, eg, inside.sum())
     assert inside.sum() > 30 and (~inside).sum() > 30
     assert el < TOL and eg < TOL, (el, eg)
+
+
+def test_thin_walls_keep_their_sign(device):
+    """The glass at cell = h/4 has nodes midway in its 1 cm walls, where a closest-face sign test can pick the far
+    face: every stored Λ stays in [0, 1] and every node inside the wall has Φ < 0."""
+    (cx, cy, cz), radius, height, wall, base = GLASS
+    pts, tris = drinking_glass_mesh(*GLASS)
+    dmap = maps.build_mesh_map(pts, tris, H, H / 4, False, device, cache_dir=False)
+    a = dmap.arrays
+    assert a["lam"][:, 0].min() > -1e-3 and a["lam"][:, 0].max() < 1.0 + 1e-3
+    idx = np.arange(dmap.nodes)
+    ijk = a["blocks"][idx // 729] * 8 + np.stack([idx % 9, (idx // 9) % 9, (idx % 729) // 81], axis=1)
+    x = a["origin"] + (H / 4) * ijk
+    r = np.hypot(x[:, 0] - cx, x[:, 2] - cz)
+    in_wall = (r > radius - wall + 1e-3) & (r < radius * math.cos(math.pi / 48) - 1e-3) & (x[:, 1] > cy + 0.02)
+    in_wall &= x[:, 1] < cy + height - 0.002
+    assert in_wall.sum() > 100 and (a["phi"][in_wall, 0] < 0).all()
 
 
 def test_glass_mesh_is_a_closed_outward_solid():

@@ -102,18 +102,6 @@ def mu(q: float) -> float:
 
 
 @wp.func
-def flat_lambda(d: float, h: float) -> float:
-    """Λ of a half-space solid at signed distance ``d`` [m] (> 0 outside): Λ_half(d) = 2π ∫_d^h W r (r − d) dr."""
-    q = wp.min(wp.abs(d) / h, 1.0)
-    half = 0.5 + 16.0 * q * kappa_reg(q)
-    if q >= 1.0:
-        half = 0.0
-    if d < 0.0:
-        half = 1.0 - half
-    return half
-
-
-@wp.func
 def edge_terms(pa: wp.vec3, pb: wp.vec3, xp: wp.vec3, n: wp.vec3, p: float, s: float, h: float,
                gl: wp.array(dtype=wp.vec2), shared: int) -> wp.vec3:
     """(Λ part, ∫ W dA [1/m], 0) of the sub-triangle (x', pa, pb) of a face with normal ``n``.
@@ -352,7 +340,7 @@ def block_phi(mesh: wp.uint64, origin: wp.vec3, step: float, dims: wp.vec3i, out
     k = tid // (dims[0] * dims[1])
     x = origin + step * wp.vec3(float(i) + 0.5, float(j) + 0.5, float(k) + 0.5)
     d = float(FAR)
-    q = wp.mesh_query_point_sign_normal(mesh, x, float(FAR))
+    q = wp.mesh_query_point_sign_winding_number(mesh, x, float(FAR))
     if q.result:
         d = q.sign * wp.length(x - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
     out[tid] = d
@@ -370,26 +358,40 @@ def node_values(mesh: wp.uint64, coplanar: wp.array(dtype=wp.int32), blocks: wp.
     loc = tid % NODES_PER_BLOCK
     ijk = wp.vec3(float(blk[0] * 8 + loc % 9), float(blk[1] * 8 + (loc // 9) % 9), float(blk[2] * 8 + loc // 81))
     x = origin + cell * ijk
-    q = wp.mesh_query_point_sign_normal(mesh, x, float(FAR))
+    q = wp.mesh_query_point_sign_winding_number(mesh, x, float(FAR))
     inside = int(0)
-    d = float(FAR)
+    sgn = float(1.0)
+    dist = float(FAR)
     gphi = wp.vec3(0.0, 0.0, 0.0)
     if q.result:
         cp = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
         dist = wp.length(x - cp)
         inside = int(q.sign < 0.0)
-        d = q.sign * dist
+        sgn = wp.where(inside == 1, -1.0, 1.0)
+        gphi = wp.mesh_eval_face_normal(mesh, q.face)
         if dist > 1.0e-7 * h:
-            gphi = q.sign * (x - cp) / dist
-        else:
-            gphi = wp.mesh_eval_face_normal(mesh, q.face)
+            gphi = (x - cp) / dist
     r = node_integrals(mesh, coplanar, x, inside, h, gl, gdir, with_moment)
+    # Λ = [x inside] + S with S in [0, 1] outside and [-1, 0] inside: a sign that contradicts S by more than 1/2 is
+    # the sign test's error (a point midway in a wall thinner than h), not the integrals'
+    excess = r[0, 0] - float(inside)
+    fix = float(0.0)
+    if inside == 0 and excess < -0.5:
+        fix = 1.0
+    elif inside == 1 and excess > 0.5:
+        fix = -1.0
+    if fix != 0.0:
+        sgn = -sgn
+    lam_in = r[0, 0] + fix
     sg = wp.where(container == 1, -1.0, 1.0)
-    val = wp.where(container == 1, 1.0 - r[0, 0], r[0, 0])
+    val = wp.where(container == 1, 1.0 - lam_in, lam_in)
     lam[tid] = wp.vec4(val, sg * r[1, 0], sg * r[1, 1], sg * r[1, 2])
-    phi[tid] = wp.vec4(sg * d, sg * gphi[0], sg * gphi[1], sg * gphi[2])
+    gphi = sgn * gphi
+    if dist <= 1.0e-7 * h:
+        gphi = gphi * sgn  # the face normal points out of the mesh whatever the sign
+    phi[tid] = wp.vec4(sg * sgn * dist, sg * gphi[0], sg * gphi[1], sg * gphi[2])
     if with_moment == 1:
-        qm = wp.vec3(r[2, 0], r[2, 1], r[2, 2])
+        qm = wp.vec3(r[2, 0], r[2, 1], r[2, 2]) + 0.5 * fix * gdir
         if container == 1:
             qm = 0.5 * gdir - qm
         mom[tid] = qm

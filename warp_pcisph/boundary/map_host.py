@@ -135,7 +135,8 @@ def _check(points, triangles, h, cell, gravity_dir):
 def _compute(pts, tris, h, cell, fluid_inside, g, device, progress) -> dict:
     """The node arrays of a new map (see :class:`DensityMap`)."""
     wmesh = wp.Mesh(points=wp.array(pts.astype(np.float32), dtype=wp.vec3, device=device),
-                    indices=wp.array(tris.reshape(-1).astype(np.int32), dtype=wp.int32, device=device))
+                    indices=wp.array(tris.reshape(-1).astype(np.int32), dtype=wp.int32, device=device),
+                    support_winding_number=True)
     origin, dims, centre = _layout(wmesh, pts, h, cell, device)
     reach = h + 2.0 * cell + math.sqrt(3.0) * 4.0 * cell  # band + half a block diagonal
     active = np.abs(centre) < reach

@@ -25,7 +25,7 @@ value and gradient separately; :func:`map_phi` and :func:`map_moment` are trilin
 import numpy as np
 import warp as wp
 
-from .map_build import EMPTY_FLUID, EMPTY_SOLID, FAR, NODES_PER_BLOCK, MeshMap, flat_lambda
+from .map_build import EMPTY_FLUID, EMPTY_SOLID, FAR, NODES_PER_BLOCK, MeshMap
 from .map_host import DensityMap, build_mesh_map
 
 
@@ -209,5 +209,5 @@ def sample(dmap: "DensityMap", points: np.ndarray, hermite: bool = True) -> tupl
     return (lam.numpy().astype(np.float64), phi.numpy().astype(np.float64), mom.numpy().astype(np.float64))
 
 
-__all__ = ["EMPTY_FLUID", "EMPTY_SOLID", "DensityMap", "MeshMap", "build_mesh_map", "flat_lambda", "map_lambda",
+__all__ = ["EMPTY_FLUID", "EMPTY_SOLID", "FAR", "DensityMap", "MeshMap", "build_mesh_map", "map_lambda",
            "map_lambda_linear", "map_moment", "map_phi", "sample"]
