@@ -70,26 +70,23 @@ def _herm(t: float, f0: float, f1: float, g0: float, g1: float, c: float) -> wp.
 
 
 @wp.func
-def _axis_terms(m: MeshMap, base: int, axis: int, t: wp.vec3) -> wp.vec4:
-    """Hermite corrections along ``axis`` on the cell's 4 edges parallel to it, blended over the other two axes:
-    (value, d/d axis, d/d u, d/d v), (axis, u, v) cyclic."""
-    stride = wp.vec3i(1, 9, 81)
-    ua = (axis + 1) % 3
-    va = (axis + 2) % 3
-    out = wp.vec4(0.0, 0.0, 0.0, 0.0)
-    for e in range(4):
-        iu = e % 2
-        iv = e // 2
-        n0 = base + iu * stride[ua] + iv * stride[va]
-        a = m.lam[n0]
-        b = m.lam[n0 + stride[axis]]
-        hc = _herm(t[axis], a[0], b[0], a[1 + axis], b[1 + axis], m.cell)
-        wu = wp.where(iu == 1, t[ua], 1.0 - t[ua])
-        wv = wp.where(iv == 1, t[va], 1.0 - t[va])
-        du = wp.where(iu == 1, 1.0, -1.0) / m.cell
-        dv = wp.where(iv == 1, 1.0, -1.0) / m.cell
-        out += wp.vec4(wu * wv * hc[0], wu * wv * hc[1], du * wv * hc[0], wu * dv * hc[0])
-    return out
+def _axis_terms(t: wp.vec3, axis: int, c: float, a00: wp.vec4, b00: wp.vec4, a10: wp.vec4, b10: wp.vec4,
+                a01: wp.vec4, b01: wp.vec4, a11: wp.vec4, b11: wp.vec4) -> wp.vec4:
+    """Hermite corrections on the cell's 4 edges along ``axis`` (ends a, b; indexed by the cell corner along the
+    next two axes u, v, cyclic) blended bilinearly over u and v: (value, d/d axis, d/du, d/dv)."""
+    ta = t[axis]
+    tu = t[(axis + 1) % 3]
+    tv = t[(axis + 2) % 3]
+    k = axis + 1
+    e00 = _herm(ta, a00[0], b00[0], a00[k], b00[k], c)
+    e10 = _herm(ta, a10[0], b10[0], a10[k], b10[k], c)
+    e01 = _herm(ta, a01[0], b01[0], a01[k], b01[k], c)
+    e11 = _herm(ta, a11[0], b11[0], a11[k], b11[k], c)
+    lo = (1.0 - tu) * e00 + tu * e10  # v = 0
+    hi = (1.0 - tu) * e01 + tu * e11  # v = 1
+    val = (1.0 - tv) * lo + tv * hi
+    du = ((1.0 - tv) * (e10[0] - e00[0]) + tv * (e11[0] - e01[0])) / c
+    return wp.vec4(val[0], val[1], du, (hi[0] - lo[0]) / c)
 
 
 @wp.func
@@ -118,33 +115,37 @@ def map_lambda_linear(m: MeshMap, x: wp.vec3) -> wp.vec4:
 def map_lambda(m: MeshMap, x: wp.vec3) -> wp.vec4:
     """(Λ, ∇Λ) [1, 1/m] at ``x`` [m] (body frame): trilinear values plus, along each axis, the cubic Hermite
     correction of the cell's edges from the stored gradients; the returned gradient is that interpolant's
-    (exact for cubic Λ, equal to the stored quadrature gradient at the nodes)."""
+    (exact for cubic Λ, equal to the stored quadrature gradient at the nodes). Reads the cell's 8 nodes."""
     base = map_base(m, x)
     if base < 0:
         return _deep_lambda(m, base)
     t = map_frac(m, x)
-    val = float(0.0)
-    grad = wp.vec3(0.0, 0.0, 0.0)
-    for c in range(8):
-        i = c % 2
-        j = (c // 2) % 2
-        k = c // 4
-        wx = wp.where(i == 1, t[0], 1.0 - t[0])
-        wy = wp.where(j == 1, t[1], 1.0 - t[1])
-        wz = wp.where(k == 1, t[2], 1.0 - t[2])
-        f = m.lam[base + i + 9 * j + 81 * k][0]
-        sx = wp.where(i == 1, 1.0, -1.0) / m.cell
-        sy = wp.where(j == 1, 1.0, -1.0) / m.cell
-        sz = wp.where(k == 1, 1.0, -1.0) / m.cell
-        val += wx * wy * wz * f
-        grad += f * wp.vec3(sx * wy * wz, wx * sy * wz, wx * wy * sz)
-    for axis in range(3):
-        a = _axis_terms(m, base, axis, t)
-        val += a[0]
-        grad[axis] = grad[axis] + a[1]
-        grad[(axis + 1) % 3] = grad[(axis + 1) % 3] + a[2]
-        grad[(axis + 2) % 3] = grad[(axis + 2) % 3] + a[3]
-    return wp.vec4(val, grad[0], grad[1], grad[2])
+    c = m.cell
+    c0 = m.lam[base]
+    c1 = m.lam[base + 1]
+    c2 = m.lam[base + 9]
+    c3 = m.lam[base + 10]
+    c4 = m.lam[base + 81]
+    c5 = m.lam[base + 82]
+    c6 = m.lam[base + 90]
+    c7 = m.lam[base + 91]
+    # trilinear part and its gradient
+    y0 = (1.0 - t[0]) * wp.vec4(c0[0], c2[0], c4[0], c6[0]) + t[0] * wp.vec4(c1[0], c3[0], c5[0], c7[0])
+    dx = wp.vec4(c1[0] - c0[0], c3[0] - c2[0], c5[0] - c4[0], c7[0] - c6[0]) / c
+    z0 = (1.0 - t[1]) * y0[0] + t[1] * y0[1]
+    z1 = (1.0 - t[1]) * y0[2] + t[1] * y0[3]
+    val = (1.0 - t[2]) * z0 + t[2] * z1
+    gx = (1.0 - t[2]) * ((1.0 - t[1]) * dx[0] + t[1] * dx[1]) + t[2] * ((1.0 - t[1]) * dx[2] + t[1] * dx[3])
+    gy = ((1.0 - t[2]) * (y0[1] - y0[0]) + t[2] * (y0[3] - y0[2])) / c
+    gz = (z1 - z0) / c
+    ex = _axis_terms(t, 0, c, c0, c1, c2, c3, c4, c5, c6, c7)  # u = y, v = z
+    ey = _axis_terms(t, 1, c, c0, c2, c4, c6, c1, c3, c5, c7)  # u = z, v = x
+    ez = _axis_terms(t, 2, c, c0, c4, c1, c5, c2, c6, c3, c7)  # u = x, v = y
+    val += ex[0] + ey[0] + ez[0]
+    gx += ex[1] + ey[3] + ez[2]
+    gy += ex[2] + ey[1] + ez[3]
+    gz += ex[3] + ey[2] + ez[1]
+    return wp.vec4(val, gx, gy, gz)
 
 
 @wp.func
