@@ -328,6 +328,9 @@ def test_cache_hit_gives_identical_arrays(device, tmp_path):
     other = maps.build_mesh_map(m.points, m.triangles, H, H / 4, False, device, cache_dir=tmp_path)  # no ĝ
     assert not other.cached and other.data.has_mom == 0 and len(list(tmp_path.iterdir())) == 2
     assert all(0.0 < f <= 1.0 for f in seen)
+    for path in tmp_path.glob("*.npz"):
+        path.write_bytes(path.read_bytes()[:1000])  # a truncated file: rebuilt, not read
+    assert not maps.build_mesh_map(m.points, m.triangles, H, H / 4, False, device, cache_dir=tmp_path).cached
     assert first.nbytes == sum(first.arrays[k].nbytes for k in ("table", "lam", "phi", "mom"))
     assert first.band_nodes < first.nodes
 

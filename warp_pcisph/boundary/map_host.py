@@ -11,6 +11,7 @@ import math
 import os
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -183,13 +184,20 @@ def _save(path: Path, arrays: dict, seconds: float) -> None:
         raise
 
 
+KEYS = ("origin", "cell", "h", "dims", "table", "blocks", "lam", "phi", "mom", "gdir", "fluid_inside", "build_seconds")
+"""What a cache file holds."""
+
+
 def _load(path: Path):
+    """(arrays, build seconds) of a cache file, or (None, 0) for one that is unreadable or incomplete (rebuilt)."""
     try:
         with np.load(path) as z:
             arrays = {k: z[k] for k in z.files}
-        return arrays, float(arrays.pop("build_seconds"))
-    except (OSError, ValueError, KeyError):  # unreadable: rebuild
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
         return None, 0.0
+    if set(arrays) != set(KEYS):
+        return None, 0.0
+    return arrays, float(arrays.pop("build_seconds"))
 
 
 def build_mesh_map(points: np.ndarray, triangles: np.ndarray, h: float, cell: float, fluid_inside: bool, device,
