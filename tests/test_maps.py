@@ -182,7 +182,8 @@ def box_map(device):
 # -- tests ----------------------------------------------------------------------------------------
 def test_flat_face_is_exact(box_map):
     """Along the normal of a face, far from its edges: Λ = Λ_half(d) outside, 1 - Λ_half(-d) inside, ∇Λ normal.
-    Measured: 6e-7 in Λ at the nodes' quadrature, 7e-5 after interpolation (the Fibonacci reference: 1.5e-4)."""
+    Measured: at the 2,448 stored nodes over the face's middle 4.3e-7 in Λ and 1.5e-6 (of max) in ∇Λ, i.e. float32
+    round-off (the quadrature is exact here); on a line across the face after interpolation 1.3e-4."""
     d = np.linspace(-0.045, 0.045, 37)
     x = np.stack([np.full_like(d, 0.1), np.full_like(d, 0.075), 0.1 + d], axis=1)
     lam, phi, _ = maps.sample(box_map, x)
