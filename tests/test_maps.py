@@ -261,10 +261,11 @@ def test_container_against_reference(device):
     x = band_points(dmap, *BOX, 250)
     el, eg, eq = errors(dmap, x, complement(convex_planes(pts, tris)), gdir=DOWN)
     assert el < TOL and eg < TOL and eq < 0.02, (el, eg, eq)
-    lam, phi, mom = maps.sample(dmap, np.array([[0.1, 0.075, 0.05], [0.1, 0.075, 0.5], [5.0, 5.0, 5.0]]))
-    assert np.allclose(lam, [[0, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]], atol=1e-6)
-    assert phi[0, 0] > 0.04 and phi[1, 0] < -0.04 and phi[2, 0] == -maps.FAR
-    assert np.allclose(mom[1:], [[0, -0.5, 0]] * 2, atol=1e-6) and np.allclose(mom[0], 0, atol=1e-6)
+    far = [[0.1, 0.075, 0.05], [0.1, 0.075, 0.5], [5.0, 5.0, 5.0], [-1e10, 0.0, 3e9]]
+    lam, phi, mom = maps.sample(dmap, np.array(far))
+    assert np.allclose(lam, [[0, 0, 0, 0]] + [[1, 0, 0, 0]] * 3, atol=1e-6)
+    assert phi[0, 0] > 0.04 and phi[1, 0] < -0.04 and phi[2, 0] == phi[3, 0] == -maps.FAR
+    assert np.allclose(mom[1:], [[0, -0.5, 0]] * 3, atol=1e-6) and np.allclose(mom[0], 0, atol=1e-6)
 
 
 GLASS = ((0.12, 0.0, 0.12), 0.1, 0.15, 0.01, 0.015)

@@ -20,6 +20,13 @@ Queries (in the map's body frame): :func:`map_lambda` interpolates (Λ, ∇Λ) w
 Hermite scheme built from the stored values and gradients of the cell's 8 nodes (its gradient
 equals the stored quadrature gradient at the nodes); :func:`map_lambda_linear` is plain trilinear,
 value and gradient separately; :func:`map_phi` and :func:`map_moment` are trilinear.
+
+Accuracy (``tests/test_maps.py``, h = 2 s, against a brute-force ray quadrature): the stored nodes are
+within 1e-5 of it, so the interpolation sets the error. With :func:`map_lambda` the largest errors over
+a box, cylinder, wedge (also rotated), container and drinking glass were, for Λ (of 1) and ∇Λ (of its
+flat-wall maximum 1.4/h): 0.16 % and 1.3 % at cell = s/2, 0.035 % and 0.37 % at s/3, 0.028 % and
+0.17 % at s/4. Pass cell <= s/3 for 0.5 % in ∇Λ. The interpolated ∇Λ jumps across cell faces by up to
+about twice that error (its normal component; Λ itself is continuous).
 """
 
 import numpy as np
@@ -33,11 +40,13 @@ from .map_host import DensityMap, build_mesh_map
 def map_base(m: MeshMap, x: wp.vec3) -> int:
     """Index of the cell's (0, 0, 0) node for ``x`` [m], or a table code (< 0) where no node is stored."""
     rel = (x - m.origin) / m.cell
-    bi = int(wp.floor(rel[0] / 8.0))
-    bj = int(wp.floor(rel[1] / 8.0))
-    bk = int(wp.floor(rel[2] / 8.0))
-    if bi < 0 or bj < 0 or bk < 0 or bi >= m.dims[0] or bj >= m.dims[1] or bk >= m.dims[2]:
+    span = 8.0 * wp.vec3(float(m.dims[0]), float(m.dims[1]), float(m.dims[2]))
+    if not (rel[0] >= 0.0 and rel[1] >= 0.0 and rel[2] >= 0.0 and rel[0] < span[0] and rel[1] < span[1]
+            and rel[2] < span[2]):  # also false for NaN; tested before the conversion to int
         return wp.where(m.outside == 1, EMPTY_SOLID, EMPTY_FLUID)
+    bi = wp.min(int(rel[0] / 8.0), m.dims[0] - 1)
+    bj = wp.min(int(rel[1] / 8.0), m.dims[1] - 1)
+    bk = wp.min(int(rel[2] / 8.0), m.dims[2] - 1)
     code = m.table[(bk * m.dims[1] + bj) * m.dims[0] + bi]
     if code < 0:
         return code
