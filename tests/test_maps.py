@@ -24,7 +24,8 @@ glass          1.5e-3 / 1.13 %      2.6e-4 / 0.34 %      8.6e-5 / 0.17 %
 So Λ meets 0.5 % from s/2 on, ∇Λ from s/3 on: the tests run at s/3. Q (trilinear), of max |Q| = 1/2:
 3.2e-2 (s/2), 1.4e-2 (s/3), 8.4e-3 (s/4). Plain trilinear interpolation (map_lambda_linear) at s/3: Λ 1.5 %,
 ∇Λ 3.4-5.0 %; at s/2: 3-7 % and 8-10 %. The stored nodes alone (the quadrature) are within 3.3e-6 (Λ),
-1.7e-5 (∇Λ, of max) and 1.2e-5 (Q) of the reference: the interpolation is the whole error.
+1.7e-5 (∇Λ, of max) and 1.2e-5 (Q) of the reference: the interpolation is the whole error. (At the glass's
+worst nodes the 6e-5 left at 40,000 directions fell to 1e-6 with the reference at 640,000.)
 """
 
 import math

@@ -22,7 +22,15 @@ t = asinh(u/σ) (σ the distance from x to the edge's line), split at r = h/2 an
 changes polynomial) and into pieces of at most :data:`T_STEP` in t. The 1/r part of κ, which
 carries the solid-angle singularity, is integrated in a cancelled form, so the integrand is
 smooth even for x a hair from an edge. A flat wall is exact (its edges lie beyond h: only the
-closed-form term is left); the quadrature only works near edges and corners.
+closed-form term is left); the quadrature only works near edges and corners, where it agrees with a
+brute-force ray quadrature to 1e-6 in Λ. Edges shared by two faces of one plane (a quad's diagonal,
+a fan's spokes) cancel and are skipped.
+
+[x ∈ S] is the winding-number sign (``wp.mesh_query_point_sign_winding_number``), checked against
+the surface sum S = Λ − [x ∈ S], which lies in [0, 1] outside and in [−1, 0] inside: the
+closest-face sign fails midway in walls thinner than 2 h. A node exactly on an edge line of the
+mesh has no one-sided limit there; the grid is offset by a fraction of a cell to keep nodes off the
+faces and edges of meshes with round coordinates.
 """
 
 import numpy as np
