@@ -49,32 +49,6 @@ GL_NODES = np.array([(-0.9061798459386640, 0.2369268850561891), (-0.538469310105
 
 INV_PI = 0.3183098861837907
 
-EMPTY_FLUID = -1
-"""Table code of a block without nodes on the fluid side."""
-EMPTY_SOLID = -2
-"""Table code of a block without nodes inside the solid."""
-
-
-@wp.struct
-class MeshMap:
-    """A density map on the device: grid ``origin`` [m], node spacing ``cell`` [m], ``dims`` blocks per axis,
-    ``table`` (block index or code, x fastest), per node ``lam`` (Λ, ∇Λ), ``phi`` (Φ, ∇Φ), ``mom`` (Q; one zero
-    entry when not built); ``outside`` (1: beyond the table is solid), ``gdir`` (ĝ, zero when not built), ``h`` [m]."""
-
-    origin: wp.vec3
-    cell: float
-    dims: wp.vec3i
-    table: wp.array(dtype=wp.int32)
-    lam: wp.array(dtype=wp.vec4)
-    phi: wp.array(dtype=wp.vec4)
-    mom: wp.array(dtype=wp.vec3)
-    has_mom: int
-    outside: int
-    gdir: wp.vec3
-    h: float
-
-
-
 @wp.func
 def asinh(z: float) -> float:
     a = wp.abs(z)

@@ -18,7 +18,32 @@ import numpy as np
 import warp as wp
 
 from ..errors import InputError
-from .map_build import EMPTY_FLUID, EMPTY_SOLID, GL_NODES, NODES_PER_BLOCK, MeshMap, block_phi, node_values
+from .map_build import GL_NODES, NODES_PER_BLOCK, block_phi, node_values
+
+EMPTY_FLUID = -1
+"""Table code of a block without nodes on the fluid side."""
+EMPTY_SOLID = -2
+"""Table code of a block without nodes inside the solid."""
+
+
+@wp.struct
+class MeshMap:
+    """A density map on the device: grid ``origin`` [m], node spacing ``cell`` [m], ``dims`` blocks per axis,
+    ``table`` (block index or code, x fastest), per node ``lam`` (Λ, ∇Λ), ``phi`` (Φ, ∇Φ), ``mom`` (Q; one zero
+    entry when not built); ``outside`` (1: beyond the table is solid), ``gdir`` (ĝ, zero when not built), ``h`` [m]."""
+
+    origin: wp.vec3
+    cell: float
+    dims: wp.vec3i
+    table: wp.array(dtype=wp.int32)
+    lam: wp.array(dtype=wp.vec4)
+    phi: wp.array(dtype=wp.vec4)
+    mom: wp.array(dtype=wp.vec3)
+    has_mom: int
+    outside: int
+    gdir: wp.vec3
+    h: float
+
 
 FORMAT = 1
 """Version of the map's content and file; part of the cache key."""
@@ -26,9 +51,9 @@ GRID_SHIFT = np.array([0.2371, 0.3119, 0.4173])
 """Offset of the node grid from the padded bounding box, in cells: keeps nodes off the faces and edges of meshes
 with round coordinates (a node exactly on an edge line has no well-defined one-sided limit there)."""
 CHUNK_BLOCKS = 32
-PROGRESS_AFTER = 1.0
-"""Seconds of build after which `progress` is called (between launches)."""
 """Blocks per launch of the node quadrature (progress is reported between launches)."""
+PROGRESS_AFTER = 1.0
+"""Seconds of build after which ``progress`` is called (between launches)."""
 
 
 def cache_root(cache_dir=None) -> Path:

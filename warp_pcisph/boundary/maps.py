@@ -32,8 +32,8 @@ about twice that error (its normal component; Λ itself is continuous).
 import numpy as np
 import warp as wp
 
-from .map_build import EMPTY_FLUID, EMPTY_SOLID, FAR, NODES_PER_BLOCK, MeshMap
-from .map_host import DensityMap, build_mesh_map
+from .map_build import FAR, NODES_PER_BLOCK
+from .map_host import EMPTY_FLUID, EMPTY_SOLID, DensityMap, MeshMap, build_mesh_map
 
 
 @wp.func
