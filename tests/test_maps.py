@@ -46,6 +46,7 @@ GMAX = 1.4 / H
 TOL = 0.005
 DOWN = (0.0, -1.0, 0.0)
 INF = np.inf
+TRAPEZOID = getattr(np, "trapezoid", None) or np.trapz  # numpy 1 (the blender extra pins numpy<2) has only trapz
 
 
 # -- the reference --------------------------------------------------------------------------------
@@ -149,7 +150,7 @@ def reference(x, pieces, h=H, ndir=20000, gdir=None, chunk=10, seed=0, axis=None
 def half_space(d):
     """Λ at distance d [m] (>= 0) from a flat wall: 2π ∫_d^h W(r) r (r - d) dr."""
     r = np.linspace(d, H, 20001)
-    return 2.0 * math.pi * np.trapezoid(cubic_w_np(r, H) * r * (r - d), r)
+    return 2.0 * math.pi * TRAPEZOID(cubic_w_np(r, H) * r * (r - d), r)
 
 
 # -- helpers --------------------------------------------------------------------------------------
