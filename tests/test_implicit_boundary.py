@@ -86,8 +86,8 @@ def test_the_wall_constants_follow_from_a_lattice_filling_a_box_tank():
     """δ, c and h_w give a full lattice's first layer at a face the density and the density gradient of its missing
     neighbours, and a particle in the tank's corner its missing density (3D: δ = 0.0188 s, c = 1.0668,
     h_w = 1.711 s; 2D: 0.0085 s, 1.0352, 1.727 s); γ = 2 follows (the missing neighbours' symmetric pressure term)
-    and γ_h = 2.466 (2D 2.430)."""
-    for dim, want in ((3, (0.0188, 1.0668, 1.711, 2.0, 2.466)), (2, (0.0085, 1.0352, 1.727, 2.0, 2.430))):
+    and γ_h = 2.469 (2D 2.430)."""
+    for dim, want in ((3, (0.0188, 1.0668, 1.711, 2.0, 2.469)), (2, (0.0085, 1.0352, 1.727, 2.0, 2.430))):
         w = wall_constants(S, H, dim)
         got = (w.offset / S, w.scale, w.support / S, w.gain, w.gain_h)
         assert got == pytest.approx(want, abs=1e-3)
@@ -253,13 +253,54 @@ def test_a_moving_paddle_pushes_water_and_no_particle_enters_it():
     sim.close()
 
 
-def test_meshes_are_refused_with_a_clear_error():
+def test_moving_meshes_are_refused_with_a_clear_error():
     from warp_pcisph.sim.scripts import load_scene
 
     sc = load_scene("mesh_obstacle")
+    sc.motions["obstacle_meshes[0]"] = Oscillation(amplitude=(0.02, 0.0, 0.0), period=1.0)
     sc.boundary.model = "implicit"
-    with pytest.raises(wps.InputError, match="boundary.model: 'implicit' supports box tanks and box obstacles"):
+    with pytest.raises(wps.InputError, match="boundary.model: 'implicit' supports static meshes"):
         sc.build(threads=1)
+
+
+def test_a_surge_runs_up_a_mesh_wedge_and_none_enters_it():
+    """The ``mesh_obstacle`` scene (the dam break running up ``data/wedge.obj``) at 0.05 m for 0.8 s with the wedge's
+    density map: nothing escapes, and at every frame no fluid centre is inside the wedge (its signed distance, from
+    the mesh itself, is never below −1e-4 m)."""
+    from warp_pcisph.boundary.mesh_sampling import signed_distances, wp_mesh
+    from warp_pcisph.sim.scripts import load_scene
+
+    sc = load_scene("mesh_obstacle")
+    sc.spacing, sc.duration, sc.fps = 0.05, 0.8, 10.0
+    sc.boundary.model = "implicit"
+    sim = sc.build(threads=2)
+    assert sim.boundary.mesh_map is not None
+    wedge = wp_mesh(sim.model.obstacle_meshes[0], sim.device)
+    deepest = []
+    sim.add_frame_callback(
+        lambda f: deepest.append(float(signed_distances(wedge, f.positions, True, sim.device).min())))
+    summary = sim.run()
+    assert summary.max_escaped == 0 and min(deepest) > -1e-4
+    assert sim.positions()[:, 0].max() > 0.9  # the surge reached the wedge
+    sim.close()
+
+
+def test_water_rests_in_a_cylinder_container_mesh():
+    """``hydrostatic_cylinder`` at 0.04 m (the container mesh's map, with the hydrostatic moment), settled 1 s, then
+    0.5 s: nothing escapes and the median speed stays below 15 mm/s (measured 10–12 mm/s; the particle model's
+    9–11 mm/s; without the moment the mesh wall's median was 39 mm/s)."""
+    from warp_pcisph.sim.scripts import load_scene
+
+    sc = load_scene("hydrostatic_cylinder")
+    sc.spacing, sc.duration, sc.fps = 0.04, 0.5, 10.0
+    sc.settle.duration = 1.0
+    sc.boundary.model = "implicit"
+    sim = sc.build(threads=2)
+    med = []
+    sim.add_frame_callback(lambda f: med.append(float(np.median(np.linalg.norm(f.velocities, axis=1)))))
+    summary = sim.run()
+    assert summary.max_escaped == 0 and max(med[1:]) < 0.015
+    sim.close()
 
 
 def test_a_checkpoint_resumes_bit_identically_with_implicit_walls(tmp_path):

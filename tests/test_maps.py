@@ -143,7 +143,7 @@ def reference(x, pieces, h=H, ndir=20000, gdir=None, chunk=10, seed=0, axis=None
             sl = sl + np.interp(b, r, tl) - np.interp(a, r, tl)
         grad[sel] = -w * sj @ d
         if gdir is not None:
-            mom[sel] = -w * (sl * np.clip(d @ np.asarray(gdir), 0.0, None)[None, :]) @ d
+            mom[sel] = -w * (sl * (d @ np.asarray(gdir))[None, :]) @ d
     return lam, grad, mom
 
 
@@ -257,7 +257,7 @@ def test_rotated_wedge_gives_rotated_values(device):
 
 def test_container_against_reference(device):
     """A box container (the solid is outside the mesh), 250 points: Λ 2.2e-4, ∇Λ 0.27 %, Q 1.3e-2;
-    deep in the wall Λ = 1, ∇Λ = 0, Q = ĝ/2."""
+    deep in the wall Λ = 1, ∇Λ = 0, Q = ĝ."""
     pts, tris = box_mesh(*BOX)
     dmap = maps.build_mesh_map(pts, tris, H, CELL, True, device, gravity_dir=DOWN, cache_dir=False)
     x = band_points(dmap, *BOX, 250)
@@ -267,7 +267,7 @@ def test_container_against_reference(device):
     lam, phi, mom = maps.sample(dmap, np.array(far))
     assert np.allclose(lam, [[0, 0, 0, 0]] + [[1, 0, 0, 0]] * 3, atol=1e-6)
     assert phi[0, 0] > 0.04 and phi[1, 0] < -0.04 and phi[2, 0] == phi[3, 0] == -maps.FAR
-    assert np.allclose(mom[1:], [[0, -0.5, 0]] * 3, atol=1e-6) and np.allclose(mom[0], 0, atol=1e-6)
+    assert np.allclose(mom[1:], [[0, -1.0, 0]] * 3, atol=1e-6) and np.allclose(mom[0], 0, atol=1e-6)
 
 
 GLASS = ((0.12, 0.0, 0.12), 0.1, 0.15, 0.01, 0.015)

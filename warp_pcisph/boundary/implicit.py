@@ -44,7 +44,9 @@ import warp as wp
 from ..errors import InputError
 from ..sph.neighbors import NeighborLists
 from .base import Boundary
-from .implicit_funcs import ImplicitData, body_lambda, body_moment, body_viscous, box_push
+from .implicit_funcs import (ImplicitData, body_lambda, body_moment, body_viscous, box_push, mesh_lambda,
+                             mesh_moment, mesh_push)
+from .map_host import MeshMap, build_mesh_map
 from .implicit_tables import orthant_tables, wall_constants
 from ..geometry.motion import pose, quat_matrix
 from .moving import moving_bodies, moving_tally, world_to_body
@@ -56,6 +58,8 @@ def implicit_density(i: int, xi: wp.vec3, rho0: float, nl: NeighborLists, bd: Im
     s = float(0.0)
     for b in range(bd.kind.shape[0]):
         s += body_lambda(bd, b, wp.transform_point(bd.xf1[b], xi))[0]
+    if bd.has_mesh != 0:
+        s += mesh_lambda(bd, xi)[0]
     return rho0 * bd.scale * s
 
 
@@ -96,6 +100,16 @@ def implicit_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: flo
     return a
 
 
+@wp.func
+def pushing(q: wp.vec3, grad: wp.vec3):
+    """A body's hydrostatic moment ``q``, or zero where it would pull the particle toward the body (``grad`` = ∇Λ
+    points into it): the raised pressure below a particle pushes it up, and a body above it (a lid) gets the mirrored
+    pressure instead, as the particle model's p_b >= 0 gives there."""
+    if wp.dot(q, grad) >= -0.05 * wp.length(q) * wp.length(grad):
+        return q
+    return wp.vec3(0.0, 0.0, 0.0)
+
+
 @wp.kernel
 def implicit_start(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho0: float, bd: ImplicitData,
                    # outputs
@@ -115,11 +129,14 @@ def implicit_start(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho0: fl
             gb = wp.vec3(r[1], r[2], r[3])
             g += wp.quat_rotate_inv(wp.transform_get_rotation(xf), gb)
             if bd.hydro != 0 and bd.dynamic[b] == 0:
-                qb = body_moment(bd, b, y)
-                # the raised pressure below the particle pushes it up; a body that this would pull the particle
-                # toward (a lid above it) gets the mirrored pressure, as the particle model's p_b >= 0 gives there
-                if wp.dot(qb, gb) >= -0.05 * wp.length(qb) * wp.length(gb):
-                    q += qb
+                q += pushing(body_moment(bd, b, y), gb)
+    if bd.has_mesh != 0:
+        r = mesh_lambda(bd, xi)
+        lam += r[0]
+        gb = wp.vec3(r[1], r[2], r[3])
+        g += gb
+        if bd.hydro != 0:
+            q += pushing(mesh_moment(bd, xi), gb)
     c = rho0 * bd.scale
     rho[i] = rho[i] + c * lam
     grad[i] = g * c
@@ -152,6 +169,16 @@ def implicit_project(offset: int, chunk: int, bd: ImplicitData, dt: float,
             xi = x1
             x[i] = x1
             wp.atomic_add(bd.projected, 0, 1)
+    if bd.has_mesh != 0:
+        x1 = mesh_push(bd, x0, xi)
+        d = x1 - xi
+        if wp.dot(d, d) > 0.0:
+            n = wp.normalize(d)
+            u = wp.dot(v[i], n)
+            if u < 0.0:
+                v[i] = v[i] - n * u
+            x[i] = x1
+            wp.atomic_add(bd.projected, 0, 1)
 
 
 class ImplicitBoundary(Boundary):
@@ -176,9 +203,12 @@ class ImplicitBoundary(Boundary):
 
     def __init__(self, model, scene):
         m, dev, s, dim = model, model.device, model.spacing, model.dim
-        if m.obstacle_meshes or m.container_mesh is not None:
-            raise InputError("boundary.model: 'implicit' supports box tanks and box obstacles; the scene has "
-                             "meshes (use boundary.model = 'particles')")
+        motions = getattr(scene, "motions", {})
+        moving_meshes = [k for k in range(len(m.obstacle_meshes)) if f"obstacle_meshes[{k}]" in motions]
+        if moving_meshes or (m.obstacle_meshes and m.container_mesh is not None):
+            raise InputError("boundary.model: 'implicit' supports static meshes, either one container or obstacles "
+                             "in a box tank; the scene has " + ("moving meshes" if moving_meshes else "both")
+                             + " (use boundary.model = 'particles')")
         bodies = moving_bodies(scene, s, dim, m.meshes, 0)
         super().__init__(model, scene, moving_tally(bodies, [], dev))
         self.bodies = bodies
@@ -189,15 +219,18 @@ class ImplicitBoundary(Boundary):
         on_axis = m.gravity_norm > 0 and np.count_nonzero(g) == 1
         tabs = orthant_tables(wall.support, dim, axis)
         shape = tabs["G"].shape[:dim] + ((1,) if dim == 2 else ())
-        boxes = [(m.tank, 0, -1)] + [(ob, 1, k) for k, ob in enumerate(m.obstacles)]
+        shape_m = tabs["T"].shape[:dim] + ((1,) if dim == 2 else ())
+        boxes = [(m.tank, 0, -1)] if m.container_mesh is None else []
+        boxes += [(ob, 1, k) for k, ob in enumerate(m.obstacles)]
         moving = {b.field: j for j, b in enumerate(bodies)}
         self._moving_index = [moving.get(f"obstacles[{k}]", -1) if k >= 0 else -1 for _, _, k in boxes]
         lo, hi = integration_boxes([(b.lo, b.hi, kind) for b, kind, _ in boxes], wall.offset, dim)
         d = ImplicitData()
         d.G = wp.array(tabs["G"].reshape(shape + (4,)), dtype=wp.vec4, device=dev)
-        d.M = wp.array(np.concatenate([tabs["T"], tabs["V"][..., None]], axis=-1).reshape(shape + (4,)),
+        d.M = wp.array(np.concatenate([tabs["T"], tabs["V"][..., None]], axis=-1).reshape(shape_m + (4,)),
                        dtype=wp.vec4, device=dev)
-        d.h, d.n, d.planar = float(wall.support), int(tabs["G"].shape[0]), int(dim == 2)
+        d.h, d.planar = float(wall.support), int(dim == 2)
+        d.n, d.nm = int(tabs["G"].shape[0]), int(tabs["T"].shape[0])
         vec = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=dev)  # noqa: E731
         d.box_lo, d.box_hi = vec(lo), vec(hi)
         d.face_lo = vec([b.lo for b, _, _ in boxes])
@@ -214,6 +247,13 @@ class ImplicitBoundary(Boundary):
         d.hydro = int(on_axis and scene.boundary.pressure == "hydrostatic")
         d.gaxis, d.gsign, d.gmag = axis, float(np.sign(g[axis]) or -1.0), float(m.gravity_norm)
         d.slip = int(getattr(scene.boundary, "slip", "free") == "no-slip")
+        self.mesh_map = _mesh_map(m, wall.support, dev, g / m.gravity_norm if d.hydro else None)
+        """The static meshes' :class:`~warp_pcisph.boundary.map_host.DensityMap` (``None`` without meshes)."""
+        d.mesh = self.mesh_map.data if self.mesh_map is not None else _no_mesh(dev)
+        d.has_mesh, d.mesh_offset = int(self.mesh_map is not None), float(wall.offset)
+        self._wp_mesh = _soup(m, dev)
+        d.mesh_id = self._wp_mesh.id if self._wp_mesh is not None else wp.uint64(0)
+        d.mesh_container, d.mesh_near = int(m.container_mesh is not None), 0.5 * s
         d.grad = wp.zeros(m.capacity, dtype=wp.vec3, device=dev)
         d.moment = wp.zeros(m.capacity, dtype=wp.vec3, device=dev)
         d.projected = wp.zeros(1, dtype=wp.int32, device=dev)
@@ -278,6 +318,55 @@ class ImplicitBoundary(Boundary):
             self._stage[0][:] = self._stage[1]
             self._upload((0,))
             self.time = self._time_end
+
+
+def _meshes(model):
+    """(points, triangles, fluid inside) of the model's static meshes as one soup of closed surfaces: the container,
+    or the obstacles; ``None`` without meshes."""
+    if model.container_mesh is not None:
+        meshes, inside = [model.container_mesh], True
+    elif model.obstacle_meshes:
+        meshes, inside = list(model.obstacle_meshes), False
+    else:
+        return None
+    pts, tris, base = [], [], 0
+    for mesh in meshes:
+        pts.append(np.asarray(mesh.points, float))
+        tris.append(np.asarray(mesh.triangles, np.int64) + base)
+        base += len(mesh.points)
+    return np.concatenate(pts), np.concatenate(tris), inside
+
+
+def _mesh_map(model, support: float, device, gravity_dir=None):
+    """The density map of the model's static meshes (:func:`_meshes`) for the wall kernel (support [m]) on nodes s/3
+    apart (the maps' gradient meets 0.5 % from s/3 on); ``None`` without meshes. Cached on disk by the maps module."""
+    soup = _meshes(model)
+    if soup is None:
+        return None
+    pts, tris, inside = soup
+    return build_mesh_map(pts, tris, support, model.spacing / 3.0, inside, device, gravity_dir=gravity_dir)
+
+
+def _soup(model, device) -> "wp.Mesh | None":
+    """The static meshes as one ``wp.Mesh`` for exact inside tests (``None`` without meshes)."""
+    soup = _meshes(model)
+    if soup is None:
+        return None
+    pts, tris, _ = soup
+    return wp.Mesh(points=wp.array(pts.astype(np.float32), dtype=wp.vec3, device=device),
+                   indices=wp.array(tris.astype(np.int32).reshape(-1), dtype=wp.int32, device=device))
+
+
+def _no_mesh(device) -> MeshMap:
+    """A placeholder map (``has_mesh`` = 0: never read)."""
+    m = MeshMap()
+    m.origin, m.cell, m.h, m.dims = wp.vec3(0.0, 0.0, 0.0), 1.0, 1.0, wp.vec3i(1, 1, 1)
+    m.table = wp.full(1, -1, dtype=wp.int32, device=device)
+    m.lam = wp.zeros(1, dtype=wp.vec4, device=device)
+    m.phi = wp.zeros(1, dtype=wp.vec4, device=device)
+    m.mom = wp.zeros(1, dtype=wp.vec3, device=device)
+    m.has_mom, m.outside, m.gdir = 0, 0, wp.vec3(0.0, -1.0, 0.0)
+    return m
 
 
 def integration_boxes(boxes, offset: float, dim: int) -> tuple[np.ndarray, np.ndarray]:

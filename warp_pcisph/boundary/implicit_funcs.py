@@ -9,12 +9,16 @@ from a table on [−h, h]^dim by trilinear interpolation (2D: bilinear, the tabl
 
 import warp as wp
 
+from .map_host import MeshMap
+from .maps import map_lambda, map_moment, map_phi
+
 
 @wp.struct
 class ImplicitData:
     """The implicit boundary as the solver kernels see it.
 
-    Tables (:func:`~warp_pcisph.boundary.implicit_tables.orthant_tables`) on ``n`` nodes per axis over
+    Tables (:func:`~warp_pcisph.boundary.implicit_tables.orthant_tables`) on ``n`` (``G``) and ``nm`` (``M``) nodes
+    per axis over
     [−h, h], ``h`` the wall kernel's support h_w [m]: ``G`` = (F[w], ∇_a F[w]),
     ``M`` = (F[y_k ∇w], F[y · ∇w / (|y|² + ε)]) for the gravity axis k.
 
@@ -22,6 +26,11 @@ class ImplicitData:
     obstacle's shrunk by the wall offset), ``face_lo``/``face_hi`` the surface, ``kind`` 0 container
     (solid outside), 1 solid; ``xf0`` / ``xf1`` world to body at the step's start and end, ``fwd1`` body
     to world at the end; ``dynamic`` 1 for a moving body (its friction and no hydrostatic moment).
+
+    ``mesh``: the density map of the scene's static meshes (:mod:`warp_pcisph.boundary.maps`, built for the wall
+    kernel), read when ``has_mesh`` is 1, at the point ``mesh_offset`` = δ [m] farther from its surface; ``mesh_id``
+    the same meshes as one ``wp.Mesh`` (``mesh_container`` 1: the fluid is inside it), asked for the exact surface
+    where the map's Φ is below ``mesh_near`` [m].
 
     Per fluid particle, written with the density at the step's start: ``grad`` ρ0 ∇Λ [kg/m^4] and
     ``moment`` γ_h ρ0 Q [kg/m^2/s^2] (the hydrostatic first moment with its gain, static bodies only); ``projected[0]``
@@ -32,6 +41,7 @@ class ImplicitData:
     M: wp.array3d(dtype=wp.vec4)
     h: float
     n: int
+    nm: int
     planar: int
     box_lo: wp.array(dtype=wp.vec3)
     box_hi: wp.array(dtype=wp.vec3)
@@ -51,6 +61,12 @@ class ImplicitData:
     gsign: float
     gmag: float
     slip: int
+    mesh: MeshMap
+    has_mesh: int
+    mesh_offset: float
+    mesh_id: wp.uint64
+    mesh_container: int
+    mesh_near: float
     grad: wp.array(dtype=wp.vec3)
     moment: wp.array(dtype=wp.vec3)
     projected: wp.array(dtype=wp.int32)
@@ -133,11 +149,11 @@ def body_moment(bd: ImplicitData, b: int, y: wp.vec3):
     """Q/|g| of body ``b`` at ``y``: ∫_solid ĝ·(z − y) ∇_y W(y − z) dz [1] (ĝ = g/|g|, along axis ``gaxis``)."""
     lo = bd.box_lo[b] - y
     hi = bd.box_hi[b] - y
-    r = box_integral(bd.M, lo, hi, bd.h, bd.n, bd.planar)
+    r = box_integral(bd.M, lo, hi, bd.h, bd.nm, bd.planar)
     q = wp.vec3(r[0], r[1], r[2])
     if bd.kind[b] == 0:
         far = wp.vec3(2.0 * bd.h, 2.0 * bd.h, 2.0 * bd.h)
-        f = box_integral(bd.M, -far, far, bd.h, bd.n, bd.planar)
+        f = box_integral(bd.M, -far, far, bd.h, bd.nm, bd.planar)
         q = wp.vec3(f[0], f[1], f[2]) - q
     q = q * (-bd.gsign)  # g·(z − y) = σ |g| u_k, ∇_y W(y − z) = −∇w(u)
     return q
@@ -148,10 +164,10 @@ def body_viscous(bd: ImplicitData, b: int, y: wp.vec3):
     """∫_solid (y − z)·∇_y W(y − z) / (|y − z|² + ε) dz of body ``b`` at ``y`` [1/m^2] (≤ 0)."""
     lo = bd.box_lo[b] - y
     hi = bd.box_hi[b] - y
-    v = box_integral(bd.M, lo, hi, bd.h, bd.n, bd.planar)[3]
+    v = box_integral(bd.M, lo, hi, bd.h, bd.nm, bd.planar)[3]
     if bd.kind[b] == 0:
         far = wp.vec3(2.0 * bd.h, 2.0 * bd.h, 2.0 * bd.h)
-        v = box_integral(bd.M, -far, far, bd.h, bd.n, bd.planar)[3] - v
+        v = box_integral(bd.M, -far, far, bd.h, bd.nm, bd.planar)[3] - v
     return v
 
 
@@ -199,3 +215,54 @@ def box_push(bd: ImplicitData, b: int, y0: wp.vec3, y: wp.vec3):
             side = hi[k]
     out[axis] = side
     return out
+
+
+@wp.func
+def mesh_point(bd: ImplicitData, x: wp.vec3):
+    """Where the static meshes' map is read for a particle at ``x`` [m]: δ farther from the surface along ∇Φ (the
+    integration surface δ behind the mesh's, as a box's is)."""
+    n = map_phi(bd.mesh, x)
+    return x + wp.vec3(n[1], n[2], n[3]) * bd.mesh_offset
+
+
+@wp.func
+def mesh_lambda(bd: ImplicitData, x: wp.vec3):
+    """(Λ, ∇Λ) of the static meshes at ``x`` [m] (read at :func:`mesh_point`)."""
+    return map_lambda(bd.mesh, mesh_point(bd, x))
+
+
+@wp.func
+def mesh_moment(bd: ImplicitData, x: wp.vec3):
+    """Q/|g| of the static meshes at ``x`` [m] (read at :func:`mesh_point`; zero for a map built without gravity)."""
+    return map_moment(bd.mesh, mesh_point(bd, x))
+
+
+@wp.func
+def _mesh_solid(bd: ImplicitData, x: wp.vec3):
+    """(1 if ``x`` is in the meshes' solid else 0, the closest surface point) by an exact query of the meshes."""
+    q = wp.mesh_query_point_sign_winding_number(bd.mesh_id, x, 2.0 * bd.mesh_near)
+    if not q.result:
+        return 0, x
+    inside = q.sign < 0.0
+    solid = int(inside)
+    if bd.mesh_container != 0:
+        solid = 1 - solid
+    return solid, wp.mesh_eval_position(bd.mesh_id, q.face, q.u, q.v)
+
+
+@wp.func
+def mesh_push(bd: ImplicitData, x0: wp.vec3, x: wp.vec3):
+    """Where a centre that moved from ``x0`` to ``x`` must be with respect to the static meshes: ``x`` when it and the
+    step's midpoint are on the fluid side; else the closest point of the surface, or ``x0`` when only the midpoint was
+    in the solid (the step crossed a thin wall). The map's Φ picks the particles near a surface; the mesh itself
+    decides."""
+    xm = 0.5 * (x0 + x)
+    if map_phi(bd.mesh, x)[0] > bd.mesh_near and map_phi(bd.mesh, xm)[0] > bd.mesh_near:
+        return x
+    solid, cp = _mesh_solid(bd, x)
+    if solid == 1:
+        return cp
+    solid_m, cm = _mesh_solid(bd, xm)
+    if solid_m == 1:
+        return x0
+    return x

@@ -45,6 +45,9 @@ FINE = {3: 128, 2: 512}
 NODES = {3: 65, 2: 129}
 """Table nodes per axis over [−h, h] (3D: a node every h/32 = s/16, 8.8 MB for the two tables; 2D: every h/64;
 with h/16 in 3D the gradient's interpolation error reached 0.69 % of its largest value)."""
+MOMENT_NODES = {3: 33, 2: 129}
+"""Nodes per axis of the moment tables ``T`` and ``V`` (read once a step, not in the pressure iteration; 0.6 MB in
+3D)."""
 
 
 def _reverse_cumsum(f: np.ndarray, axes) -> np.ndarray:
@@ -60,8 +63,9 @@ def _reverse_cumsum(f: np.ndarray, axes) -> np.ndarray:
 def orthant_tables(h: float, dim: int, gravity_axis: int = 1) -> dict[str, np.ndarray]:
     """The orthant tables for support ``h`` [m] in ``dim`` dimensions (module doc), float32.
 
-    Returns ``{"G": (n,)*dim + (4,), "T": (n,)*dim + (3,), "V": (n,)*dim}`` on the nodes
-    ``linspace(−h, h, n)`` per axis (2D: the z components are 0). ``G[..., 0]`` is dimensionless,
+    Returns ``{"G": (n,)*dim + (4,), "T": (m,)*dim + (3,), "V": (m,)*dim}`` on the nodes
+    ``linspace(−h, h, n)`` per axis (:data:`NODES`; m: :data:`MOMENT_NODES`; 2D: the z components are 0).
+    ``G[..., 0]`` is dimensionless,
     ``G[..., 1:]`` [1/m], ``T`` [1] (y [m] times ∇w [1/m^(dim+1)] over m^dim), ``V`` [1/m^2]. Built once
     per dimension for a unit support and scaled: F[w](a) does not change with h at a/h, ∇ scales as 1/h,
     T not at all and V (with ε = 0.01 h²) as 1/h².
@@ -94,15 +98,16 @@ def _unit_tables(dim: int, gravity_axis: int) -> dict[str, np.ndarray]:
     grads = [d1, np.swapaxes(d1, 0, 1)] + ([np.swapaxes(d1, 0, 2)] if dim == 3 else [])  # F is symmetric in a
     gw = cubic_grad_w_np(y, h, dim)
     moment = y[..., gravity_axis:gravity_axis + 1] * gw
-    t = np.stack([_reverse_cumsum(moment[..., k] * vol, range(dim))[keep] for k in range(dim)], axis=-1)
+    keep_m = (slice(None, None, nf // (MOMENT_NODES[dim] - 1)),) * dim
+    t = np.stack([_reverse_cumsum(moment[..., k] * vol, range(dim))[keep_m] for k in range(dim)], axis=-1)
     eps = 0.01 * h * h
     radial = np.einsum("...k,...k->...", y, gw)  # |y| w'(|y|) = y · ∇w
-    v = _reverse_cumsum(radial / (r * r + eps) * vol, range(dim))[keep]
+    v = _reverse_cumsum(radial / (r * r + eps) * vol, range(dim))[keep_m]
     out_g = np.zeros((n,) * dim + (4,), np.float32)
     out_g[..., 0] = g
     for k, gk in enumerate(grads):
         out_g[..., 1 + k] = gk
-    out_t = np.zeros((n,) * dim + (3,), np.float32)
+    out_t = np.zeros((MOMENT_NODES[dim],) * dim + (3,), np.float32)
     out_t[..., :dim] = t
     return {"G": out_g, "T": out_t, "V": v.astype(np.float32)}
 
@@ -235,7 +240,7 @@ def _wall_moment(d: float, h: float, dim: int, axis: int) -> float:
     """∫_solid (z_i − z) ∂W/∂z_i dz for a half-space solid beyond ``d`` [m] along −``axis`` (z the last axis), by the
     T table: F[u_z ∂w/∂u_z] over u_axis < −d (z_i − z = −u_z and ∂W/∂z_i = −∂w/∂u_z: the signs cancel)."""
     tab = orthant_tables(h, dim, dim - 1)["T"]
-    nodes = np.linspace(-h, h, NODES[dim])
+    nodes = np.linspace(-h, h, MOMENT_NODES[dim])
     index = [0] * dim
     index[axis] = slice(None)
     line = tab[tuple(index)][:, dim - 1]

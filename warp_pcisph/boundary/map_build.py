@@ -282,8 +282,10 @@ def node_integrals(mesh: wp.uint64, coplanar: wp.array(dtype=wp.int32), x: wp.ve
     """Rows: (Λ, ΛH, 0), ∇Λ, Q of the mesh's inside at ``x`` [m] (ΛH = ∫_{S∩H} W, only with ``with_moment``)."""
     lam = float(inside)
     lam_h = 0.5 * float(inside)
+    lam_l = 0.5 * float(inside)
     grad = wp.vec3(0.0, 0.0, 0.0)
     qm = wp.vec3(0.0, 0.0, 0.0)
+    ql = wp.vec3(0.0, 0.0, 0.0)
     s_default = wp.where(inside == 1, 1.0, -1.0)
     ext = wp.vec3(h, h, h)
     query = wp.mesh_query_aabb(mesh, x - ext, x + ext)
@@ -304,12 +306,15 @@ def node_integrals(mesh: wp.uint64, coplanar: wp.array(dtype=wp.int32), x: wp.ve
         full = polygon_terms(a, b, c, c, 3, xp, n, p, s, h, gl, gdir, 0, coplanar[f])
         lam += full[0]
         grad -= n * full[1]
-        if with_moment == 1:
+        if with_moment == 1:  # the half below x (along ĝ) and the half above, with −ĝ
             part = half_space_terms(a, b, c, x, xp, n, p, s, h, gl, gdir)
             lam_h += part[0]
             qm -= n * (wp.dot(gdir, n) * p * part[1] + part[2])
+            low = half_space_terms(a, b, c, x, xp, n, p, s, h, gl, -gdir)
+            lam_l += low[0]
+            ql -= n * (wp.dot(gdir, n) * p * low[1] - low[2])
     if with_moment == 1:
-        qm += gdir * lam_h
+        qm += gdir * (lam_h + lam_l) + ql  # Q(ĝ) over the lower half minus Q(−ĝ) over the upper
     return wp.mat33(lam, lam_h, 0.0, grad[0], grad[1], grad[2], qm[0], qm[1], qm[2])
 
 
@@ -373,7 +378,7 @@ def node_values(mesh: wp.uint64, coplanar: wp.array(dtype=wp.int32), blocks: wp.
         gphi = gphi * sgn  # the face normal points out of the mesh whatever the sign
     phi[tid] = wp.vec4(sg * sgn * dist, sg * gphi[0], sg * gphi[1], sg * gphi[2])
     if with_moment == 1:
-        qm = wp.vec3(r[2, 0], r[2, 1], r[2, 2]) + 0.5 * fix * gdir
+        qm = wp.vec3(r[2, 0], r[2, 1], r[2, 2]) + fix * gdir
         if container == 1:
-            qm = 0.5 * gdir - qm
+            qm = gdir - qm  # over all space the moment is ĝ ∫ W = ĝ
         mom[tid] = qm

@@ -7,14 +7,15 @@ grid of spacing ``cell`` in the band |Φ| < h + 2 cell about the surface:
 
 * (Λ, ∇Λ) [1, 1/m] by the surface quadrature of :mod:`warp_pcisph.boundary.map_build`;
 * (Φ, ∇Φ) [m, 1]: the signed distance to the mesh, positive on the fluid side;
-* with ``gravity_dir`` ĝ: Q(x) = ∫_solid max(ĝ·(y − x), 0) ∇_x W dy [1].
+* with ``gravity_dir`` ĝ: Q(x) = ∫_solid ĝ·(y − x) ∇_x W dy [1], the first moment of the hydrostatic boundary
+  pressure p_i + ρ0 g ĝ·(y − x_i) (computed as the half below x minus the half above).
 
 Layout: blocks of 8³ cells, each stored with its apron as 9³ nodes, so that a query reads one
 block; a dense int32 table over the padded bounding box holds a block's index, or
 :data:`EMPTY_FLUID` / :data:`EMPTY_SOLID` for a block without nodes (decided by the sign at its
 centre, which lies farther than the band plus half a block diagonal from the surface). Beyond the
 table: fluid for an obstacle, solid for a container. Off the band Λ is 0 (fluid) or 1 (solid),
-∇Λ = 0, Φ = ±:data:`FAR`, Q = 0 (fluid) or ĝ/2 (solid: half the kernel lies below).
+∇Λ = 0, Φ = ±:data:`FAR`, Q = 0 (fluid) or ĝ (solid: the whole kernel's ĝ ∫ W).
 
 Queries (in the map's body frame): :func:`map_lambda` interpolates (Λ, ∇Λ) with a cubic-exact
 Hermite scheme built from the stored values and gradients of the cell's 8 nodes (its gradient
@@ -181,7 +182,7 @@ def map_moment(m: MeshMap, x: wp.vec3) -> wp.vec3:
         return wp.vec3(0.0, 0.0, 0.0)
     base = map_base(m, x)
     if base < 0:
-        return wp.where(base == EMPTY_SOLID, 0.5 * m.gdir, wp.vec3(0.0, 0.0, 0.0))
+        return wp.where(base == EMPTY_SOLID, m.gdir, wp.vec3(0.0, 0.0, 0.0))
     t = map_frac(m, x)
     out = wp.vec3(0.0, 0.0, 0.0)
     for c in range(8):
