@@ -1,21 +1,22 @@
-"""Glass: water poured from an emitter into an empty cylindrical glass (a container mesh), 3 s."""
+"""Glass: water poured from an emitter into a drinking glass standing in a tank, 3 s."""
 
 from warp_pcisph import Scene
-from warp_pcisph.mesh_shapes import cylinder_mesh
+from warp_pcisph.mesh_shapes import drinking_glass_mesh
 
 
 def make_scene() -> Scene:
-    """An empty glass of radius 0.1 m and height 0.3 m (a closed cylinder, 48 sides, axis
-    x = z = 0.1 m); a circular jet of radius 3 cm, 25 cm above the floor, pours down at 1 m/s
-    for 1 s (3,200 particles at the default spacing: 32 per layer, the lattice's count in a
-    disc of radius 3 s, 13 % above pi r^2 / s^2), hits the floor at about 2.4 m/s and fills the
-    glass to about 10 cm, then settles until t = 3 s.
+    """A drinking glass (an open cup: outer radius 0.08 m, 0.2 m high, walls 6 mm and a base 12 mm thick, 48 sides,
+    one closed solid mesh) on the floor of a 0.3 x 0.35 x 0.3 m tank; a circular jet of radius 2.5 cm, 30 cm above
+    the floor, pours down at 1 m/s for 1 s into the cup, which holds it, then it settles until t = 3 s.
 
-    Measured (s = 0.01 m, 2 threads): 2,676 steps, 0 escaped, largest speed 3.0 m/s, max
-    compression 0.999 %, 0 unconverged steps, 24 s. With the mesh walls' earlier, sparser
-    sampling such a jet pushed particles through the floor (issue 12's notes).
+    The cup's walls are 0.6 spacings thick; rendered with a glass material it reads as a drinking glass.
+    Measured (s = 0.01 m, 2 threads, 3 s): with the default particle walls every particle stays in the cup, none
+    nearer its surface than 0.37 s, largest speed 0.01 m/s at 3 s; with ``--boundary implicit`` none enters the
+    glass either, but 190 of the 1,600 rest within 0.25 s of its surface and 4.5 % of the particles' steps end
+    with a centre put back on it (the thin wall's density map holds less than a half-space's: docs/theory.md).
     """
     scene = Scene(name="glass", spacing=0.01, duration=3.0, fps=30.0)
-    scene.set_container_mesh(cylinder_mesh((0.1, 0.0, 0.1), 0.1, 0.3, segments=48), name="glass")
-    scene.add_emitter((0.1, 0.25, 0.1), (0.0, -1.0, 0.0), 0.03, 1.0, stop=1.0)
+    scene.set_tank((0.0, 0.0, 0.0), (0.3, 0.35, 0.3))
+    scene.add_obstacle_mesh(drinking_glass_mesh((0.15, 0.0, 0.15), 0.08, 0.2, 0.006, 0.012), name="glass")
+    scene.add_emitter((0.15, 0.3, 0.15), (0.0, -1.0, 0.0), 0.025, 1.0, stop=1.0)
     return scene

@@ -178,9 +178,12 @@ def test_bad_emitter_and_sink_parameters_exit_2_naming_the_field(tmp_path, capsy
 
 
 def test_emitter_inside_the_container_mesh():
-    sc = wps.load_scene("glass")
-    # inside the box, not the cylinder
-    sc.emitters[0] = type(sc.emitters[0])((0.04, 0.12, 0.04), (0.0, -1.0, 0.0), 0.03, 0.5)
+    from warp_pcisph.mesh_shapes import cylinder_mesh
+
+    sc = wps.Scene(name="cup", spacing=0.01, duration=1.0)
+    sc.set_container_mesh(cylinder_mesh((0.1, 0.0, 0.1), 0.1, 0.3, segments=48), name="glass")
+    # inside the cylinder's bounding box, not the cylinder
+    sc.add_emitter((0.04, 0.12, 0.04), (0.0, -1.0, 0.0), 0.03, 0.5)
     with pytest.raises(InputError, match=r"emitters\[0\].center: .* is not inside the container mesh"):
         sc.build(threads=1)
 
