@@ -227,6 +227,8 @@ class ImplicitBoundary(Boundary):
         lo, hi = integration_boxes([(b.lo, b.hi, kind) for b, kind, _ in boxes], wall.offset, dim)
         d = ImplicitData()
         d.G = wp.array(tabs["G"].reshape(shape + (4,)), dtype=wp.vec4, device=dev)
+        line = tabs["G"][(slice(None),) + (0,) * (dim - 1)][:, :2]
+        d.line = wp.array(np.ascontiguousarray(line, np.float32), dtype=wp.vec2, device=dev)
         d.M = wp.array(np.concatenate([tabs["T"], tabs["V"][..., None]], axis=-1).reshape(shape_m + (4,)),
                        dtype=wp.vec4, device=dev)
         d.h, d.planar = float(wall.support), int(dim == 2)

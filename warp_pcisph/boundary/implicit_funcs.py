@@ -20,7 +20,8 @@ class ImplicitData:
     Tables (:func:`~warp_pcisph.boundary.implicit_tables.orthant_tables`) on ``n`` (``G``) and ``nm`` (``M``) nodes
     per axis over
     [−h, h], ``h`` the wall kernel's support h_w [m]: ``G`` = (F[w], ∇_a F[w]),
-    ``M`` = (F[y_k ∇w], F[y · ∇w / (|y|² + ε)]) for the gravity axis k.
+    ``M`` = (F[y_k ∇w], F[y · ∇w / (|y|² + ε)]) for the gravity axis k; ``line`` = (F, ∂F/∂a_1) of ``G`` along its
+    first axis with the others at −h (the same nodes: a particle near one face only reads it).
 
     Bodies b (boxes in their frame [m]): ``box_lo``/``box_hi`` the integration box (the tank's grown, an
     obstacle's shrunk by the wall offset), ``face_lo``/``face_hi`` the surface, ``kind`` 0 container
@@ -38,6 +39,7 @@ class ImplicitData:
     """
 
     G: wp.array3d(dtype=wp.vec4)
+    line: wp.array(dtype=wp.vec2)
     M: wp.array3d(dtype=wp.vec4)
     h: float
     n: int
@@ -96,6 +98,17 @@ def table_at(tab: wp.array3d(dtype=wp.vec4), a: wp.vec3, h: float, n: int, plana
 
 
 @wp.func
+def line_at(bd: ImplicitData, a: float):
+    """(F, ∂F/∂a) of one face: the orthant integral with every other axis at −h, linear in ``a`` [m] (clamped)."""
+    h = bd.h
+    n = bd.n
+    u = (wp.clamp(a, -h, h) + h) * (float(n - 1) / (2.0 * h))
+    i = wp.min(int(u), n - 2)
+    f = u - float(i)
+    return bd.line[i] * (1.0 - f) + bd.line[i + 1] * f
+
+
+@wp.func
 def box_integral(tab: wp.array3d(dtype=wp.vec4), lo: wp.vec3, hi: wp.vec3, h: float, n: int, planar: int):
     """∫ over the box [lo, hi] (relative to the point, [m]) of the tabulated integrand: Σ_c ± F(c)."""
     out = wp.vec4(0.0, 0.0, 0.0, 0.0)
@@ -130,13 +143,32 @@ def body_lambda(bd: ImplicitData, b: int, y: wp.vec3):
     lo = bd.box_lo[b] - y
     hi = bd.box_hi[b] - y
     solid = bd.kind[b] != 0
-    if not solid:  # a container deeper than h from every face: no wall in reach
-        inner = bool(True)
+    if not solid:  # a container: no face in reach, or one (the line table), or more (the orthant table)
+        near = int(0)
+        axis = int(0)
+        upper = bool(False)
         for k in range(3 - bd.planar):
-            if lo[k] > -h or hi[k] < h:
-                inner = False
-        if inner:
+            if lo[k] > -h:
+                near += 1
+                axis = k
+                upper = False
+            if hi[k] < h:
+                near += 1
+                axis = k
+                upper = True
+        if near == 0:
             return wp.vec4(0.0, 0.0, 0.0, 0.0)
+        if near == 1:
+            out = wp.vec4(0.0, 0.0, 0.0, 0.0)
+            if upper:  # Λ = F(hi_k − y_k) along the axis; dΛ/dy_k = −F'
+                f = line_at(bd, hi[axis])
+                out[0] = f[0]
+                out[1 + axis] = -f[1]
+            else:  # Λ = 1 − F(lo_k − y_k); dΛ/dy_k = F'
+                f = line_at(bd, lo[axis])
+                out[0] = 1.0 - f[0]
+                out[1 + axis] = f[1]
+            return out
     r = box_integral(bd.G, lo, hi, h, bd.n, bd.planar)
     out = wp.vec4(r[0], -r[1], -r[2], -r[3])  # d/dy F(c − y) = −∂F/∂a
     if not solid:
