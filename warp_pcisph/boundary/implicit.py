@@ -110,6 +110,20 @@ def pushing(q: wp.vec3, grad: wp.vec3):
     return wp.vec3(0.0, 0.0, 0.0)
 
 
+@wp.func
+def implicit_density_rate(i: int, xi: wp.vec3, vi: wp.vec3, rho0: float, nl: NeighborLists, bd: ImplicitData):
+    """The walls' part of Dρ_i/Dt, ρ0 c Σ_b (v_i − v_b)·∇Λ_b [kg/m^3/s] (the step's ∇Λ; v_b of moving bodies)."""
+    s = wp.dot(vi, bd.grad[i])
+    for b in range(bd.kind.shape[0]):
+        if bd.dynamic[b] != 0:
+            xf = bd.xf0[b]
+            r = body_lambda(bd, b, wp.transform_point(xf, xi))
+            if r[0] != 0.0:
+                g = wp.quat_rotate_inv(wp.transform_get_rotation(xf), wp.vec3(r[1], r[2], r[3]))
+                s -= wp.dot(_body_velocity(bd, b, xi), g) * (rho0 * bd.scale)
+    return s
+
+
 @wp.kernel
 def implicit_start(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho0: float, bd: ImplicitData,
                    # outputs
@@ -198,6 +212,7 @@ class ImplicitBoundary(Boundary):
     density_gradients = implicit_density_gradients
     pressure_accel = implicit_pressure_accel
     friction = implicit_friction
+    density_rate = implicit_density_rate
     supports_moving = True
     has_samples = False
 
