@@ -46,9 +46,9 @@ from ..sph.neighbors import NeighborLists
 from .base import Boundary
 from .implicit_funcs import (ImplicitData, body_lambda, body_moment, body_viscous, box_push, mesh_lambda,
                              mesh_moment, mesh_push)
-from .map_host import MeshMap, build_mesh_map
+from .implicit_setup import integration_boxes, mesh_map, mesh_soup, no_mesh, rotate
 from .implicit_tables import orthant_tables, wall_constants
-from ..geometry.motion import pose, quat_matrix
+from ..geometry.motion import pose
 from .moving import moving_bodies, moving_tally, world_to_body
 
 
@@ -264,11 +264,11 @@ class ImplicitBoundary(Boundary):
         d.hydro = int(on_axis and scene.boundary.pressure == "hydrostatic")
         d.gaxis, d.gsign, d.gmag = axis, float(np.sign(g[axis]) or -1.0), float(m.gravity_norm)
         d.slip = int(getattr(scene.boundary, "slip", "free") == "no-slip")
-        self.mesh_map = _mesh_map(m, wall.support, dev, g / m.gravity_norm if d.hydro else None)
+        self.mesh_map = mesh_map(m, wall.support, dev, g / m.gravity_norm if d.hydro else None)
         """The static meshes' :class:`~warp_pcisph.boundary.map_host.DensityMap` (``None`` without meshes)."""
-        d.mesh = self.mesh_map.data if self.mesh_map is not None else _no_mesh(dev)
+        d.mesh = self.mesh_map.data if self.mesh_map is not None else no_mesh(dev)
         d.has_mesh, d.mesh_offset = int(self.mesh_map is not None), float(wall.offset)
-        self._wp_mesh = _soup(m, dev)
+        self._wp_mesh = mesh_soup(m, dev)
         d.mesh_id = self._wp_mesh.id if self._wp_mesh is not None else wp.uint64(0)
         d.mesh_container, d.mesh_near = int(m.container_mesh is not None), 0.5 * s
         d.grad = wp.zeros(m.capacity, dtype=wp.vec3, device=dev)
@@ -306,7 +306,7 @@ class ImplicitBoundary(Boundary):
             b = self.bodies[j]
             tr, q = pose(f"{b.field}.motion", b.motion, t, self.model.dim)
             inv = world_to_body(b.center, tr, q)
-            fwd = np.concatenate([b.center + tr - _rotate(q, b.center), q])
+            fwd = np.concatenate([b.center + tr - rotate(q, b.center), q])
             for w in which:
                 self._stage[w][k] = inv if w < 2 else fwd
 
@@ -335,72 +335,3 @@ class ImplicitBoundary(Boundary):
             self._stage[0][:] = self._stage[1]
             self._upload((0,))
             self.time = self._time_end
-
-
-def _meshes(model):
-    """(points, triangles, fluid inside) of the model's static meshes as one soup of closed surfaces: the container,
-    or the obstacles; ``None`` without meshes."""
-    if model.container_mesh is not None:
-        meshes, inside = [model.container_mesh], True
-    elif model.obstacle_meshes:
-        meshes, inside = list(model.obstacle_meshes), False
-    else:
-        return None
-    pts, tris, base = [], [], 0
-    for mesh in meshes:
-        pts.append(np.asarray(mesh.points, float))
-        tris.append(np.asarray(mesh.triangles, np.int64) + base)
-        base += len(mesh.points)
-    return np.concatenate(pts), np.concatenate(tris), inside
-
-
-def _mesh_map(model, support: float, device, gravity_dir=None):
-    """The density map of the model's static meshes (:func:`_meshes`) for the wall kernel (support [m]) on nodes s/3
-    apart (the maps' gradient meets 0.5 % from s/3 on); ``None`` without meshes. Cached on disk by the maps module."""
-    soup = _meshes(model)
-    if soup is None:
-        return None
-    pts, tris, inside = soup
-    return build_mesh_map(pts, tris, support, model.spacing / 3.0, inside, device, gravity_dir=gravity_dir)
-
-
-def _soup(model, device) -> "wp.Mesh | None":
-    """The static meshes as one ``wp.Mesh`` for exact inside tests (``None`` without meshes)."""
-    soup = _meshes(model)
-    if soup is None:
-        return None
-    pts, tris, _ = soup
-    return wp.Mesh(points=wp.array(pts.astype(np.float32), dtype=wp.vec3, device=device),
-                   indices=wp.array(tris.astype(np.int32).reshape(-1), dtype=wp.int32, device=device))
-
-
-def _no_mesh(device) -> MeshMap:
-    """A placeholder map (``has_mesh`` = 0: never read)."""
-    m = MeshMap()
-    m.origin, m.cell, m.h, m.dims = wp.vec3(0.0, 0.0, 0.0), 1.0, 1.0, wp.vec3i(1, 1, 1)
-    m.table = wp.full(1, -1, dtype=wp.int32, device=device)
-    m.lam = wp.zeros(1, dtype=wp.vec4, device=device)
-    m.phi = wp.zeros(1, dtype=wp.vec4, device=device)
-    m.mom = wp.zeros(1, dtype=wp.vec3, device=device)
-    m.has_mom, m.outside, m.gdir = 0, 0, wp.vec3(0.0, -1.0, 0.0)
-    return m
-
-
-def integration_boxes(boxes, offset: float, dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """The boxes the integrals run over [m]: a container's ``(lo, hi, 0)`` grown by the wall offset, a solid's
-    ``(lo, hi, 1)`` shrunk by it, or by a quarter of its thickness where that is less (a plate thinner than
-    4 δ keeps half its thickness instead of vanishing)."""
-    lo, hi = [], []
-    for a, b, kind in boxes:
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        grow = np.array([offset if k < dim else 0.0 for k in range(3)])
-        if kind != 0:
-            grow = -np.minimum(grow, 0.25 * (b - a))
-        lo.append(a - grow)
-        hi.append(b + grow)
-    return np.array(lo), np.array(hi)
-
-
-def _rotate(q, p) -> np.ndarray:
-    """R(q) p for a unit quaternion (x, y, z, w) and a point (3,)."""
-    return quat_matrix(q) @ np.asarray(p, float)
