@@ -73,6 +73,11 @@ def plane_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float,
     return wp.vec3(0.0, 0.0, 0.0)
 
 
+@wp.func
+def plane_density_rate(i: int, xi: wp.vec3, vi: wp.vec3, rho0: float, nl: NeighborLists, bd: PlaneData):
+    return wp.dot(_grad(xi, rho0, bd), vi)
+
+
 def half_space_tables(h: float, n: int = TABLE) -> tuple[np.ndarray, np.ndarray]:
     """Φ(d) and dΦ/dd on d = linspace(-h, h, n) for the 3D cubic spline (Φ(-d) = 1 - Φ(d))."""
     r = np.linspace(0.0, h, 4001)
@@ -113,6 +118,7 @@ class PlaneBoundary(Boundary):
     density_gradients = plane_density_gradients
     pressure_accel = plane_pressure_accel
     friction = plane_friction
+    density_rate = plane_density_rate
 
     def __init__(self, model, scene):
         super().__init__(model, scene)

@@ -20,6 +20,7 @@ functions):
   = "hydrostatic"``) or mirrored, p_b = p_i (Akinci et al. 2012, eq. 10; ``"mirror"``);
   κ = :func:`~warp_pcisph.boundary.sampling.wall_pressure_gain` makes a flat wall balance
   uniform pressure;
+- density rate: ρ0 Σ_b ψ_b (v_i − v_b)·∇W_ib, v_b the moving samples' velocities (0 for static ones);
 - friction: only moving bodies, with u_ib = v_i − v_b (Akinci et al. 2012, eq. 11-13; Band
   et al. 2018); static walls are free-slip.
 """
@@ -114,6 +115,20 @@ def akinci_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float
     return av * (2.0 * nu) + aa * alpha_ch
 
 
+@wp.func
+def akinci_density_rate(i: int, xi: wp.vec3, vi: wp.vec3, rho0: float, nl: NeighborLists, bd: AkinciData):
+    """The boundary's part of Dρ_i/Dt, ρ0 Σ_b ψ_b (v_i − v_b)·∇W_ib [kg/m^3/s], v_b = 0 below ``moving_first``."""
+    s = float(0.0)
+    bslots = nl.boundary_slots
+    for k in range(nl.boundary_count[i]):
+        b = nl.boundary[i * bslots + k]
+        u = vi
+        if bd.moving_first >= 0 and b >= bd.moving_first:
+            u = vi - bd.v[b - bd.moving_first]
+        s += wp.dot(u, xi - bd.x[b]) * (nl.boundary_grad[i * bslots + k] * bd.psi[b])
+    return rho0 * s
+
+
 class AkinciBoundary(Boundary):
     """Walls and obstacles as one layer of boundary particles (see the module doc).
 
@@ -131,6 +146,7 @@ class AkinciBoundary(Boundary):
     density_gradients = akinci_density_gradients
     pressure_accel = akinci_pressure_accel
     friction = akinci_friction
+    density_rate = akinci_density_rate
     supports_moving = True
     has_samples = True
 

@@ -10,7 +10,10 @@ model's Warp functions for each fluid particle ``i`` at position ``xi``:
   [kg/m^4]; PCISPH's per-particle diagonal uses both;
 - ``pressure_accel``: the boundary's pressure acceleration [m/s^2], subtracted from the fluid's
   (given p_i [Pa] and 1/ρ_i² [m^6/kg^2]);
-- ``friction``: the boundary's viscous acceleration [m/s^2], added to the fluid's.
+- ``friction``: the boundary's viscous acceleration [m/s^2], added to the fluid's;
+- ``density_rate``: the boundary's part of Dρ_i/Dt [kg/m^3/s] for a fluid velocity ``vi`` [m/s]
+  (Akinci: ρ0 Σ_b ψ_b (v_i − v_b)·∇W_ib, v_b = 0 for a static sample); DFSPH's divergence and
+  density predictions (Bender & Koschier 2017, eq. 9) add it to the fluid's m Σ_j (v_i − v_j)·∇W_ij.
 
 Their signatures (``nl`` is the step's :class:`~warp_pcisph.sph.neighbors.NeighborLists`,
 ``bd`` the model's struct)::
@@ -19,6 +22,7 @@ Their signatures (``nl`` is the step's :class:`~warp_pcisph.sph.neighbors.Neighb
     density_gradients(i: int, xi: vec3, rho0: float, nl: NeighborLists, bd: Data) -> (vec3, vec3)
     pressure_accel(i: int, xi: vec3, p_i: float, inv_rho_i2: float, rho0: float, nl: NeighborLists, bd: Data) -> vec3
     friction(i: int, xi: vec3, vi: vec3, nu: float, alpha_ch: float, eps: float, nl: NeighborLists, bd: Data) -> vec3
+    density_rate(i: int, xi: vec3, vi: vec3, rho0: float, nl: NeighborLists, bd: Data) -> float
 
 The solvers build their kernels for a model class once (:func:`warp_pcisph.solvers.kernels.boundary_kernels`),
 so a new model needs no edit of a solver kernel: it is one module with a subclass and one entry
@@ -75,6 +79,7 @@ class Boundary:
     density_gradients: ClassVar[wp.Function]
     pressure_accel: ClassVar[wp.Function]
     friction: ClassVar[wp.Function]
+    density_rate: ClassVar[wp.Function]
     supports_moving: ClassVar[bool] = False
     """Whether the model can move obstacles (a scene with motions is refused otherwise)."""
     has_samples: ClassVar[bool] = False

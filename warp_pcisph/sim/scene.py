@@ -26,7 +26,7 @@ from ..boundary.sampling import BoundaryConfig, fill_count, obstacle_layer_box, 
 from ..errors import InputError
 from ..geometry.meshes import TriMesh, check_scene_meshes, place_mesh
 from ..geometry.motion import attach, check_scene_motions, motion_arg, usd_motion_arg
-from ..solvers import METHODS, SolverPCISPH, SolverWCSPH
+from ..solvers import METHODS, SolverDFSPH, SolverPCISPH, SolverWCSPH
 from ..util import inputs
 from ..util.frame import Box, Vec3
 from ..util.sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, available_memory
@@ -74,12 +74,14 @@ class Scene:
     gravity: Vec3 = (0.0, -9.81, 0.0)
     """[m/s^2]."""
     method: str = "pcisph"
-    """Pressure solver, a key of :data:`warp_pcisph.solvers.METHODS` (``"pcisph"``, ``"wcsph"``).
+    """Pressure solver, a key of :data:`warp_pcisph.solvers.METHODS` (``"pcisph"``, ``"wcsph"``, ``"dfsph"``).
     The scene field of the same name holds that solver's options."""
     pcisph: SolverPCISPH.Config = field(default_factory=SolverPCISPH.Config)
     """Options of :class:`~warp_pcisph.solvers.SolverPCISPH`."""
     wcsph: SolverWCSPH.Config = field(default_factory=SolverWCSPH.Config)
     """Options of :class:`~warp_pcisph.solvers.SolverWCSPH`."""
+    dfsph: SolverDFSPH.Config = field(default_factory=SolverDFSPH.Config)
+    """Options of :class:`~warp_pcisph.solvers.SolverDFSPH`."""
     boundary: BoundaryConfig = field(default_factory=BoundaryConfig)
     """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.sampling.BoundaryConfig`)."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)

@@ -7,10 +7,11 @@ read it. A new solver subclasses :class:`SolverBase`, owns a ``Config`` dataclas
 """
 
 from .base import Control, SolverBase
+from .dfsph import SolverDFSPH
 from .pcisph import SolverPCISPH
 from .wcsph import SolverWCSPH
 
-METHODS: dict[str, type[SolverBase]] = {"pcisph": SolverPCISPH, "wcsph": SolverWCSPH}
+METHODS: dict[str, type[SolverBase]] = {"pcisph": SolverPCISPH, "wcsph": SolverWCSPH, "dfsph": SolverDFSPH}
 """Method name -> solver class."""
 
-__all__ = ["METHODS", "Control", "SolverBase", "SolverPCISPH", "SolverWCSPH"]
+__all__ = ["METHODS", "Control", "SolverBase", "SolverDFSPH", "SolverPCISPH", "SolverWCSPH"]

@@ -24,6 +24,7 @@ class StepStats:
         nonfinite: particles with a NaN/inf position or velocity after the step.
         halvings: times the step was halved because its pressure solve did not converge.
         removed: particles a sink removed at the end of the step.
+        divergence_iterations: iterations of the divergence-free solve (DFSPH; 0 for the others).
     """
 
     dt: float
@@ -37,6 +38,7 @@ class StepStats:
     nonfinite: int
     halvings: int = 0
     removed: int = 0
+    divergence_iterations: int = 0
 
 
 _STEP_FIELDS = tuple(f.name for f in fields(StepStats))
@@ -48,7 +50,7 @@ class StepRecord:
 
     The solver's fields (``dt``, ``iterations``, ``converged``, ``density_error_max``,
     ``density_error_mean``, ``max_speed``, ``fluid_height``, ``escaped``, ``nonfinite``,
-    ``halvings``, ``removed``) read through to :attr:`stats`, so ``record.dt`` works.
+    ``halvings``, ``removed``, ``divergence_iterations``) read through to :attr:`stats`, so ``record.dt`` works.
 
     Attributes:
         step: 1-based step number.
@@ -105,13 +107,17 @@ class RunSummary:
     wall_s: float
     emitted: int = 0
     removed: int = 0
+    mean_divergence_iterations: float = 0.0
+    """Mean iterations of the divergence-free solve per step (DFSPH; 0 for the others)."""
 
     def line(self) -> str:
         """The one-line summary the command line prints at the end of a run."""
         return (
             f"{self.fluid_particles} fluid + {self.boundary_particles} boundary particles, {self.steps} steps, "
             f"{self.frames} frames, t = {self.simulated_time:.4f} s, mean dt {self.mean_dt * 1e3:.3f} ms, "
-            f"mean iterations {self.mean_iterations:.2f}, max compression {self.max_compression * 100:.3f} % "
+            f"mean iterations {self.mean_iterations:.2f}"
+            + (f" + {self.mean_divergence_iterations:.2f} divergence" if self.mean_divergence_iterations else "")
+            + f", max compression {self.max_compression * 100:.3f} % "
             f"({self.unconverged_steps} unconverged, {self.halved_steps} halved steps), escaped {self.max_escaped}, "
             + (f"emitted {self.emitted}, removed {self.removed}, " if self.emitted or self.removed else "")
             + f"wall {self.wall_s:.1f} s"
@@ -125,6 +131,7 @@ class RunStats:
         self.steps = 0
         self.sum_dt = 0.0
         self.sum_iterations = 0
+        self.sum_divergence_iterations = 0
         self.sum_mean_error = 0.0
         self.max_error = 0.0
         self.max_error_converged = 0.0
@@ -139,6 +146,7 @@ class RunStats:
         self.steps += 1
         self.sum_dt += s.dt
         self.sum_iterations += s.iterations
+        self.sum_divergence_iterations += s.divergence_iterations
         self.sum_mean_error += s.density_error_mean
         self.max_error = max(self.max_error, s.density_error_max)
         if s.converged:
@@ -170,4 +178,5 @@ class RunStats:
             wall_s=self.wall_s,
             emitted=emitted,
             removed=self.removed,
+            mean_divergence_iterations=self.sum_divergence_iterations / n,
         )
