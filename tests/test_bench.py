@@ -21,9 +21,10 @@ def test_bench_quick_runs_and_writes_json(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     data = json.loads(out.read_text())
     cases = [r["case"] for r in data["rows"]]
-    assert cases[:4] == ["dam_break", "dam_break", "wcsph_vs_pcisph", "wcsph_vs_pcisph"]
-    assert [r["method"] for r in data["rows"][2:4]] == ["pcisph", "wcsph"]
-    assert [r["threads"] for r in data["rows"][:2]] == [1, 2]
+    assert cases[:5] == ["dam_break", "dam_break", "dam_break", "wcsph_vs_pcisph", "wcsph_vs_pcisph"]
+    assert [r["method"] for r in data["rows"][:5]] == ["pcisph", "pcisph", "dfsph", "pcisph", "wcsph"]
+    assert [r["threads"] for r in data["rows"][:3]] == [1, 2, 2]
+    assert data["rows"][2]["mean_divergence_iterations"] >= 1 and data["rows"][2]["max_compression_pct"] <= 1.0 + 1e-6
     assert any(c.startswith("scaling_") for c in cases)
     assert cases[-4:] == ["dam_break_2d", "dam_break_2d_a0.1", "wcsph_vs_pcisph_2d", "wcsph_vs_pcisph_2d"]
     for r in data["rows"]:
@@ -32,7 +33,7 @@ def test_bench_quick_runs_and_writes_json(tmp_path):
         assert r["escaped"] == 0
     pci = data["rows"][0]
     assert pci["mean_iterations"] >= 3 and pci["max_compression_pct"] <= 1.0 + 1e-6
-    assert set(data["ratios"]) >= {"threads_speedup", "pcisph_over_wcsph_speedup",
+    assert set(data["ratios"]) >= {"threads_speedup", "dfsph_over_pcisph_wall", "pcisph_over_wcsph_speedup",
                                    "scaling_max_over_min_time_per_particle_step", "pcisph_over_wcsph_speedup_2d",
                                    "dam_break_2d_a0.1_over_a0.3_wall_per_simulated_s"}
     assert "| case |" in proc.stdout  # the table header

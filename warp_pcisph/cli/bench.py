@@ -4,7 +4,7 @@ Cases (all run in the same invocation, so their ratios are comparable on a share
 
 * ``dam_break``: the canonical dam break (tank [0,1.6]x[0,0.67]x[0,0.6] m, water
   [0,0.6]^3 m, spacing 0.02 m, 27,000 fluid particles, 0.5 s, η = 1 % on the max
-  compression) on 1 thread and on all threads.
+  compression) with PCISPH on 1 thread and on all threads, then with DFSPH on all threads.
 * ``wcsph``: the WCSPH baseline on the same scene at the same accuracy (a stiffness whose
   max compression also stays near 1 %, Δt from the CFL rule with the speed of sound),
   against PCISPH at the same spacing (0.03 m by default, see DEFAULT_WCSPH_SPACING).
@@ -80,6 +80,7 @@ def _dam_break_scene(spacing: float, duration: float, method: str, stiffness: fl
     sc.method = method
     sc.wcsph.stiffness = stiffness
     sc.pcisph.eta = 0.01
+    sc.dfsph.eta = 0.01
     return sc
 
 
@@ -135,7 +136,7 @@ def run_case(spec: dict) -> dict:
     pairs = int(nb.lists.fluid_count.numpy().sum()) + int(nb.lists.boundary_count.numpy().sum())
     for r in timed:
         # list build + non-pressure forces + two loops per PCISPH iteration (WCSPH: one pressure loop)
-        loops += 2 + (2 * r.iterations if r.iterations else 1)
+        loops += 2 + (2 * r.iterations if r.iterations else 1) + 2 * r.divergence_iterations
     steps = len(timed)
     n_all = sim.model.fluid_count + sim.boundary.count
     converged = [r.density_error_max for r in timed if r.converged]
@@ -151,6 +152,7 @@ def run_case(spec: dict) -> dict:
         "simulated_s": simulated,
         "mean_dt_ms": 1e3 * simulated / max(steps, 1),
         "mean_iterations": sum(r.iterations for r in timed) / max(steps, 1),
+        "mean_divergence_iterations": sum(r.divergence_iterations for r in timed) / max(steps, 1),
         "max_compression_pct": 100 * max(converged, default=float("nan")),
         "step_max_compression_mean_pct": 100 * sum(r.density_error_max for r in timed) / max(steps, 1),
         "mean_compression_pct": 100 * sum(r.density_error_mean for r in timed) / max(steps, 1),
@@ -243,6 +245,7 @@ def _fmt(v, digits=3) -> str:
 COLUMNS = [
     ("case", "case"), ("method", "method"), ("threads", "thr"), ("fluid_particles", "fluid"),
     ("boundary_particles", "bnd"), ("steps", "steps"), ("mean_dt_ms", "dt ms"), ("mean_iterations", "iter"),
+    ("mean_divergence_iterations", "div iter"),
     ("unconverged_steps", "unconv."), ("max_compression_pct", "max comp %"),
     ("step_max_compression_mean_pct", "step max comp, mean %"), ("mean_compression_pct", "mean comp %"),
     ("wall_s", "wall s"), ("wall_per_simulated_s", "wall/sim s"), ("wall_per_step_ms", "ms/step"),
@@ -293,6 +296,11 @@ def run_bench(args) -> int:
             emit(many)
             if "error" not in one and "error" not in many:
                 ratios["threads_speedup"] = one["wall_s"] / many["wall_s"]
+        df = _child({**base, "kind": "dam", "name": "dam_break", "method": "dfsph", "threads": threads}, args.timeout)
+        emit(df)
+        ref = many if threads > 1 else one
+        if "error" not in df and "error" not in ref:
+            ratios["dfsph_over_pcisph_wall"] = df["wall_s"] / ref["wall_s"]
     if "wcsph" in cases:
         wbase = {**base, "spacing": 0.1 if quick else args.wcsph_spacing}
         if quick:

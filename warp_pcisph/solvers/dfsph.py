@@ -48,6 +48,10 @@ from . import kernels as K
 from .base import SolverBase
 
 ERROR_NORMS = ("max", "mean")
+PREDICTIONS = ("rate", "summation")
+MODES = {"divergence": 0, "rate": 1, "summation": 2}
+"""What the update kernel's error e_i is: Δt Dρ/Dt (divergence), ρ_i + Δt Dρ/Dt − ρ0 (the paper's predicted density)
+or the density summed at x* minus ρ0."""
 MIN_NEIGHBORS = {3: 20, 2: 7}
 """Fewest neighbours (fluid + boundary samples) of a particle the divergence solve corrects, by dimension."""
 
@@ -59,6 +63,7 @@ def dfsph_kernels(boundary_cls) -> SimpleNamespace:
     gradients = boundary_cls.density_gradients
     b_pressure = boundary_cls.pressure_accel
     b_rate = boundary_cls.density_rate
+    density_at = K.boundary_kernels(boundary_cls).density_at
 
     @wp.kernel(module="unique")
     def dfsph_factor(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32),
@@ -91,9 +96,9 @@ def dfsph_kernels(boundary_cls) -> SimpleNamespace:
                     rho: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32), a_base: wp.array(dtype=wp.vec3),
                     nl: NeighborLists, bd: Data, mass: float, rho0: float, dt: float, wall_increment: int,
                     # outputs
-                    a_p: wp.array(dtype=wp.vec3), v_pred: wp.array(dtype=wp.vec3)):
+                    a_p: wp.array(dtype=wp.vec3), v_pred: wp.array(dtype=wp.vec3), x_pred: wp.array(dtype=wp.vec3)):
         """a_i = −Σ_j m (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij minus the boundary's push (with ``wall_increment`` != 0 less
-        its push at p_i = 0); v*_i = v_i + Δt (``a_base`` + a_i)."""
+        its push at p_i = 0); v*_i = v_i + Δt (``a_base`` + a_i), x*_i = x_i + Δt v*_i."""
         i = wp.tid() + offset
         xi = x[i]
         ri = rho[i]
@@ -110,25 +115,34 @@ def dfsph_kernels(boundary_cls) -> SimpleNamespace:
         if wall_increment != 0:
             a += b_pressure(i, xi, 0.0, inv_ri2, rho0, nl, bd)
         a_p[i] = a
-        v_pred[i] = v[i] + dt * (a_base[i] + a)
+        vp = v[i] + dt * (a_base[i] + a)
+        v_pred[i] = vp
+        x_pred[i] = xi + dt * vp
 
     @wp.kernel(module="unique")
     def dfsph_update(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v_pred: wp.array(dtype=wp.vec3),
-                     rho: wp.array(dtype=wp.float32), nl: NeighborLists, bd: Data, mass: float, rho0: float, dt: float,
-                     density_weight: float, factor: wp.array(dtype=wp.float32), p_in: wp.array(dtype=wp.float32),
+                     x_pred: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32), nl: NeighborLists, bd: Data,
+                     mass: float, rho0: float, dt: float, mode: int, factor: wp.array(dtype=wp.float32),
+                     p_in: wp.array(dtype=wp.float32),
                      # outputs
                      p_out: wp.array(dtype=wp.float32), partial: wp.array2d(dtype=wp.float32)):
-        """e_i = ``density_weight`` (ρ_i − ρ0) + Δt Dρ_i/Dt at the velocities v*; p_out = p_in + f_i max(e_i, 0)/Δt²;
+        """The error e_i of ``mode`` (:data:`MODES`) at the velocities v*; p_out = p_in + f_i max(e_i, 0)/Δt²;
         reduces the compression max(e_i/ρ0, 0) of the particles with f_i > 0."""
         i = wp.tid() + offset
         xi = x[i]
-        vi = v_pred[i]
-        s = float(0.0)
-        slots = nl.fluid_slots
-        for k in range(nl.fluid_count[i]):
-            j = nl.fluid[i * slots + k]
-            s += wp.dot(vi - v_pred[j], xi - x[j]) * nl.fluid_grad[i * slots + k]
-        e = density_weight * (rho[i] - rho0) + dt * (mass * s + b_rate(i, xi, vi, rho0, nl, bd))
+        e = float(0.0)
+        if mode == 2:  # the density at x* = x + Δt v*, the boundary at the step's end
+            e = density_at(i, x_pred, nl, bd, mass, rho0) - rho0
+        else:
+            vi = v_pred[i]
+            s = float(0.0)
+            slots = nl.fluid_slots
+            for k in range(nl.fluid_count[i]):
+                j = nl.fluid[i * slots + k]
+                s += wp.dot(vi - v_pred[j], xi - x[j]) * nl.fluid_grad[i * slots + k]
+            e = dt * (mass * s + b_rate(i, xi, vi, rho0, nl, bd))
+            if mode == 1:
+                e += rho[i] - rho0
         f = factor[i]
         c = float(0.0)
         if f > 0.0:
@@ -198,6 +212,13 @@ class SolverDFSPH(SolverBase):
         """Constant-density iterations run even when the error is already below η (SPlisHSPlasH: 2)."""
         max_iterations: int = 100
         """Constant-density iteration cap; a step that reaches it is counted and reported as unconverged."""
+        prediction: str = "summation"
+        """The constant-density solve's predicted density: ``"summation"``, the density summed at
+        x* = x + Δt v* over the step's lists with the boundary at the step's end (as PCISPH predicts it), or
+        ``"rate"``, the paper's (and SPlisHSPlasH's) linear ρ_i + Δt Dρ_i/Dt. Measured on the dam break at
+        0.04 m (0.5 s, CFL 0.4): the largest true compression at the next step's start was 1.10 % with
+        ``"summation"`` and 11.6 % with ``"rate"`` (3.3 % at CFL 0.2), where the front hits the far wall
+        and the linear prediction reported 0.7-0.9 %."""
         divergence: bool = True
         """Run the divergence-free solve (SPlisHSPlasH: ``enableDivergenceSolver``)."""
         eta_divergence: float = 0.001
@@ -221,6 +242,7 @@ class SolverDFSPH(SolverBase):
                 if value >= 1.0:
                     raise InputError(f"dfsph.{name}: must be < 1 (a fraction, 0.01 = 1 %), got {value!r}")
             inputs.choice("dfsph.error", self.error, ERROR_NORMS)
+            inputs.choice("dfsph.prediction", self.prediction, PREDICTIONS)
             for suffix, low in (("", 1), ("_divergence", 0)):
                 lo, hi = f"min_iterations{suffix}", f"max_iterations{suffix}"
                 first = inputs.integer(f"dfsph.{lo}", getattr(self, lo), minimum=low)
@@ -267,9 +289,9 @@ class SolverDFSPH(SolverBase):
         m = self.model
         self.launcher.launch(self.k.accel, state.particle_count,
                              [state.x, state.v, state.rho, p, a_base, self.neighbors.lists, self.boundary.data, m.mass,
-                              m.rest_density, dt, wall_increment, self.a_p, self.v_pred])
+                              m.rest_density, dt, wall_increment, self.a_p, self.v_pred, self.x_pred])
 
-    def _iterate(self, state, dt: float, p, p_alt, factor, a_base, density: bool, limits) -> tuple:
+    def _iterate(self, state, dt: float, p, p_alt, factor, a_base, mode: str, limits) -> tuple:
         """Jacobi iterations from the pressure in ``p`` until the error is within ``limits`` = (η, norm, min, max).
 
         Returns (iterations, converged, max error, mean error, the final pressure's array); :attr:`a_p` and
@@ -277,15 +299,16 @@ class SolverDFSPH(SolverBase):
         """
         m = self.model
         eta, norm, first, cap = limits
-        increment = 0 if density else 1
+        increment = 1 if mode == "divergence" else 0
         self._accel(state, p, a_base, dt, increment)
         p_in, p_out = p, p_alt
         iterations = 0
         while True:
             self.err_partial.zero_()
             self.launcher.launch(self.k.update, state.particle_count,
-                                 [state.x, self.v_pred, state.rho, self.neighbors.lists, self.boundary.data, m.mass,
-                                  m.rest_density, dt, 1.0 if density else 0.0, factor, p_in, p_out, self.err_partial])
+                                 [state.x, self.v_pred, self.x_pred, state.rho, self.neighbors.lists,
+                                  self.boundary.data, m.mass, m.rest_density, dt, MODES[mode], factor, p_in, p_out,
+                                  self.err_partial])
             err_max, err_mean = self._read_errors(state.particle_count)
             self._accel(state, p_out, a_base, dt, increment)
             iterations += 1
@@ -304,7 +327,7 @@ class SolverDFSPH(SolverBase):
         self.launcher.launch(warm_start, n, [state.p_div, c.warm_start_divergence / dt, self.factor_div, self._pv])
         limits = (c.eta_divergence, "mean", c.min_iterations_divergence, c.max_iterations_divergence)
         iterations, converged, _, _, final = self._iterate(state, dt, self._pv, self._pv_alt, self.factor_div,
-                                                           self._no_accel, False, limits)
+                                                           self._no_accel, "divergence", limits)
         self.divergence_iterations = iterations
         self.divergence_unconverged += 0 if converged else 1
         wp.copy(state.v, self.v_pred, count=n)
@@ -325,7 +348,7 @@ class SolverDFSPH(SolverBase):
         self.launcher.launch(warm_start, state.particle_count, [self._p_prev, c.warm_start, self.factor, state.p])
         limits = (c.eta, c.error, c.min_iterations, c.max_iterations)
         iterations, converged, err_max, err_mean, final = self._iterate(state, dt, state.p, self._p_alt, self.factor,
-                                                                        self.a_nonp, True, limits)
+                                                                        self.a_nonp, c.prediction, limits)
         if final is not state.p:
             wp.copy(state.p, final)
         return iterations, converged, err_max, err_mean
