@@ -156,7 +156,7 @@ def _tank(method: str) -> wps.Scene:
     return s
 
 
-@pytest.mark.parametrize("method", ["pcisph", "wcsph"])
+@pytest.mark.parametrize("method", ["pcisph", "wcsph", "dfsph"])
 def test_a_registered_boundary_model_holds_a_tank(monkeypatch, method):
     """0.16 m of water in a 0.2 m box for 0.5 s with the walls as half-spaces: nothing escapes and the
     walls carry the water (its centre of mass moves less than a tenth of the spacing: measured 1.3 mm

@@ -26,7 +26,7 @@ def _last_frame(sim):
     return frames
 
 
-@pytest.mark.parametrize("method", ["pcisph", "wcsph"])
+@pytest.mark.parametrize("method", ["pcisph", "wcsph", "dfsph"])
 def test_python_resume_is_bit_identical(tmp_path, method):
     whole = _scene(method).build(threads=1)
     whole.run()

@@ -117,7 +117,16 @@ def _frame_recorder(run: RunData, spacing: float, front: bool):
     return cb
 
 
-def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0, dim: int = 3):
+def use_method(sc, method: str):
+    """Select the pressure solver ``method`` on ``sc`` with the validation's η (for a method that has one)."""
+    sc.method = method
+    cfg = sc.solver_config()
+    if hasattr(cfg, "eta"):
+        cfg.eta = ETA
+    return sc
+
+
+def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0, dim: int = 3, method: str = "pcisph"):
     """Martin & Moyce's column (a wide, 2a high) in a tank 8a long: a quasi-2D slab
     ``DAM_DEPTH_LAYERS`` spacings deep between free-slip walls, or (``dim=2``) a true 2D run."""
     from ..sim.scene import Scene
@@ -127,24 +136,23 @@ def dam_break_scene(spacing: float, a: float = DAM_A, gravity_scale: float = 1.0
     sc = Scene(name="validation_dam_break" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing,
                viscosity=VISCOSITY, rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=t_end,
                fps=20.0 / math.sqrt(a / (2 * G)))
-    sc.pcisph.eta = ETA
     sc.set_tank((0.0, 0.0, 0.0), (DAM_TANK_LENGTH * a, 2.5 * a, depth))
     sc.add_fluid_block((0.0, 0.0, 0.0), (a, 2 * a, depth))
-    return sc
+    return use_method(sc, method)
 
 
-def hydrostatic_scene(spacing: float, gravity_scale: float = 1.0, duration: float = HYD_DURATION, dim: int = 3):
+def hydrostatic_scene(spacing: float, gravity_scale: float = 1.0, duration: float = HYD_DURATION, dim: int = 3,
+                      method: str = "pcisph"):
     """A pool HYD_DEPTH deep at rest in a tank HYD_WIDTH wide (3D: square; 2D: a rectangle)."""
     from ..sim.scene import Scene
 
     sc = Scene(name="validation_hydrostatic" + ("_2d" if dim == 2 else ""), dim=dim, spacing=spacing,
                viscosity=VISCOSITY, rest_density=RHO0, gravity=(0.0, -G * gravity_scale, 0.0), duration=duration,
                fps=30.0)
-    sc.pcisph.eta = ETA
     width = HYD_WIDTH if dim == 3 else 0.0
     sc.set_tank((0.0, 0.0, 0.0), (HYD_WIDTH, 1.5 * HYD_DEPTH, width))
     sc.add_fluid_block((0.0, 0.0, 0.0), (HYD_WIDTH, HYD_DEPTH, width))
-    return sc
+    return use_method(sc, method)
 
 
 Configure = Callable[[object], None]
@@ -162,15 +170,16 @@ def timed_run(sim, run: RunData):
 
 
 def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = None,
-                  configure: Configure | None = None, gravity_scale: float = 1.0, log=print, dim: int = 3) -> RunData:
+                  configure: Configure | None = None, gravity_scale: float = 1.0, log=print, dim: int = 3,
+                  method: str = "pcisph") -> RunData:
     """The surge-front dam break at ``spacing``; ``configure(sim)`` may modify the built simulation (tests)."""
-    sc = dam_break_scene(spacing, gravity_scale=gravity_scale, dim=dim)
+    sc = dam_break_scene(spacing, gravity_scale=gravity_scale, dim=dim, method=method)
     sim = sc.build(device=device, threads=threads)
     sim.check_results = False  # escapes and unconverged steps are metrics here, not a reason to stop
     if configure is not None:
         configure(sim)
     run = RunData("dam_break" + ("_2d" if dim == 2 else ""), spacing, sim.model.fluid_count, sim.model.mass,
-                  eta=sc.pcisph.eta, max_iterations=sc.pcisph.max_iterations)
+                  eta=sc.solver_config().eta, max_iterations=sc.solver_config().max_iterations)
     sim.add_step_callback(run.records.append)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=True))
     summary = timed_run(sim, run)
@@ -181,16 +190,16 @@ def run_dam_break(spacing: float, device: str = "cpu", threads: int | None = Non
 
 def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = None,
                     configure: Configure | None = None, gravity_scale: float = 1.0,
-                    duration: float = HYD_DURATION, log=print, dim: int = 3) -> RunData:
+                    duration: float = HYD_DURATION, log=print, dim: int = 3, method: str = "pcisph") -> RunData:
     """The tank at rest; pressure and speeds are averaged per particle over the last quarter."""
-    sc = hydrostatic_scene(spacing, gravity_scale=gravity_scale, duration=duration, dim=dim)
+    sc = hydrostatic_scene(spacing, gravity_scale=gravity_scale, duration=duration, dim=dim, method=method)
     sim = sc.build(device=device, threads=threads)
     sim.check_results = False  # escapes and unconverged steps are metrics here, not a reason to stop
     if configure is not None:
         configure(sim)
     n = sim.model.fluid_count
-    run = RunData("hydrostatic" + ("_2d" if dim == 2 else ""), spacing, n, sim.model.mass, eta=sc.pcisph.eta,
-                  max_iterations=sc.pcisph.max_iterations)
+    run = RunData("hydrostatic" + ("_2d" if dim == 2 else ""), spacing, n, sim.model.mass, eta=sc.solver_config().eta,
+                  max_iterations=sc.solver_config().max_iterations)
     sim.add_frame_callback(_frame_recorder(run, spacing, front=False))
     sim.add_frame_callback(lambda f: run.extra.update(last_frame=(f.positions.astype(np.float64),
                                                                   f.pressure.astype(np.float64))))

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import InputError, OutputError, SimulationDiverged
+from ..solvers import METHODS
 from ..util import inputs
 from . import spheric2
 from .cases import (DAM2D_AOS, DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD2D_LAYERS, HYD_DEPTH, QUICK_SPACING, VISCOSITY,
@@ -43,6 +44,7 @@ class RunOptions:
     quick: bool = False
     device: str = "cpu"
     threads: int | None = None
+    method: str = "pcisph"
 
     @property
     def mode(self) -> str:
@@ -55,20 +57,21 @@ RunFn = Callable[[RunOptions], RunData]
 
 def _spheric2_run(o: RunOptions) -> RunData:
     duration = spheric2.QUICK_DURATION if o.quick else spheric2.FULL_DURATION
-    return spheric2.run_spheric2(o.spheric2_spacing, duration, o.device, o.threads)
+    return spheric2.run_spheric2(o.spheric2_spacing, duration, o.device, o.threads, method=o.method)
 
 
 def _dam2d(level: int) -> RunFn:
-    return lambda o: run_dam_break(DAM_A / DAM2D_AOS[o.mode][level], o.device, o.threads, dim=2)
+    return lambda o: run_dam_break(DAM_A / DAM2D_AOS[o.mode][level], o.device, o.threads, dim=2, method=o.method)
 
 
 RUNS: dict[str, RunFn] = {
-    **{f"dam_{label}": (lambda k: lambda o: run_dam_break(o.spacing * k, o.device, o.threads))(k)
+    **{f"dam_{label}": (lambda k: lambda o: run_dam_break(o.spacing * k, o.device, o.threads, method=o.method))(k)
        for label, k in DAM_LEVELS},
-    "hydrostatic": lambda o: run_hydrostatic(o.spacing, o.device, o.threads),
+    "hydrostatic": lambda o: run_hydrostatic(o.spacing, o.device, o.threads, method=o.method),
     "spheric2": _spheric2_run,
     **{f"dam2d_{label}": _dam2d(k) for k, (label, _) in enumerate(DAM_LEVELS)},
-    "hydrostatic_2d": lambda o: run_hydrostatic(HYD_DEPTH / HYD2D_LAYERS[o.mode], o.device, o.threads, dim=2),
+    "hydrostatic_2d": lambda o: run_hydrostatic(HYD_DEPTH / HYD2D_LAYERS[o.mode], o.device, o.threads, dim=2,
+                                                method=o.method),
 }
 """Every simulation a case can read, by key; ``dam_coarse``/``dam_medium``/``dam_fine`` run the
 quasi-2D slab at 2M, M, M/2; ``spheric2`` at ``--spheric2-spacing`` (0.02 m, 1.5 s; --quick 0.05 m, 0.6 s);
@@ -172,6 +175,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="coarse, fast version (about a minute on 2 cores)")
     parser.add_argument("--device", default="cpu", help="Warp device (default: cpu)")
     parser.add_argument("--threads", type=inputs.positive_int_arg, help="CPU worker threads (default: all cores)")
+    parser.add_argument("--method", default="pcisph", choices=list(METHODS),
+                        help="pressure solver of every run (default: pcisph)")
 
 
 def _spacing_arg(name: str, value) -> float:
@@ -208,7 +213,10 @@ def _check_args(args) -> tuple[list[str], RunOptions, Path]:
         raise InputError(f"--spacing: must be <= {largest:g} m (at least 4 particles across the dam column "
                          f"at {coarsest:g} M and across the pool), got {spacing!r}")
     out = inputs.writable_dir("--out-dir", getattr(args, "out_dir", None) or "validation_out")
-    opts = RunOptions(spacing, s2, quick, getattr(args, "device", None) or "cpu", getattr(args, "threads", None))
+    method = getattr(args, "method", None) or "pcisph"
+    inputs.choice("--method", method, tuple(METHODS))
+    opts = RunOptions(spacing, s2, quick, getattr(args, "device", None) or "cpu", getattr(args, "threads", None),
+                      method)
     return cases, opts, out
 
 
@@ -243,11 +251,13 @@ def run_validation(args) -> int:
     ctx = {"reference": load_martin_moyce(), "quick": quick}
     selected = [c for c in CASE_LIST if c.name in cases]
     s2 = f", spheric2 spacing {opts.spheric2_spacing:g} m" if "spheric2" in cases else ""
-    print(f"validation ({'quick' if quick else 'full'}), spacing {spacing:g} m{s2}, cases: {', '.join(cases)}")
+    print(f"validation ({'quick' if quick else 'full'}, {opts.method}), spacing {spacing:g} m{s2}, "
+          f"cases: {', '.join(cases)}")
     metrics: list[Metric] = []
     runs = _run_all({k for c in selected for k in c.runs}, opts, metrics)
-    report: dict = {"quick": quick, "spacing": spacing, "spheric2_spacing": opts.spheric2_spacing, "eta": ETA,
-                    "viscosity": VISCOSITY, "cases": {}, "tolerances": TOL}
+    report: dict = {"quick": quick, "method": opts.method, "spacing": spacing,
+                    "spheric2_spacing": opts.spheric2_spacing, "eta": ETA, "viscosity": VISCOSITY, "cases": {},
+                    "tolerances": TOL}
     for case in selected:
         if all(k in runs for k in case.runs):  # a case whose run diverged has its failing metric already
             m, d = case.evaluate(runs, ctx)

@@ -159,7 +159,7 @@ def write_report(out: Path, report: dict, metrics: list[Metric]) -> None:
     table = metrics_table(metrics)
     note = "" if report["plots"] else "\n(matplotlib is not installed: no plots were written)\n"
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
-    md = [f"# warp-pcisph validation ({'quick' if report['quick'] else 'full'})", "",
+    md = [f"# warp-pcisph validation ({'quick' if report['quick'] else 'full'}, {report.get('method', 'pcisph')})", "",
           f"Spacing M = {spacing:g} m (dam break at {', '.join(f'{spacing * k:g}' for _, k in DAM_LEVELS)} m), "
           f"eta {ETA:g}, viscosity {VISCOSITY:g} m^2/s, wall time {report['wall_s']:.1f} s.", "",
           table, "", note]

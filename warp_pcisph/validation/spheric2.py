@@ -207,9 +207,10 @@ def spheric2_scene(spacing: float, duration: float):
 
 
 def run_spheric2(spacing: float, duration: float, device: str = "cpu", threads: int | None = None,
-                 configure: Configure | None = None, log=print) -> RunData:
-    """Run SPHERIC Test 2; ``run.extra["probes"]`` holds {"t": frame times [s], "H1".. [m], "P1".. [Pa]}."""
+                 configure: Configure | None = None, log=print, method: str = "pcisph") -> RunData:
+    """Run SPHERIC Test 2 with ``method``; ``run.extra["probes"]``: {"t": frame times [s], "H1".. [m], "P1".. [Pa]}."""
     sc = spheric2_scene(spacing, duration)
+    sc.method = method
     sim = sc.build(device=device, threads=threads)
     sim.check_results = False  # escapes and unconverged steps are measured, not a reason to stop
     if configure is not None:
