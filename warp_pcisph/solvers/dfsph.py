@@ -46,6 +46,7 @@ from ..sph.state import Field
 from ..util import inputs
 from . import kernels as K
 from .base import SolverBase
+from .pcisph import scale_pressure
 
 ERROR_NORMS = ("max", "mean")
 PREDICTIONS = ("rate", "summation")
@@ -58,12 +59,10 @@ MIN_NEIGHBORS = {3: 20, 2: 7}
 
 @functools.cache
 def dfsph_kernels(boundary_cls) -> SimpleNamespace:
-    """DFSPH's kernels for one boundary model class: ``factor``, ``accel`` and ``update``."""
+    """DFSPH's kernels for one boundary model class: ``factor``, ``accel`` and ``update`` (:func:`update_kernel`)."""
     Data = boundary_cls.Data
     gradients = boundary_cls.density_gradients
     b_pressure = boundary_cls.pressure_accel
-    b_rate = boundary_cls.density_rate
-    density_at = K.boundary_kernels(boundary_cls).density_at
 
     @wp.kernel(module="unique")
     def dfsph_factor(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32),
@@ -119,6 +118,16 @@ def dfsph_kernels(boundary_cls) -> SimpleNamespace:
         v_pred[i] = vp
         x_pred[i] = xi + dt * vp
 
+    return SimpleNamespace(factor=dfsph_factor, accel=dfsph_accel, update=update_kernel(boundary_cls))
+
+
+@functools.cache
+def update_kernel(boundary_cls) -> wp.Kernel:
+    """The pressure update of both solves for one boundary model class."""
+    Data = boundary_cls.Data
+    b_rate = boundary_cls.density_rate
+    density_at = K.boundary_kernels(boundary_cls).density_at
+
     @wp.kernel(module="unique")
     def dfsph_update(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v_pred: wp.array(dtype=wp.vec3),
                      x_pred: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32), nl: NeighborLists, bd: Data,
@@ -151,7 +160,7 @@ def dfsph_kernels(boundary_cls) -> SimpleNamespace:
         wp.atomic_max(partial, chunk, K.ERR_MAX, c)
         wp.atomic_add(partial, chunk, K.ERR_SUM, c)
 
-    return SimpleNamespace(factor=dfsph_factor, accel=dfsph_accel, update=dfsph_update)
+    return dfsph_update
 
 
 @wp.kernel
@@ -165,15 +174,6 @@ def warm_start(offset: int, chunk: int, stored: wp.array(dtype=wp.float32), scal
     if factor[i] > 0.0:
         w = scale * stored[i]
     p[i] = w
-
-
-@wp.kernel
-def scaled(offset: int, chunk: int, src: wp.array(dtype=wp.float32), scale: float,
-           # outputs
-           dst: wp.array(dtype=wp.float32)):
-    """dst = ``scale`` × src."""
-    i = wp.tid() + offset
-    dst[i] = scale * src[i]
 
 
 class SolverDFSPH(SolverBase):
@@ -331,7 +331,7 @@ class SolverDFSPH(SolverBase):
         self.divergence_iterations = iterations
         self.divergence_unconverged += 0 if converged else 1
         wp.copy(state.v, self.v_pred, count=n)
-        self.launcher.launch(scaled, n, [final, dt, state.p_div])
+        self.launcher.launch(scale_pressure, n, [final, dt, state.p_div])
 
     def _nonpressure(self, state, dt: float) -> None:
         """The divergence solve once per step (a halved retry keeps its velocities), then the non-pressure pass."""
