@@ -3,11 +3,12 @@
 
 Needs a source checkout with ``../shared/anchors/splishsplash`` (SPlisHSPlasH's headless
 driver; its README has the setup command), so it lives here and not in the installed
-``warp-pcisph bench``. For each thread count (1 and all cores) it runs our PCISPH dam
-break (``warp_pcisph.cli.bench`` case ``dam_break``) and SPlisHSPlasH 2.19 PCISPH
-(maxError 1 %) timed with ``--light`` (solver only), then one SPlisHSPlasH run with its
-per-step statistics for its compression; prints one table and the wall-time ratios and
-writes JSON. "max comp %" is the largest per-step max compression over converged steps;
+``warp-pcisph bench``. For each thread count (1 and all cores) and each method (PCISPH, then
+DFSPH) it runs our dam break (``warp_pcisph.cli.bench`` case ``dam_break``) and SPlisHSPlasH
+2.19's same method (maxError 1 %; its DFSPH with its other defaults: maxErrorV 0.1 %, the
+divergence solve on) timed with ``--light`` (solver only), then one SPlisHSPlasH PCISPH run
+with its per-step statistics for its compression; prints one table and the wall-time ratios
+and writes JSON. "max comp %" is the largest per-step max compression over converged steps;
 "step max comp, mean %" averages the per-step max over steps (the figure the
 SPlisHSPlasH driver reports).
 
@@ -39,12 +40,19 @@ def find_anchor(explicit: str | None) -> Path | None:
     return None
 
 
-def run_splishsplash(anchor: Path, threads: int, stop_at: float, timeout: float, light: bool = True) -> dict:
-    """One SPlisHSPlasH PCISPH run (maxError 1 %) through the anchor's run.sh; returns a table row."""
-    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"warp_pcisph_bench_sph_{os.getpid()}_{threads}_{int(light)}"
+SPH_METHODS = {"pcisph": 1, "dfsph": 4}
+"""Our method name -> SPlisHSPlasH's ``simulationMethod`` (the anchor driver's ``--method``)."""
+
+
+def run_splishsplash(anchor: Path, threads: int, stop_at: float, timeout: float, light: bool = True,
+                     method: str = "pcisph") -> dict:
+    """One SPlisHSPlasH run of ``method`` (maxError 1 %) through the anchor's run.sh; returns a table row."""
+    out = (Path(os.environ.get("TMPDIR", "/tmp"))
+           / f"warp_pcisph_bench_sph_{os.getpid()}_{threads}_{int(light)}_{method}")
     shutil.rmtree(out, ignore_errors=True)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    cmd = ["bash", str(anchor / "run.sh"), str(out), "--method", "1", "--max-error", "1.0", "--stop-at", str(stop_at)]
+    cmd = ["bash", str(anchor / "run.sh"), str(out), "--method", str(SPH_METHODS[method]), "--max-error", "1.0",
+           "--stop-at", str(stop_at)]
     if light:
         cmd.append("--light")
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
@@ -66,7 +74,7 @@ def run_splishsplash(anchor: Path, threads: int, stop_at: float, timeout: float,
     bnd = int(sm.get("n_boundary_particles") or 0)
     return {
         "case": "splishsplash" + ("" if light else " (with stats)"),
-        "method": "SPlisHSPlasH 2.19 PCISPH",
+        "method": f"SPlisHSPlasH 2.19 {method.upper()}",
         "threads": threads,
         "fluid_particles": fluid,
         "boundary_particles": bnd,
@@ -74,6 +82,7 @@ def run_splishsplash(anchor: Path, threads: int, stop_at: float, timeout: float,
         "simulated_s": sim_t,
         "mean_dt_ms": 1e3 * sim_t / steps,
         "mean_iterations": float(sm["mean_iterations"]),
+        "mean_divergence_iterations": float(sm.get("mean_iterations_V") or 0.0),
         "max_compression_pct": float("nan"),
         "step_max_compression_mean_pct": float(sm.get("mean_rho_err_max_pct", float("nan"))),
         "mean_compression_pct": float(sm.get("mean_rho_err_pos_pct", float("nan"))),
@@ -109,15 +118,17 @@ def main(argv=None) -> int:
     rows, ratios = [], {}
     print(bench.format_table([]))
     for t in sorted({1, threads}):
-        ours = bench._child({"kind": "dam", "name": "dam_break", "method": "pcisph", "threads": t,
-                             "spacing": args.spacing, "duration": args.duration,
-                             "stiffness": bench.DEFAULT_WCSPH_STIFFNESS}, args.timeout)
-        theirs = run_splishsplash(anchor, t, args.duration, args.timeout, light=True)
-        for row in (ours, theirs):
-            rows.append(row)
-            print(bench.format_table([row]).splitlines()[-1], flush=True)
-        if "error" not in ours and "error" not in theirs:
-            ratios[f"splishsplash_over_ours_wall_{t}_threads"] = theirs["wall_s"] / ours["wall_s"]
+        for method in SPH_METHODS:
+            ours = bench._child({"kind": "dam", "name": "dam_break", "method": method, "threads": t,
+                                 "spacing": args.spacing, "duration": args.duration,
+                                 "stiffness": bench.DEFAULT_WCSPH_STIFFNESS}, args.timeout)
+            theirs = run_splishsplash(anchor, t, args.duration, args.timeout, light=True, method=method)
+            for row in (ours, theirs):
+                rows.append(row)
+                print(bench.format_table([row]).splitlines()[-1], flush=True)
+            if "error" not in ours and "error" not in theirs:
+                suffix = "" if method == "pcisph" else f"_{method}"
+                ratios[f"splishsplash_over_ours_wall_{t}_threads{suffix}"] = theirs["wall_s"] / ours["wall_s"]
     row = run_splishsplash(anchor, threads, args.duration, args.timeout, light=False)
     rows.append(row)
     print(bench.format_table([row]).splitlines()[-1], flush=True)
