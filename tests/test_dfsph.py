@@ -192,3 +192,23 @@ def test_emitter_sink_and_checkpoint_are_bit_identical(tmp_path):
     assert all(np.array_equal(a, b) for a, b in zip(got, ref))
     assert np.abs(ref[3]).max() > 0  # the divergence solve's pressure is not all zero
     again.close()
+
+
+def test_cli_writes_usd_frames_with_the_same_attributes(tmp_path, capsys, monkeypatch):
+    """``warp-pcisph run dam_break --method dfsph`` writes the frames PCISPH writes: the same attributes
+    (density, pressure, speed primvars ...) with their types, and the summary line counts both solves."""
+    from test_hardening import run_main
+
+    from warp_pcisph.export.info import describe
+
+    monkeypatch.chdir(tmp_path)
+    out = {}
+    for method in ("pcisph", "dfsph"):
+        code, stdout, err = run_main(capsys, "run", "dam_break", "--spacing", "0.1", "--duration", "0.2", "--fps",
+                                     "10", "--threads", "1", "--method", method, "--out", f"{method}.usd")
+        assert code == 0, err
+        d = describe(tmp_path / f"{method}.usd")
+        assert d["frames"] == 3 and not d["problems"]
+        out[method] = (d["attributes"], stdout)
+    assert out["dfsph"][0] == out["pcisph"][0]
+    assert " divergence, max compression" in out["dfsph"][1] and " divergence" not in out["pcisph"][1]
