@@ -81,11 +81,11 @@ def tank():
 
 
 def test_tank_at_rest(tank):
-    """Measured at 2 s (420 steps of 4.76 ms, 2 + 1 iterations each): max speed 18.2 mm/s, median 4.6 mm/s, mean
-    5.1 mm/s; PCISPH on the same tank: 10.7, 0.7 and 1.2 mm/s. DFSPH misses the PCISPH targets (10 and 1 mm/s)
+    """Measured at 2 s (420 steps of 4.76 ms, 2 + 1 iterations each): max speed 15.7 mm/s, median 4.7 mm/s, mean
+    5.2 mm/s; PCISPH on the same tank: 10.7, 0.7 and 1.2 mm/s. DFSPH misses the PCISPH targets (10 and 1 mm/s)
     here: every step the warm start keeps half the pressure and two Jacobi iterations rebuild the rest from
-    the local compression (at most 0.85 %). Measured variants: 4 minimum iterations 15.0 / 2.6 mm/s, Δt <= 2 ms
-    11.1 / 2.2 mm/s, warm start 0.8 132 / 25 mm/s, no divergence solve 62 / 19 mm/s."""
+    the local compression (at most 0.82 %). Measured variants (before the warm-start cap): 4 minimum iterations
+    15.0 / 2.6 mm/s, Δt <= 2 ms 11.1 / 2.2 mm/s, warm start 0.8 132 / 25 mm/s, no divergence solve 62 / 19 mm/s."""
     sim, recs, _ = tank
     speed = np.linalg.norm(sim.velocities(), axis=1)
     assert all(r.converged and r.escaped == 0 for r in recs)
@@ -95,7 +95,7 @@ def test_tank_at_rest(tank):
 
 def test_tank_pressure_is_hydrostatic(tank):
     """One frame's pressure field against ρ0 g (H − y) below the top 3 layers: measured at most P_L2 over the
-    frames of the last 0.5 s 6.8 % (PCISPH: 2.3 %; the target, 3 %, is not met; 3.6 % with 4 minimum iterations)."""
+    frames of the last 0.5 s 6.3 % (PCISPH: 2.3 %; the target, 3 %, is not met; 3.6 % with 4 minimum iterations)."""
     sim, _, late = tank
     s = sim.model.spacing
     errs = []
@@ -109,14 +109,14 @@ def test_tank_pressure_is_hydrostatic(tank):
 
 def test_dam_break_holds_eta_on_every_step():
     """The built-in dam break at 0.05 m (1,728 particles) for 0.5 s: every step converged with its predicted
-    compression <= η = 1 % (measured 0.999 %); the true compression (the density summed at the next step's
-    positions, neighbours that entered the support included) measured at most 1.20 %, above 1 % after one of
-    113 steps; 2.31 + 1.12 iterations per step."""
+    compression <= η = 1 % (measured 0.996 %); the true compression (the density summed at the next step's
+    positions, neighbours that entered the support included) measured at most 1.04 %, above 1 % after one of
+    121 steps; 2.19 + 1.11 iterations per step."""
     sim = _dam().build(threads=1)
     recs = _records(sim)
     true = _true_compression(sim, recs)
     summary = sim.run()
-    assert max(true) < 0.013 and sum(c > 0.01 for c in true) <= 1
+    assert max(true) < 0.011 and sum(c > 0.01 for c in true) <= 1
     assert summary.unconverged_steps == 0 and summary.max_escaped == 0 and summary.halved_steps == 0
     assert max(r.density_error_max for r in recs) <= 0.01 + 1e-6
     assert min(r.divergence_iterations for r in recs) >= 1 and min(r.iterations for r in recs) >= 2
@@ -125,7 +125,8 @@ def test_dam_break_holds_eta_on_every_step():
 
 def test_the_linear_prediction_misses_the_wall_impact():
     """The paper's ρ* = ρ + Δt Dρ/Dt (``prediction = "rate"``) on the same dam break reports <= 1 % while the
-    true compression reaches 10.4 % at the far wall: why ``"summation"`` is the default."""
+    true compression reaches 10.1 % at the far wall (above 1 % after 12 of 125 steps): why ``"summation"`` is
+    the default."""
     sc = _dam()
     sc.dfsph.prediction = "rate"
     sim = sc.build(threads=1)
@@ -137,7 +138,7 @@ def test_the_linear_prediction_misses_the_wall_impact():
 
 
 def test_2d_dam_break():
-    """The built-in 2D dam break at 0.02 m for 0.3 s (900 particles, 99 steps, 4.77 + 1.68 iterations): 0
+    """The built-in 2D dam break at 0.02 m for 0.3 s (900 particles, 182 steps, 2.15 + 1.03 iterations): 0
     unconverged steps, predicted compression <= 1 %, every particle stays in its plane."""
     sc = _dam(spacing=0.02, duration=0.3, dim=2)
     sim = sc.build(threads=1)
@@ -151,7 +152,8 @@ def test_2d_dam_break():
 
 def test_moving_paddle():
     """The built-in paddle at 0.04 m for 1 s (850 particles, the paddle at up to 0.39 m/s, 200 steps, 2.04 + 1.00
-    iterations): 0 unconverged, nothing escapes, the true compression measured at most 0.84 %."""
+    iterations): 0 unconverged, nothing escapes, the true compression measured at most 0.84 % (the moving
+    wall's density rate and its density at the step's end are in both solves)."""
     sc = wps.load_scene("paddle")
     sc.spacing, sc.duration, sc.fps, sc.method = 0.04, 1.0, 10.0, "dfsph"
     sim = sc.build(threads=1)
@@ -172,7 +174,7 @@ def _glass(duration):
 
 def test_emitter_sink_and_checkpoint_are_bit_identical(tmp_path):
     """The glass scene at 0.02 m with a sink over its floor: the emitter adds particles, the sink removes
-    them (measured: 160 emitted, 56 removed in 0.8 s), and a run resumed from a checkpoint at 0.4 s on 2 threads
+    them (measured: 160 emitted, 58 removed in 0.8 s), and a run resumed from a checkpoint at 0.4 s on 2 threads
     ends bit for bit where the uninterrupted one on 1 thread does (positions, velocities, the pressure and the
     divergence solve's warm start)."""
     whole = _glass(0.8).build(threads=1)
@@ -212,3 +214,15 @@ def test_cli_writes_usd_frames_with_the_same_attributes(tmp_path, capsys, monkey
         out[method] = (d["attributes"], stdout)
     assert out["dfsph"][0] == out["pcisph"][0]
     assert " divergence, max compression" in out["dfsph"][1] and " divergence" not in out["pcisph"][1]
+
+
+def test_2d_tank_at_rest_needs_the_depth_bound():
+    """The validation's 2D tank at rest (20 layers of 5 mm, 0.1 m deep) for 0.3 s: with the depth bound
+    (Δt = 0.98 ms) every step converges in at most 26 iterations (1 s: 2.07 + 1.02 per step, late RMS speed
+    3.0 mm/s). With ``depth_bound = False`` it stepped at 4.2 ms, needed up to 100 iterations and diverged at
+    0.08 s (a projected update at half gain, tried instead, also needed up to 100 iterations)."""
+    from warp_pcisph.validation.cases import HYD_DEPTH, run_hydrostatic
+
+    run = run_hydrostatic(HYD_DEPTH / 20, dim=2, method="dfsph", duration=0.3, log=lambda *a: None)
+    assert all(r.converged for r in run.records) and max(r.escaped for r in run.records) == 0
+    assert max(r.dt for r in run.records) < 1.0e-3 and max(r.iterations for r in run.records) <= 30

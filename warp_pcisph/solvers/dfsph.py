@@ -20,160 +20,34 @@ As in SPlisHSPlasH, an iteration only adds pressure where the fluid is compresse
 diagonal, an update that also took pressure back (a projected Jacobi iteration) oscillated with
 period 2 and grew (measured: a 0.4 m tank at Δt = 5 ms reached 10^13 Pa at the fourth step);
 the warm start's fraction below 1 is what lets a pressure fall from one step to the next.
-Dρ_i/Dt = m Σ_j (v_i − v_j)·∇W_ij plus the boundary's ``density_rate``, with the
-velocities that the current pressures give.
+Dρ_i/Dt = m Σ_j (v_i − v_j)·∇W_ij plus the boundary's ``density_rate``, at the current pressures' velocities.
 
 As in SPlisHSPlasH (``TimeStepDFSPH``): the divergence solve leaves particles with fewer than
 20 neighbours (7 in 2D; fluid and boundary samples) alone; its error is the mean of
 Δt max(Dρ/Dt, 0)/ρ0 over the particles; each warm start is a fraction of the previous step's
 pressure, stored independently of Δt (the density solve's p [Pa], the divergence solve's
-p^v Δt [Pa s]). The boundary's pressure term in the divergence solve is its push at p^v minus
-its push at zero pressure (a hydrostatic wall pressure pushes at zero fluid pressure; the
-divergence solve's pressure is a correction, not a pressure that a wall holds).
+p^v Δt [Pa s]), the density solve's capped (``warm_start_cap``). Unlike the paper's CFL step alone,
+the adaptive step is also bounded by the depth of the water (:meth:`SolverDFSPH.max_dt`): a deep
+column at a step far above it needed up to 100 iterations per step and diverged. In the divergence
+solve the boundary pushes with its term at p^v less its term at zero pressure (a hydrostatic wall
+pressure pushes at p = 0; p^v corrects a velocity, no wall holds it).
 """
 import dataclasses
-import functools
 import math
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import warp as wp
 
 from ..errors import InputError
 from ..sph.launcher import Launcher
-from ..sph.neighbors import NeighborLists
 from ..sph.state import Field
 from ..util import inputs
-from . import kernels as K
 from .base import SolverBase
+from .dfsph_kernels import MIN_NEIGHBORS, MODES, dfsph_kernels, prototype_factor, warm_start
 from .pcisph import scale_pressure
 
 ERROR_NORMS = ("max", "mean")
 PREDICTIONS = ("rate", "summation")
-MODES = {"divergence": 0, "rate": 1, "summation": 2}
-"""What the update kernel's error e_i is: Δt Dρ/Dt (divergence), ρ_i + Δt Dρ/Dt − ρ0 (the paper's predicted density)
-or the density summed at x* minus ρ0."""
-MIN_NEIGHBORS = {3: 20, 2: 7}
-"""Fewest neighbours (fluid + boundary samples) of a particle the divergence solve corrects, by dimension."""
-
-
-@functools.cache
-def dfsph_kernels(boundary_cls) -> SimpleNamespace:
-    """DFSPH's kernels for one boundary model class: ``factor``, ``accel`` and ``update`` (:func:`update_kernel`)."""
-    Data = boundary_cls.Data
-    gradients = boundary_cls.density_gradients
-    b_pressure = boundary_cls.pressure_accel
-
-    @wp.kernel(module="unique")
-    def dfsph_factor(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32),
-                     nl: NeighborLists, bd: Data, mass: float, rho0: float, a_eps: float, min_neighbors: int,
-                     # outputs
-                     factor: wp.array(dtype=wp.float32), factor_div: wp.array(dtype=wp.float32)):
-        """f_i = ρ_i² / A_i [m²] (0 where A_i <= ``a_eps``); ``factor_div`` is f_i, or 0 for a particle with
-        fewer than ``min_neighbors`` neighbours."""
-        i = wp.tid() + offset
-        xi = x[i]
-        sf = wp.vec3(0.0, 0.0, 0.0)
-        s2 = float(0.0)
-        slots = nl.fluid_slots
-        for k in range(nl.fluid_count[i]):
-            gw = (xi - x[nl.fluid[i * slots + k]]) * (nl.fluid_grad[i * slots + k] * mass)
-            sf += gw
-            s2 += wp.dot(gw, gw)
-        db, gb = gradients(i, xi, rho0, nl, bd)
-        a = wp.dot(sf + db, sf + gb) + s2
-        f = float(0.0)
-        if a > a_eps:
-            f = rho[i] * rho[i] / a
-        factor[i] = f
-        if nl.fluid_count[i] + nl.boundary_count[i] < min_neighbors:
-            f = 0.0
-        factor_div[i] = f
-
-    @wp.kernel(module="unique")
-    def dfsph_accel(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                    rho: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32), a_base: wp.array(dtype=wp.vec3),
-                    nl: NeighborLists, bd: Data, mass: float, rho0: float, dt: float, wall_increment: int,
-                    # outputs
-                    a_p: wp.array(dtype=wp.vec3), v_pred: wp.array(dtype=wp.vec3), x_pred: wp.array(dtype=wp.vec3)):
-        """a_i = −Σ_j m (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij minus the boundary's push (with ``wall_increment`` != 0 less
-        its push at p_i = 0); v*_i = v_i + Δt (``a_base`` + a_i), x*_i = x_i + Δt v*_i."""
-        i = wp.tid() + offset
-        xi = x[i]
-        ri = rho[i]
-        inv_ri2 = 1.0 / (ri * ri)
-        pp = p[i]
-        pi = pp * inv_ri2
-        a = wp.vec3(0.0, 0.0, 0.0)
-        slots = nl.fluid_slots
-        for k in range(nl.fluid_count[i]):
-            j = nl.fluid[i * slots + k]
-            rj = rho[j]
-            a -= (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass * (pi + p[j] / (rj * rj)))
-        a -= b_pressure(i, xi, pp, inv_ri2, rho0, nl, bd)
-        if wall_increment != 0:
-            a += b_pressure(i, xi, 0.0, inv_ri2, rho0, nl, bd)
-        a_p[i] = a
-        vp = v[i] + dt * (a_base[i] + a)
-        v_pred[i] = vp
-        x_pred[i] = xi + dt * vp
-
-    return SimpleNamespace(factor=dfsph_factor, accel=dfsph_accel, update=update_kernel(boundary_cls))
-
-
-@functools.cache
-def update_kernel(boundary_cls) -> wp.Kernel:
-    """The pressure update of both solves for one boundary model class."""
-    Data = boundary_cls.Data
-    b_rate = boundary_cls.density_rate
-    density_at = K.boundary_kernels(boundary_cls).density_at
-
-    @wp.kernel(module="unique")
-    def dfsph_update(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v_pred: wp.array(dtype=wp.vec3),
-                     x_pred: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32), nl: NeighborLists, bd: Data,
-                     mass: float, rho0: float, dt: float, mode: int, factor: wp.array(dtype=wp.float32),
-                     p_in: wp.array(dtype=wp.float32),
-                     # outputs
-                     p_out: wp.array(dtype=wp.float32), partial: wp.array2d(dtype=wp.float32)):
-        """The error e_i of ``mode`` (:data:`MODES`) at the velocities v*; p_out = p_in + f_i max(e_i, 0)/Δt²;
-        reduces the compression max(e_i/ρ0, 0) of the particles with f_i > 0."""
-        i = wp.tid() + offset
-        xi = x[i]
-        e = float(0.0)
-        if mode == 2:  # the density at x* = x + Δt v*, the boundary at the step's end
-            e = density_at(i, x_pred, nl, bd, mass, rho0) - rho0
-        else:
-            vi = v_pred[i]
-            s = float(0.0)
-            slots = nl.fluid_slots
-            for k in range(nl.fluid_count[i]):
-                j = nl.fluid[i * slots + k]
-                s += wp.dot(vi - v_pred[j], xi - x[j]) * nl.fluid_grad[i * slots + k]
-            e = dt * (mass * s + b_rate(i, xi, vi, rho0, nl, bd))
-            if mode == 1:
-                e += rho[i] - rho0
-        f = factor[i]
-        c = float(0.0)
-        if f > 0.0:
-            c = wp.max(e / rho0, 0.0)
-        p_out[i] = p_in[i] + f * rho0 * c / (dt * dt)
-        wp.atomic_max(partial, chunk, K.ERR_MAX, c)
-        wp.atomic_add(partial, chunk, K.ERR_SUM, c)
-
-    return dfsph_update
-
-
-@wp.kernel
-def warm_start(offset: int, chunk: int, stored: wp.array(dtype=wp.float32), scale: float,
-               factor: wp.array(dtype=wp.float32),
-               # outputs
-               p: wp.array(dtype=wp.float32)):
-    """p = ``scale`` × the stored value where the factor is > 0, else 0."""
-    i = wp.tid() + offset
-    w = float(0.0)
-    if factor[i] > 0.0:
-        w = scale * stored[i]
-    p[i] = w
 
 
 class SolverDFSPH(SolverBase):
@@ -184,7 +58,7 @@ class SolverDFSPH(SolverBase):
         boundary: the scene's :class:`~warp_pcisph.boundary.base.Boundary`.
         launcher: chunked launcher.
         config: thresholds, iteration bounds and warm starts (:class:`SolverDFSPH.Config`).
-        pressure_factor: ``time.pressure_factor`` (DFSPH has no pressure bound on the step; unused).
+        pressure_factor: ``time.pressure_factor``: the adaptive step is at most this times :meth:`max_dt` [1].
 
     Attributes:
         factor: f_i = ρ_i² / A_i of the step's positions [m²] (the paper's α_i ρ_i).
@@ -196,8 +70,9 @@ class SolverDFSPH(SolverBase):
     name = "dfsph"
     state_fields = (Field("p_div", "float32", "the divergence solve's pressure times its step, p^v Δt [Pa s] "
                           "(its warm start)"),)
-    bound_field = "dfsph"
-    bound_text = "the solver's pressure bound (none for DFSPH)"
+    bound_field = "dfsph.eta"
+    bound_text = ("the solver's pressure bound (for DFSPH: dfsph.eta, dfsph.min_iterations, dfsph.warm_start "
+                  "and the depth of the water)")
 
     @dataclass
     class Config:
@@ -228,9 +103,18 @@ class SolverDFSPH(SolverBase):
         """Divergence iterations run even when the error is already below ``eta_divergence``."""
         max_iterations_divergence: int = 100
         """Divergence iteration cap (a solve that reaches it is counted in ``divergence_unconverged``)."""
+        depth_bound: bool = True
+        """Bound the adaptive step by the depth of the water (:meth:`SolverDFSPH.max_dt`) besides the CFL rule;
+        False: the paper's CFL step alone (measured: the quick validation's 2D tank at rest, 20 layers at
+        Δt = 4.2 ms, needed up to 100 iterations a step and diverged at 0.08 s)."""
         warm_start: float = 0.5
         """The constant-density solve starts from this fraction of the previous step's pressure [1]
         (SPlisHSPlasH: 0.5; 0: from p = 0)."""
+        warm_start_cap: float = 2.0
+        """The constant-density solve's warm start is at most this times ρ0 |g| H (H the fluid's height) [1];
+        0: no cap. Without it a pressure that an iteration could only add to grew at a particle near the
+        surface of the settling tank to 84 kPa (30 ρ0 g H) and its warm start shot it out at 14 m/s;
+        SPlisHSPlasH caps its warm start too."""
         warm_start_divergence: float = 0.5
         """The divergence solve starts from this fraction of the previous step's p^v Δt, over Δt [1]
         (SPlisHSPlasH: 0.5)."""
@@ -249,8 +133,11 @@ class SolverDFSPH(SolverBase):
                 cap = getattr(self, hi)
                 if isinstance(cap, bool) or not isinstance(cap, int) or cap < max(first, 1):
                     raise InputError(f"dfsph.{hi}: must be an integer >= max(dfsph.{lo}, 1), got {cap!r}")
-            if not isinstance(self.divergence, bool):
-                raise InputError(f"dfsph.divergence: expected True or False, got {self.divergence!r}")
+            for name in ("divergence", "depth_bound"):
+                if not isinstance(getattr(self, name), bool):
+                    raise InputError(f"dfsph.{name}: expected True or False, got {getattr(self, name)!r}")
+            if inputs.finite("dfsph.warm_start_cap", self.warm_start_cap) < 0.0:
+                raise InputError(f"dfsph.warm_start_cap: must be >= 0, got {self.warm_start_cap!r}")
             for name in ("warm_start", "warm_start_divergence"):
                 w = inputs.finite(f"dfsph.{name}", getattr(self, name))
                 if not 0.0 <= w < 1.0:  # at 1 a pressure could never fall (the iterations only add to it)
@@ -273,10 +160,27 @@ class SolverDFSPH(SolverBase):
         self._prev_version = -1
         self._div_version = -1
         self._a_eps = 1e-6 * (model.rest_density / model.h) ** 2
+        self.prototype_factor = prototype_factor(model.spacing, model.h, model.mass, model.rest_density, model.dim)
         self.divergence_iterations = 0
         self.divergence_unconverged = 0
         # the artificial viscosity's speed of sound: PCISPH's rule, 10 sqrt(2 g H0), so both methods model one fluid
         self._set_sound_speed(10.0 * math.sqrt(2.0 * self.gravity_norm * model.initial_height))
+
+    def max_dt(self, fluid_height: float) -> float:
+        """Largest step [s] at which ``min_iterations`` build the pressure of a column ``fluid_height`` [m] deep.
+
+        An iteration adds at most f η ρ0 / Δt² of pressure where the compression is η (f the factor of
+        a particle in a full lattice, :attr:`prototype_factor`), and each step has to rebuild the
+        (1 − w) ρ0 g H of the hydrostatic pressure that the warm start w did not keep:
+        Δt <= sqrt(k η f / ((1 − w) g H)). PCISPH's depth bound with DFSPH's gain (the exact diagonal,
+        twice PCISPH's δ), k = 2 and w = 0.5: 1.6 times PCISPH's. inf with ``depth_bound`` off.
+        """
+        c = self.config
+        g = self.gravity_norm
+        if not c.depth_bound or g <= 0.0 or fluid_height <= 0.0:
+            return math.inf
+        return math.sqrt(c.min_iterations * c.eta * self.prototype_factor
+                         / ((1.0 - c.warm_start) * g * max(fluid_height, self.model.spacing)))
 
     def _after_density(self, state) -> None:
         """The factors of the new positions."""
@@ -291,24 +195,36 @@ class SolverDFSPH(SolverBase):
                              [state.x, state.v, state.rho, p, a_base, self.neighbors.lists, self.boundary.data, m.mass,
                               m.rest_density, dt, wall_increment, self.a_p, self.v_pred, self.x_pred])
 
-    def _iterate(self, state, dt: float, p, p_alt, factor, a_base, mode: str, limits) -> tuple:
-        """Jacobi iterations from the pressure in ``p`` until the error is within ``limits`` = (η, norm, min, max).
+    def _update(self, state, dt: float, mode: str, factor, p_in, p_out) -> None:
+        m = self.model
+        self.launcher.launch(self.k.update, state.particle_count,
+                             [state.x, self.v_pred, self.x_pred, state.rho, self.neighbors.lists, self.boundary.data,
+                              m.mass, m.rest_density, dt, MODES[mode], factor, p_in, p_out, self.err_partial])
 
+    def _warm_cap(self, mode: str) -> float:
+        """The largest warm-start pressure [Pa]: ``warm_start_cap`` ρ0 |g| H for the density solve, none for the
+        divergence solve."""
+        cap = self.config.warm_start_cap * self.model.rest_density * self.gravity_norm
+        if mode == "divergence" or cap <= 0.0:
+            return 3.0e38
+        return cap * max(self.fluid_height, self.model.spacing)
+
+    def _iterate(self, state, dt: float, warm: tuple, p, p_alt, factor, a_base, mode: str, limits) -> tuple:
+        """Jacobi iterations from the warm start until the error is within ``limits`` = (η, norm, min, max).
+
+        ``warm`` = (stored, scale): p starts as scale × stored, at most :meth:`_warm_cap`.
         Returns (iterations, converged, max error, mean error, the final pressure's array); :attr:`a_p` and
         :attr:`v_pred` hold what the final pressure gives.
         """
-        m = self.model
         eta, norm, first, cap = limits
         increment = 1 if mode == "divergence" else 0
+        self.launcher.launch(warm_start, state.particle_count, [warm[0], warm[1], self._warm_cap(mode), factor, p])
         self._accel(state, p, a_base, dt, increment)
         p_in, p_out = p, p_alt
         iterations = 0
         while True:
             self.err_partial.zero_()
-            self.launcher.launch(self.k.update, state.particle_count,
-                                 [state.x, self.v_pred, self.x_pred, state.rho, self.neighbors.lists,
-                                  self.boundary.data, m.mass, m.rest_density, dt, MODES[mode], factor, p_in, p_out,
-                                  self.err_partial])
+            self._update(state, dt, mode, factor, p_in, p_out)
             err_max, err_mean = self._read_errors(state.particle_count)
             self._accel(state, p_out, a_base, dt, increment)
             iterations += 1
@@ -324,9 +240,9 @@ class SolverDFSPH(SolverBase):
         self.divergence_iterations = 0
         if not c.divergence or n == 0:
             return
-        self.launcher.launch(warm_start, n, [state.p_div, c.warm_start_divergence / dt, self.factor_div, self._pv])
         limits = (c.eta_divergence, "mean", c.min_iterations_divergence, c.max_iterations_divergence)
-        iterations, converged, _, _, final = self._iterate(state, dt, self._pv, self._pv_alt, self.factor_div,
+        warm = (state.p_div, c.warm_start_divergence / dt)
+        iterations, converged, _, _, final = self._iterate(state, dt, warm, self._pv, self._pv_alt, self.factor_div,
                                                            self._no_accel, "divergence", limits)
         self.divergence_iterations = iterations
         self.divergence_unconverged += 0 if converged else 1
@@ -345,9 +261,9 @@ class SolverDFSPH(SolverBase):
         if self._prev_version != state.version:  # a new step (a halved retry restarts from the same pressure)
             wp.copy(self._p_prev, state.p)
             self._prev_version = state.version
-        self.launcher.launch(warm_start, state.particle_count, [self._p_prev, c.warm_start, self.factor, state.p])
         limits = (c.eta, c.error, c.min_iterations, c.max_iterations)
-        iterations, converged, err_max, err_mean, final = self._iterate(state, dt, state.p, self._p_alt, self.factor,
+        iterations, converged, err_max, err_mean, final = self._iterate(state, dt, (self._p_prev, c.warm_start),
+                                                                        state.p, self._p_alt, self.factor,
                                                                         self.a_nonp, c.prediction, limits)
         if final is not state.p:
             wp.copy(state.p, final)
