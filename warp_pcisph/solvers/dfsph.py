@@ -157,6 +157,8 @@ class SolverDFSPH(SolverBase):
         self._p_prev = wp.zeros(n, dtype=wp.float32, device=d)
         self._pv = wp.zeros(n, dtype=wp.float32, device=d)
         self._pv_alt = wp.zeros(n, dtype=wp.float32, device=d)
+        self._pr2 = wp.zeros(n, dtype=wp.float32, device=d)
+        """p/ρ² of the pressure the next acceleration uses [m^5/(kg s^2)]."""
         self._prev_version = -1
         self._div_version = -1
         self._a_eps = 1e-6 * (model.rest_density / model.h) ** 2
@@ -192,14 +194,16 @@ class SolverDFSPH(SolverBase):
     def _accel(self, state, p, a_base, dt: float, wall_increment: int) -> None:
         m = self.model
         self.launcher.launch(self.k.accel, state.particle_count,
-                             [state.x, state.v, state.rho, p, a_base, self.neighbors.lists, self.boundary.data, m.mass,
-                              m.rest_density, dt, wall_increment, self.a_p, self.v_pred, self.x_pred])
+                             [state.x, state.v, state.rho, p, self._pr2, a_base, self.neighbors.lists,
+                              self.boundary.data, m.mass, m.rest_density, dt, wall_increment, self.a_p, self.v_pred,
+                              self.x_pred])
 
     def _update(self, state, dt: float, mode: str, factor, p_in, p_out) -> None:
         m = self.model
         self.launcher.launch(self.k.update, state.particle_count,
                              [state.x, self.v_pred, self.x_pred, state.rho, self.neighbors.lists, self.boundary.data,
-                              m.mass, m.rest_density, dt, MODES[mode], factor, p_in, p_out, self.err_partial])
+                              m.mass, m.rest_density, dt, MODES[mode], factor, p_in, p_out, self._pr2,
+                              self.err_partial])
 
     def _warm_cap(self, mode: str) -> float:
         """The largest warm-start pressure [Pa]: ``warm_start_cap`` ρ0 |g| H for the density solve, none for the
@@ -218,7 +222,8 @@ class SolverDFSPH(SolverBase):
         """
         eta, norm, first, cap = limits
         increment = 1 if mode == "divergence" else 0
-        self.launcher.launch(warm_start, state.particle_count, [warm[0], warm[1], self._warm_cap(mode), factor, p])
+        self.launcher.launch(warm_start, state.particle_count,
+                             [warm[0], warm[1], self._warm_cap(mode), factor, state.rho, p, self._pr2])
         self._accel(state, p, a_base, dt, increment)
         p_in, p_out = p, p_alt
         iterations = 0

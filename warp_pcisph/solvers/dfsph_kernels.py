@@ -60,24 +60,24 @@ def dfsph_kernels(boundary_cls) -> SimpleNamespace:
 
     @wp.kernel(module="unique")
     def dfsph_accel(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                    rho: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32), a_base: wp.array(dtype=wp.vec3),
-                    nl: NeighborLists, bd: Data, mass: float, rho0: float, dt: float, wall_increment: int,
+                    rho: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32), pr2: wp.array(dtype=wp.float32),
+                    a_base: wp.array(dtype=wp.vec3), nl: NeighborLists, bd: Data, mass: float, rho0: float, dt: float,
+                    wall_increment: int,
                     # outputs
                     a_p: wp.array(dtype=wp.vec3), v_pred: wp.array(dtype=wp.vec3), x_pred: wp.array(dtype=wp.vec3)):
         """a_i = −Σ_j m (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij minus the boundary's push (with ``wall_increment`` != 0 less
-        its push at p_i = 0); v*_i = v_i + Δt (``a_base`` + a_i), x*_i = x_i + Δt v*_i."""
+        its push at p_i = 0); v*_i = v_i + Δt (``a_base`` + a_i), x*_i = x_i + Δt v*_i. ``pr2`` holds p/ρ²."""
         i = wp.tid() + offset
         xi = x[i]
         ri = rho[i]
         inv_ri2 = 1.0 / (ri * ri)
         pp = p[i]
-        pi = pp * inv_ri2
+        pi = pr2[i]
         a = wp.vec3(0.0, 0.0, 0.0)
         slots = nl.fluid_slots
         for k in range(nl.fluid_count[i]):
             j = nl.fluid[i * slots + k]
-            rj = rho[j]
-            a -= (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass * (pi + p[j] / (rj * rj)))
+            a -= (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass * (pi + pr2[j]))
         a -= b_pressure(i, xi, pp, inv_ri2, rho0, nl, bd)
         if wall_increment != 0:
             a += b_pressure(i, xi, 0.0, inv_ri2, rho0, nl, bd)
@@ -102,9 +102,10 @@ def update_kernel(boundary_cls) -> wp.Kernel:
                      mass: float, rho0: float, dt: float, mode: int, factor: wp.array(dtype=wp.float32),
                      p_in: wp.array(dtype=wp.float32),
                      # outputs
-                     p_out: wp.array(dtype=wp.float32), partial: wp.array2d(dtype=wp.float32)):
+                     p_out: wp.array(dtype=wp.float32), pr2: wp.array(dtype=wp.float32),
+                     partial: wp.array2d(dtype=wp.float32)):
         """The error e_i of ``mode`` (:data:`MODES`) at the velocities v*; p_out = p_in + f_i max(e_i, 0)/Δt²;
-        reduces the compression max(e_i/ρ0, 0) of the particles with f_i > 0."""
+        reduces the compression max(e_i/ρ0, 0) of the particles with f_i > 0; ``pr2`` = p_out/ρ²."""
         i = wp.tid() + offset
         xi = x[i]
         e = float(0.0)
@@ -124,7 +125,9 @@ def update_kernel(boundary_cls) -> wp.Kernel:
         c = float(0.0)
         if f > 0.0:
             c = wp.max(e / rho0, 0.0)
-        p_out[i] = p_in[i] + f * rho0 * c / (dt * dt)
+        pn = p_in[i] + f * rho0 * c / (dt * dt)
+        p_out[i] = pn
+        pr2[i] = pn / (rho[i] * rho[i])
         wp.atomic_max(partial, chunk, K.ERR_MAX, c)
         wp.atomic_add(partial, chunk, K.ERR_SUM, c)
 
@@ -139,12 +142,13 @@ def prototype_factor(spacing: float, h: float, mass: float, rest_density: float,
 
 @wp.kernel
 def warm_start(offset: int, chunk: int, stored: wp.array(dtype=wp.float32), scale: float, cap: float,
-               factor: wp.array(dtype=wp.float32),
+               factor: wp.array(dtype=wp.float32), rho: wp.array(dtype=wp.float32),
                # outputs
-               p: wp.array(dtype=wp.float32)):
-    """p = min(``scale`` × the stored value, ``cap``) where the factor is > 0, else 0."""
+               p: wp.array(dtype=wp.float32), pr2: wp.array(dtype=wp.float32)):
+    """p = min(``scale`` × the stored value, ``cap``) where the factor is > 0, else 0; ``pr2`` = p/ρ²."""
     i = wp.tid() + offset
     w = float(0.0)
     if factor[i] > 0.0:
         w = wp.min(scale * stored[i], cap)
     p[i] = w
+    pr2[i] = w / (rho[i] * rho[i])
