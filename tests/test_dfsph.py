@@ -96,9 +96,9 @@ def test_tank_at_rest(tank):
 
 
 def test_tank_pressure_is_hydrostatic(tank):
-    """One frame's pressure field against ρ0 g (H − y) below the top 3 layers: measured at most 6.7 % over the
-    frames of the last 0.5 s (6.3 % with the other rounding; PCISPH: 2.3 %). The target, 3 %, is not met
-    (3.6 % with 4 minimum iterations, before the warm-start cap)."""
+    """One frame's pressure field (the fit through p + p^v, both solves' pressures) against ρ0 g (H − y) below
+    the top 3 layers: measured at most 4.7 % over the frames of the last 0.5 s (PCISPH: 2.3 %; the fit through
+    the density solve's p alone: 6.7 %). The target, 3 %, is not met."""
     sim, _, late = tank
     s = sim.model.spacing
     errs = []
@@ -107,7 +107,7 @@ def test_tank_pressure_is_hydrostatic(tank):
         sel = y < 0.28 - 3 * s
         ref = 1000.0 * 9.81 * (0.28 - y[sel])
         errs.append(float(np.sqrt(((f.pressure[sel] - ref) ** 2).sum() / (ref**2).sum())))
-    assert len(late) == 16 and max(errs) < 0.075
+    assert len(late) == 16 and max(errs) < 0.05
 
 
 def test_dam_break_holds_eta_on_every_step():

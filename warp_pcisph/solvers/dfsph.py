@@ -43,7 +43,8 @@ from ..sph.launcher import Launcher
 from ..sph.state import Field
 from ..util import inputs
 from .base import SolverBase
-from .dfsph_kernels import MIN_NEIGHBORS, MODES, dfsph_kernels, prototype_factor, warm_start
+from . import kernels as K
+from .dfsph_kernels import MIN_NEIGHBORS, MODES, add_scaled, dfsph_kernels, prototype_factor, warm_start
 from .pcisph import scale_pressure
 
 ERROR_NORMS = ("max", "mean")
@@ -70,6 +71,7 @@ class SolverDFSPH(SolverBase):
     name = "dfsph"
     state_fields = (Field("p_div", "float32", "the divergence solve's pressure times its step, p^v Δt [Pa s] "
                           "(its warm start)"),)
+    checkpoint_scalars = ("fluid_height", "divergence_dt")
     bound_field = "dfsph.eta"
     bound_text = ("the solver's pressure bound (for DFSPH: dfsph.eta, dfsph.min_iterations, dfsph.warm_start "
                   "and the depth of the water)")
@@ -165,6 +167,9 @@ class SolverDFSPH(SolverBase):
         self.prototype_factor = prototype_factor(model.spacing, model.h, model.mass, model.rest_density, model.dim)
         self.divergence_iterations = 0
         self.divergence_unconverged = 0
+        self.divergence_dt = 0.0
+        """The step of the last divergence solve [s] (``state.p_div`` / it is that solve's pressure p^v)."""
+        self._p_total = wp.zeros(n, dtype=wp.float32, device=d)
         # the artificial viscosity's speed of sound: PCISPH's rule, 10 sqrt(2 g H0), so both methods model one fluid
         self._set_sound_speed(10.0 * math.sqrt(2.0 * self.gravity_norm * model.initial_height))
 
@@ -183,6 +188,22 @@ class SolverDFSPH(SolverBase):
             return math.inf
         return math.sqrt(c.min_iterations * c.eta * self.prototype_factor
                          / ((1.0 - c.warm_start) * g * max(fluid_height, self.model.spacing)))
+
+    def acting_pressure(self, state) -> wp.array:
+        """p + p^v per particle [Pa] (storage order): the pressure that acted over the last step, both solves'."""
+        inv_dt = 1.0 / self.divergence_dt if self.divergence_dt > 0.0 else 0.0
+        self.launcher.launch(add_scaled, state.particle_count, [state.p, state.p_div, inv_dt, self._p_total])
+        return self._p_total
+
+    def pressure_field(self, state) -> wp.array:
+        """The frames' pressure field [Pa]: the fit of :meth:`SolverBase.pressure_field
+        <warp_pcisph.solvers.base.SolverBase.pressure_field>` through p + p^v, both solves' pressures (each acts
+        over the whole step; at rest the divergence solve carries part of the weight)."""
+        self.prepare(state)
+        self.launcher.launch(K.pressure_field, state.particle_count,
+                             [state.x, self.acting_pressure(state), self.neighbors.lists, int(self.model.dim == 2),
+                              self.p_field])
+        return self.p_field
 
     def _after_density(self, state) -> None:
         """The factors of the new positions."""
@@ -253,6 +274,7 @@ class SolverDFSPH(SolverBase):
         self.divergence_unconverged += 0 if converged else 1
         wp.copy(state.v, self.v_pred, count=n)
         self.launcher.launch(scale_pressure, n, [final, dt, state.p_div])
+        self.divergence_dt = float(dt)
 
     def _nonpressure(self, state, dt: float) -> None:
         """The divergence solve once per step (a halved retry keeps its velocities), then the non-pressure pass."""

@@ -152,3 +152,12 @@ def warm_start(offset: int, chunk: int, stored: wp.array(dtype=wp.float32), scal
         w = wp.min(scale * stored[i], cap)
     p[i] = w
     pr2[i] = w / (rho[i] * rho[i])
+
+
+@wp.kernel
+def add_scaled(offset: int, chunk: int, a: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), scale: float,
+               # outputs
+               out: wp.array(dtype=wp.float32)):
+    """out = a + ``scale`` b."""
+    i = wp.tid() + offset
+    out[i] = a[i] + scale * b[i]

@@ -217,7 +217,8 @@ def run_hydrostatic(spacing: float, device: str = "cpu", threads: int | None = N
             if sim.time >= t_avg - 1e-9:
                 ids = sim.state.ids.numpy()
                 p = np.empty(n)
-                p[ids] = sim.state.p.numpy()  # the pressure that acted in this step
+                acting = getattr(sim.solver, "acting_pressure", None)  # DFSPH: both solves' pressures
+                p[ids] = (acting(sim.state) if acting else sim.state.p).numpy()  # the pressure that acted in this step
                 p_sum += p
                 v = sim.state.v.numpy().astype(np.float64)
                 v2_sum += float((v * v).sum(axis=1).mean())
