@@ -230,3 +230,16 @@ def test_2d_tank_at_rest_needs_the_depth_bound():
     run = run_hydrostatic(HYD_DEPTH / 20, dim=2, method="dfsph", duration=0.3, log=lambda *a: None)
     assert all(r.converged for r in run.records) and max(r.escaped for r in run.records) == 0
     assert max(r.dt for r in run.records) < 1.0e-3 and max(r.iterations for r in run.records) <= 30
+
+
+def test_validate_takes_the_method(tmp_path):
+    """``warp-pcisph validate --method dfsph`` gives every run the method; an unknown one names the flag."""
+    import argparse
+
+    from warp_pcisph.validation.driver import _check_args
+
+    args = argparse.Namespace(cases=["hydrostatic"], quick=True, out_dir=str(tmp_path), method="dfsph")
+    _, opts, _ = _check_args(args)
+    assert opts.method == "dfsph"
+    with pytest.raises(InputError, match="--method: expected one of pcisph, wcsph, dfsph, got 'iisph'"):
+        _check_args(argparse.Namespace(cases=[], quick=True, out_dir=str(tmp_path), method="iisph"))
