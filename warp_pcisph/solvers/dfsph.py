@@ -42,8 +42,8 @@ from ..errors import InputError
 from ..sph.launcher import Launcher
 from ..sph.state import Field
 from ..util import inputs
-from .base import SolverBase
 from . import kernels as K
+from .base import SolverBase
 from .dfsph_kernels import MIN_NEIGHBORS, MODES, add_scaled, dfsph_kernels, prototype_factor, warm_start
 from .pcisph import scale_pressure
 
