@@ -169,25 +169,28 @@ def test_moving_paddle():
     sim.close()
 
 
-def _glass(duration):
-    sc = wps.load_scene("glass")
-    sc.spacing, sc.duration, sc.fps, sc.method = 0.02, duration, 10.0, "dfsph"
-    sc.add_sink((0.0, 0.0, 0.0), (0.04, 0.1, 0.2))  # the glass's edge on one side
+def _pour(duration):
+    """A jet of radius 4 cm at 1 m/s poured for 0.5 s into an empty 0.3 x 0.4 x 0.2 m tank, a sink along one wall."""
+    sc = wps.Scene(name="pour", spacing=0.02, duration=duration, fps=10.0, method="dfsph")
+    sc.set_tank((0.0, 0.0, 0.0), (0.3, 0.4, 0.2))
+    sc.add_emitter((0.1, 0.3, 0.1), (0.0, -1.0, 0.0), 0.04, 1.0, stop=0.5)
+    sc.add_sink((0.26, 0.0, 0.0), (0.3, 0.4, 0.2))
     return sc
 
 
 def test_emitter_sink_and_checkpoint_are_bit_identical(tmp_path):
-    """The glass scene at 0.02 m with a sink over its floor: the emitter adds particles, the sink removes
-    them (measured: 160 emitted, 58 removed in 0.8 s), and a run resumed from a checkpoint at 0.4 s on 2 threads
+    """A jet poured into a tank with a sink along one wall (:func:`_pour`): the emitter adds particles, the
+    sink removes them (measured: 300 emitted, 134 removed in 0.8 s), and a run resumed from a checkpoint
+    at 0.4 s on 2 threads
     ends bit for bit where the uninterrupted one on 1 thread does (positions, velocities, the pressure and the
     divergence solve's warm start)."""
-    whole = _glass(0.8).build(threads=1)
+    whole = _pour(0.8).build(threads=1)
     summary = whole.run()
     ref = (whole.positions(), whole.velocities(), whole._by_id(whole.state.p.numpy()),
            whole._by_id(whole.state.p_div.numpy()))
     whole.close()
     assert summary.emitted > 0 and summary.removed > 0 and summary.max_escaped == 0
-    first = _glass(0.8).build(threads=1)
+    first = _pour(0.8).build(threads=1)
     first.run(duration=0.4)
     first.save_checkpoint(tmp_path / "g.checkpoint")
     first.close()
