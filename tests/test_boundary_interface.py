@@ -160,9 +160,9 @@ def _tank(method: str) -> wps.Scene:
 def test_a_registered_boundary_model_holds_a_tank(monkeypatch, method):
     """0.16 m of water in a 0.2 m box for 0.5 s with the walls as half-spaces: nothing escapes and the
     walls carry the water (its centre of mass moves less than a tenth of the spacing: measured 1.3 mm
-    PCISPH, 1.1 mm WCSPH; in free fall it would drop 1.2 m). The water is not quite at rest (largest
-    speed 0.22-0.26 m/s at 0.5 s): the half-spaces are summed without inclusion-exclusion, so the
-    tank's edges and corners start up to 5.6 % over-dense."""
+    PCISPH, 1.1 mm WCSPH, 1.3 mm DFSPH; in free fall it would drop 1.2 m). The water is not quite at rest
+    (largest speed 0.22-0.26 m/s at 0.5 s; DFSPH 0.29 m/s): the half-spaces are summed without
+    inclusion-exclusion, so the tank's edges and corners start up to 5.6 % over-dense."""
     monkeypatch.setitem(boundaries.MODELS, "test_planes", PlaneBoundary)
     sim = _tank(method).build(threads=1)
     assert isinstance(sim.boundary, PlaneBoundary) and sim.boundary.count == 0
