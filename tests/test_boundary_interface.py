@@ -73,6 +73,11 @@ def plane_friction(i: int, xi: wp.vec3, vi: wp.vec3, nu: float, alpha_ch: float,
     return wp.vec3(0.0, 0.0, 0.0)
 
 
+@wp.func
+def plane_density_rate(i: int, xi: wp.vec3, vi: wp.vec3, rho0: float, nl: NeighborLists, bd: PlaneData):
+    return wp.dot(_grad(xi, rho0, bd), vi)
+
+
 def half_space_tables(h: float, n: int = TABLE) -> tuple[np.ndarray, np.ndarray]:
     """Φ(d) and dΦ/dd on d = linspace(-h, h, n) for the 3D cubic spline (Φ(-d) = 1 - Φ(d))."""
     r = np.linspace(0.0, h, 4001)
@@ -113,6 +118,7 @@ class PlaneBoundary(Boundary):
     density_gradients = plane_density_gradients
     pressure_accel = plane_pressure_accel
     friction = plane_friction
+    density_rate = plane_density_rate
 
     def __init__(self, model, scene):
         super().__init__(model, scene)
@@ -150,13 +156,13 @@ def _tank(method: str) -> wps.Scene:
     return s
 
 
-@pytest.mark.parametrize("method", ["pcisph", "wcsph"])
+@pytest.mark.parametrize("method", ["pcisph", "wcsph", "dfsph"])
 def test_a_registered_boundary_model_holds_a_tank(monkeypatch, method):
     """0.16 m of water in a 0.2 m box for 0.5 s with the walls as half-spaces: nothing escapes and the
     walls carry the water (its centre of mass moves less than a tenth of the spacing: measured 1.3 mm
-    PCISPH, 1.1 mm WCSPH; in free fall it would drop 1.2 m). The water is not quite at rest (largest
-    speed 0.22-0.26 m/s at 0.5 s): the half-spaces are summed without inclusion-exclusion, so the
-    tank's edges and corners start up to 5.6 % over-dense."""
+    PCISPH, 1.1 mm WCSPH, 1.3 mm DFSPH; in free fall it would drop 1.2 m). The water is not quite at rest
+    (largest speed 0.22-0.26 m/s at 0.5 s; DFSPH 0.29 m/s): the half-spaces are summed without
+    inclusion-exclusion, so the tank's edges and corners start up to 5.6 % over-dense."""
     monkeypatch.setitem(boundaries.MODELS, "test_planes", PlaneBoundary)
     sim = _tank(method).build(threads=1)
     assert isinstance(sim.boundary, PlaneBoundary) and sim.boundary.count == 0
