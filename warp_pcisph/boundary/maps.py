@@ -58,6 +58,19 @@ def map_base(m: MeshMap, x: wp.vec3) -> int:
 
 
 @wp.func
+def trilinear4(a: wp.array(dtype=wp.vec4), base: int, t: wp.vec3) -> wp.vec4:
+    """Trilinear blend of a cell's 8 nodes in a 9³-node block from its (0, 0, 0) node ``base``, at fractions ``t``."""
+    out = wp.vec4(0.0, 0.0, 0.0, 0.0)
+    for c in range(8):
+        i = c % 2
+        j = (c // 2) % 2
+        k = c // 4
+        w = wp.where(i == 1, t[0], 1.0 - t[0]) * wp.where(j == 1, t[1], 1.0 - t[1]) * wp.where(k == 1, t[2], 1.0 - t[2])
+        out += w * a[base + i + 9 * j + 81 * k]
+    return out
+
+
+@wp.func
 def map_frac(m: MeshMap, x: wp.vec3) -> wp.vec3:
     """Position of ``x`` in its cell, in [0, 1]³ (the cell :func:`map_base` picks)."""
     rel = (x - m.origin) / m.cell
@@ -110,15 +123,7 @@ def map_lambda_linear(m: MeshMap, x: wp.vec3) -> wp.vec4:
     base = map_base(m, x)
     if base < 0:
         return _deep_lambda(m, base)
-    t = map_frac(m, x)
-    out = wp.vec4(0.0, 0.0, 0.0, 0.0)
-    for c in range(8):
-        i = c % 2
-        j = (c // 2) % 2
-        k = c // 4
-        w = wp.where(i == 1, t[0], 1.0 - t[0]) * wp.where(j == 1, t[1], 1.0 - t[1]) * wp.where(k == 1, t[2], 1.0 - t[2])
-        out += w * m.lam[base + i + 9 * j + 81 * k]
-    return out
+    return trilinear4(m.lam, base, map_frac(m, x))
 
 
 @wp.func
@@ -164,15 +169,7 @@ def map_phi(m: MeshMap, x: wp.vec3) -> wp.vec4:
     base = map_base(m, x)
     if base < 0:
         return wp.vec4(wp.where(base == EMPTY_SOLID, -FAR, FAR), 0.0, 0.0, 0.0)
-    t = map_frac(m, x)
-    out = wp.vec4(0.0, 0.0, 0.0, 0.0)
-    for c in range(8):
-        i = c % 2
-        j = (c // 2) % 2
-        k = c // 4
-        w = wp.where(i == 1, t[0], 1.0 - t[0]) * wp.where(j == 1, t[1], 1.0 - t[1]) * wp.where(k == 1, t[2], 1.0 - t[2])
-        out += w * m.phi[base + i + 9 * j + 81 * k]
-    return out
+    return trilinear4(m.phi, base, map_frac(m, x))
 
 
 @wp.func
