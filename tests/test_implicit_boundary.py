@@ -2,6 +2,8 @@
 particles. Its integrals against brute-force quadrature, its wall constants, and runs with it: a tank at rest, a
 dam break, a moving paddle, a checkpoint resumed."""
 
+from dataclasses import astuple
+
 import numpy as np
 import pytest
 import warp as wp
@@ -9,7 +11,7 @@ import warp as wp
 import warp_pcisph as wps
 from warp_pcisph.boundary.implicit import ImplicitBoundary
 from warp_pcisph.boundary.implicit_funcs import ImplicitData, body_lambda
-from warp_pcisph.boundary.implicit_tables import half_space, wall_constants
+from warp_pcisph.boundary.implicit_tables import UNIT_CONSTANTS, fit_wall_constants, half_space, wall_constants
 from warp_pcisph.motion import Oscillation
 from warp_pcisph.sph.kernels import cubic_grad_w_np, cubic_w_np
 
@@ -88,9 +90,11 @@ def test_the_wall_constants_follow_from_a_lattice_filling_a_box_tank():
     h_w = 1.711 s; 2D: 0.0085 s, 1.0352, 1.727 s); γ = 2 follows (the missing neighbours' symmetric pressure term)
     and γ_h = 2.469 (2D 2.430)."""
     for dim, want in ((3, (0.0188, 1.0668, 1.711, 2.0, 2.469)), (2, (0.0085, 1.0352, 1.727, 2.0, 2.430))):
-        w = wall_constants(S, H, dim)
+        w = fit_wall_constants(S, H, dim)
         got = (w.offset / S, w.scale, w.support / S, w.gain, w.gain_h)
         assert got == pytest.approx(want, abs=1e-3)
+        assert got == pytest.approx(UNIT_CONSTANTS[dim], rel=1e-6)  # what runs at h = 2 s use without the fit
+        assert astuple(wall_constants(S, H, dim)) == pytest.approx(astuple(w), rel=1e-9)
         k = np.arange(-2, 3) * S
         lat = np.stack(np.meshgrid(*([k] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
         missing = lat[lat[:, -1] < -0.5 * S]

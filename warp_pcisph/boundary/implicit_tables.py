@@ -169,8 +169,25 @@ class WallConstants:
     """γ_h: the gain on its hydrostatic moment [1]."""
 
 
-@functools.cache
+UNIT_CONSTANTS = {
+    3: (0.0188454297313001, 1.0667696118354795, 1.7112735509872437, 1.9999999838598401, 2.4687124707497317),
+    2: (0.008510851784376425, 1.0352112412452703, 1.7271901369094849, 2.0000000602622032, 2.430191285494659),
+}
+"""(δ/s, c, h_w/s, γ, γ_h) that :func:`fit_wall_constants` gives at h = 2 s, the project's support, stored because the
+fit takes seconds (``tests/test_implicit_boundary.py`` fits them again and compares)."""
+
+
 def wall_constants(spacing: float, h: float, dim: int) -> WallConstants:
+    """The implicit wall's constants for particle spacing ``spacing`` [m] and support ``h`` [m]
+    (:func:`fit_wall_constants`; at h = 2 s the stored :data:`UNIT_CONSTANTS`, scaled by the spacing)."""
+    if abs(h / spacing - 2.0) < 1e-9:
+        d, c, hw, g, gh = UNIT_CONSTANTS[dim]
+        return WallConstants(d * spacing, c, hw * spacing, g, gh)
+    return fit_wall_constants(spacing, h, dim)
+
+
+@functools.cache
+def fit_wall_constants(spacing: float, h: float, dim: int) -> WallConstants:
     """The constants of the implicit wall, from a full ``spacing`` lattice filling a box tank (particle centres s/2
     from the faces), which a run of the fluid's h = 2 s sums sees as at rest.
 
