@@ -13,7 +13,8 @@ integration surface lies behind each face (δ) are fitted in code to a lattice f
 gradient and a corner's density; 3D δ = 0.019 s, c = 1.067, h_w = 1.71 s). For boxes (the tank, static
 and moving obstacle boxes) Λ, ∇Λ and the moments below are exact integrals read from orthant tables
 independent of the geometry (:mod:`warp_pcisph.boundary.implicit_tables`,
-:mod:`warp_pcisph.boundary.implicit_funcs`): edges, corners and plates need no corner factors.
+:mod:`warp_pcisph.boundary.implicit_funcs`): edges, corners and plates need no corner factors. Static meshes
+are read from their density map (:mod:`warp_pcisph.boundary.maps`), δ off the surface along ∇Φ.
 
 The :class:`~warp_pcisph.boundary.base.Boundary` functions for fluid particle i:
 
@@ -196,11 +197,12 @@ def implicit_project(offset: int, chunk: int, bd: ImplicitData, dt: float,
 
 
 class ImplicitBoundary(Boundary):
-    """Walls and obstacles as exact kernel integrals over boxes (see the module doc).
+    """Walls and obstacles as exact kernel integrals over the solid (see the module doc).
 
-    The tank is a container box; each obstacle box is a solid body, static or moving (its map in the body
-    frame: the scene's frame at t = 0, placed by its motion). Meshes are not supported by this model yet
-    (:class:`~warp_pcisph.errors.InputError` at build).
+    The tank is a container box; each obstacle box is a solid body, static or moving (its integrals in the body
+    frame: the scene's frame at t = 0, placed by its motion). Static meshes, one container or obstacles in a box
+    tank, act through one density map (:mod:`warp_pcisph.boundary.maps`); moving meshes, or a container mesh with
+    obstacle meshes, are refused with :class:`~warp_pcisph.errors.InputError` at build.
 
     Attributes:
         bodies: the moving obstacles (:class:`~warp_pcisph.boundary.moving.MovingBody`).

@@ -48,7 +48,7 @@ class BoundaryConfig:
     model: str = "particles"
     """The boundary model, a key of :data:`warp_pcisph.boundary.MODELS`: ``"particles"``, one
     sampled layer of boundary particles (Akinci et al. 2012), or ``"implicit"``, exact kernel
-    integrals over the solid (:mod:`warp_pcisph.boundary.implicit`; box tanks and box obstacles)."""
+    integrals over the solid (:mod:`warp_pcisph.boundary.implicit`: boxes, moving boxes, static meshes)."""
     pressure: str = "hydrostatic"
     """Pressure of a boundary particle b seen from fluid particle i. ``"hydrostatic"``:
     p_b = max(p_i + ρ0 g·(x_b − x_i), 0), the fluid's pressure extrapolated to b with the
