@@ -47,9 +47,9 @@ from ..sph.neighbors import NeighborLists
 from .base import Boundary
 from .implicit_funcs import (ImplicitData, body_lambda, body_moment, body_viscous, box_push, mesh_lambda,
                              mesh_moment, mesh_push)
-from .implicit_setup import integration_boxes, mesh_map, mesh_soup, no_mesh, rotate
+from .implicit_setup import integration_boxes, mesh_map, mesh_soup, no_mesh
 from .implicit_tables import orthant_tables, wall_constants
-from ..geometry.motion import pose
+from ..geometry.motion import pose, transform
 from .moving import moving_bodies, moving_tally, world_to_body
 
 
@@ -279,6 +279,8 @@ class ImplicitBoundary(Boundary):
         self.data = d
         n = len(boxes)
         self._stage = [np.array([np.array(wp.transform_identity(), np.float32)] * n) for _ in range(3)]
+        self._moving_rows = np.array([k for k, j in enumerate(self._moving_index) if j >= 0], np.int64)
+        self._stage_tally = np.zeros((len(self._moving_rows), 7), np.float32)
         self._time_end = 0.0
 
     # -- per step ---------------------------------------------------------------------------
@@ -308,7 +310,7 @@ class ImplicitBoundary(Boundary):
             b = self.bodies[j]
             tr, q = pose(f"{b.field}.motion", b.motion, t, self.model.dim)
             inv = world_to_body(b.center, tr, q)
-            fwd = np.concatenate([b.center + tr - rotate(q, b.center), q])
+            fwd = np.concatenate([transform(np.zeros((1, 3)), b.center, tr, q)[0], q])  # p = c + T − R c
             for w in which:
                 self._stage[w][k] = inv if w < 2 else fwd
 
@@ -317,23 +319,27 @@ class ImplicitBoundary(Boundary):
         for w in which:
             (d.xf0, d.xf1, d.fwd1)[w].assign(self._stage[w])
 
+    def _tally_at(self) -> None:
+        """The escape test's world-to-body transforms of the moving boxes, at the end-pose stage."""
+        np.take(self._stage[1], self._moving_rows, axis=0, out=self._stage_tally)
+        self.tally.moving.box_xf.assign(self._stage_tally)
+
     def place(self, t: float) -> None:
         if self.bodies:
             self._poses(t, (0, 1, 2))
             self._upload((0, 1, 2))
-            self.tally.moving.box_xf.assign(self._stage[1][[k for k, j in enumerate(self._moving_index) if j >= 0]])
+            self._tally_at()
         self.time = float(t)
 
     def predict(self, t_end: float, dt: float) -> None:
         if self.bodies:
             self._poses(t_end, (1, 2))
             self._upload((1, 2))
-            self.tally.moving.box_xf.assign(self._stage[1][[k for k, j in enumerate(self._moving_index) if j >= 0]])
+            self._tally_at()
             self.data.inv_dt = 1.0 / dt
             self._time_end = float(t_end)
 
     def commit(self) -> None:
         if self.bodies:
-            self._stage[0][:] = self._stage[1]
-            self._upload((0,))
+            wp.copy(self.data.xf0, self.data.xf1)  # the step's end pose is the next step's start
             self.time = self._time_end

@@ -4,7 +4,6 @@ the boxes the integrals run over."""
 import numpy as np
 import warp as wp
 
-from ..geometry.motion import quat_matrix
 from .map_host import MeshMap, build_mesh_map
 
 
@@ -71,8 +70,3 @@ def integration_boxes(boxes, offset: float, dim: int) -> tuple[np.ndarray, np.nd
         lo.append(a - grow)
         hi.append(b + grow)
     return np.array(lo), np.array(hi)
-
-
-def rotate(q, p) -> np.ndarray:
-    """R(q) p for a unit quaternion (x, y, z, w) and a point (3,)."""
-    return quat_matrix(q) @ np.asarray(p, float)
