@@ -42,6 +42,7 @@ from ..sph.launcher import Launcher
 from ..sph.neighbors import NeighborLists
 from ..util import inputs
 from . import kernels as K
+from . import step_control
 from .base import SolverBase
 
 ERROR_NORMS = ("max", "mean")
@@ -162,7 +163,7 @@ class SolverPCISPH(SolverBase):
         ``"prototype"``: the paper's one δ for every particle."""
         stiffness_cap: bool = True
         """Correct the part of the density error within η with at most the δ of the depth
-        bound's step (``time.pressure_factor`` × :meth:`max_dt`); False: the paper's δ ∝ 1/Δt²
+        bound's step (``time.pressure_factor`` × :meth:`depth_dt`); False: the paper's δ ∝ 1/Δt²
         for every error, so a shorter step projects the same sub-η error away faster (a tank
         at rest at Δt = 1e-5 s was kicked to 100 m/s)."""
         force_density: str = "rest"
@@ -173,6 +174,19 @@ class SolverPCISPH(SolverBase):
         """Start each step from this fraction of the previous step's pressure (0: the paper's
         p = 0) [1]. A one-mode model of the iteration (docs/validation.md) is unstable above
         0.5 for deep (slowly converging) modes; measured: 0.6 already grew a bounce in the tank."""
+        step_rule: str = "iterations"
+        """Adaptive steps: ``"iterations"`` scales the depth-bound step by a factor that follows the
+        iteration count (:mod:`~warp_pcisph.solvers.step_control`, SPlisHSPlasH's rule); ``"depth"``:
+        ``time.pressure_factor`` × the depth bound alone."""
+        grow_below: int = 4
+        """``step_rule = "iterations"``: a step set by the pressure bound that converged in fewer
+        iterations grows the next one by 1.1 (SPlisHSPlasH: 5, with 2 minimum iterations)."""
+        shrink_above: int = 5
+        """``step_rule = "iterations"``: a step that took more iterations shrinks the next one by 0.9
+        (SPlisHSPlasH: 10)."""
+        step_ceiling: float = 0.85
+        """``step_rule = "iterations"``: the step is at most this times the depth bound :meth:`depth_dt`, or
+        ``time.pressure_factor`` times it where that is larger (the rule never takes a shorter step) [1]."""
 
         @classmethod
         def paper(cls, **overrides) -> "SolverPCISPH.Config":
@@ -196,6 +210,7 @@ class SolverPCISPH(SolverBase):
             inputs.choice("pcisph.force_density", self.force_density, FORCE_DENSITIES)
             if not isinstance(self.stiffness_cap, bool):
                 raise InputError(f"pcisph.stiffness_cap: expected True or False, got {self.stiffness_cap!r}")
+            step_control.validate(self)
             w = inputs.finite("pcisph.warm_start", self.warm_start)
             if not 0.0 <= w < 1.0:
                 raise InputError(f"pcisph.warm_start: must be in [0, 1), got {self.warm_start!r}")
@@ -217,10 +232,15 @@ class SolverPCISPH(SolverBase):
         self.diag_factor = 2.0 * self.delta_dt2 if c.delta == "particle" else 0.0
         """2 δΔt² when the non-pressure pass writes :attr:`delta_scale` (``delta = "particle"``), else 0."""
         self.rest_density_force = 1 if c.force_density == "rest" else 0
+        self.step_factor = 1.0
+        """``step_rule = "iterations"``: the adaptive step is this times ``pressure_factor`` × the depth bound [1]."""
         # speed of sound of the artificial viscosity: 10x the free-fall speed sqrt(2 g H0) of the
         # initial fluid height (Monaghan's c >= 10 v_max, the 1 % compression of a weakly compressible fluid)
         self._set_sound_speed(10.0 * math.sqrt(2.0 * self.gravity_norm * model.initial_height))
 
+    checkpoint_scalars = ("fluid_height", "step_factor")
+    """Carried between steps and saved by checkpoints: the fluid height (stiffness cap, depth bound) and the
+    step rule's factor."""
     bound_field = "pcisph.eta"
     bound_text = ("the solver's pressure bound (for PCISPH: pcisph.eta, pcisph.min_iterations "
                   "and the depth of the water)")
@@ -249,6 +269,22 @@ class SolverPCISPH(SolverBase):
         return None
 
     def max_dt(self, fluid_height: float) -> float:
+        """The step bound [s]: :meth:`depth_dt`, times :attr:`step_factor` with ``step_rule = "iterations"``."""
+        depth = self.depth_dt(fluid_height)
+        return depth * self.step_factor if self.config.step_rule == "iterations" else depth
+
+    def step(self, state, control, dt: float, reorder: bool = False, retries: int = 0):
+        """:meth:`SolverBase.step`; then the step rule's factor follows the step's iteration count."""
+        aimed = self.pressure_factor * self.max_dt(self.fluid_height)
+        stats = super().step(state, control, dt, reorder=reorder, retries=retries)
+        c = self.config
+        if c.step_rule == "iterations":
+            self.step_factor = step_control.next_factor(
+                self.step_factor, dt, aimed, stats.iterations, stats.converged, stats.halvings, c,
+                max(1.0, c.step_ceiling / self.pressure_factor))
+        return stats
+
+    def depth_dt(self, fluid_height: float) -> float:
         """Largest step [s] at which a water column of ``fluid_height`` [m] stays within η.
 
         Each step starts from p = 0, and k Jacobi-like corrections p += δ ρ_err build at
@@ -273,7 +309,7 @@ class SolverPCISPH(SolverBase):
     def delta_within(self, delta: float) -> float:
         """δ [m²/s²] for the part of the error within η: ``delta``, capped by ``stiffness_cap``.
 
-        The cap is δ at the depth bound's step, Δt_b = f × :meth:`max_dt` of the current fluid
+        The cap is δ at the depth bound's step, Δt_b = f × :meth:`depth_dt` of the current fluid
         height (f = ``pressure_factor``, ``time.pressure_factor``): δΔt²/Δt_b² = g H / (k η f²),
         g the magnitude of gravity.
         """
