@@ -25,8 +25,12 @@ from warp_pcisph.export.schema import FLUID_POINTS_PATH, SURFACE_PATH
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
 
-def blender_import(path, frames) -> dict:
-    proc = subprocess.run([sys.executable, str(REPO / "tests" / "blender_import.py"), str(path), *map(str, frames)],
+def blender_import(path, frames, guides: bool = True) -> dict:
+    """What Blender imports; ``guides`` ticks the importer's *Guide* option (the Points twin of a run with a
+    surface is a guide)."""
+    flags = ["--guides"] if guides else []
+    proc = subprocess.run([sys.executable, str(REPO / "tests" / "blender_import.py"), str(path), *flags,
+                           *map(str, frames)],
                           capture_output=True, text=True, timeout=600)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("JSON ")]
     assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-2000:]
@@ -75,6 +79,20 @@ def check(got, path, frames):
 def test_blender_imports_the_default_output(run_usd):
     frames = [0, 1, 2, 3]
     check(blender_import(run_usd, frames), run_usd, frames)
+
+
+@pytest.mark.subprocess
+def test_a_default_import_renders_water_not_beads(run_usd):
+    """Blender's default import (no option changed) of a run with a surface: no point cloud at all (the twin
+    is a guide, the instancer a proxy), the surface with the Water material, whose Principled BSDF gets the
+    USD's IOR 1.33 and opacity as Alpha (Blender's importer maps no transmission)."""
+    got = blender_import(run_usd, [0, 2], guides=False)
+    assert not [n for n, o in got["objects"].items() if o["type"] == "POINTCLOUD"], got["objects"]
+    assert got["objects"]["FluidSurface"]["materials"] == ["Water"]
+    assert not got["objects"]["FluidSurface"]["hide_render"]
+    assert got["water"]["IOR"] == pytest.approx(1.33, abs=1e-6) and got["water"]["Alpha"] == pytest.approx(0.35)
+    assert got["water"]["Roughness"] == pytest.approx(0.02) and got["water"]["Transmission Weight"] == 0.0
+    assert got["frames"]["2"]["FluidSurface"]["faces"] == expected(run_usd, 2)[1]
 
 
 @pytest.mark.subprocess

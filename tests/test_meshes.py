@@ -231,7 +231,7 @@ def test_usd_export_writes_the_meshes(tmp_path, device):
         ex.write_frame(sim.frame_data())
     stage = Usd.Stage.Open(str(tmp_path / "m.usd"))
     glass = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Container"))
-    ball = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Obstacles/Mesh_00"))
+    ball = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Obstacles/mesh"))  # an unnamed array mesh: its label
     assert len(glass.GetPointsAttr().Get()) == 66 and len(glass.GetFaceVertexCountsAttr().Get()) == 128
     assert glass.GetPrim().GetCustomDataByKey("name") == "glass"
     assert len(ball.GetFaceVertexIndicesAttr().Get()) == 3 * len(sc.obstacle_meshes[0].triangles)
@@ -395,4 +395,4 @@ def test_mesh_scene_runs_from_the_command_line(tmp_path):
                "--out", "m.usd", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     stage = Usd.Stage.Open(str(tmp_path / "m.usd"))
-    assert stage.GetPrimAtPath("/World/Obstacles/Mesh_00").GetCustomDataByKey("name") == "wedge"
+    assert stage.GetPrimAtPath("/World/Obstacles/wedge").GetCustomDataByKey("name") == "wedge"  # the scene's name

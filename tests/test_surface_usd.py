@@ -294,3 +294,65 @@ def test_escaped_and_non_finite_particles_do_not_break_the_surface(tmp_path):
     assert len(UsdGeom.PointInstancer(stage.GetPrimAtPath(FLUID_PATH)).GetPositionsAttr().Get(0)) == len(x0)
     with pytest.raises(ValueError, match="blocks"):
         rec.reconstruct(np.array([[0.0, 0.0, 0.0], [500.0, 500.0, 500.0]], dtype=np.float32))
+
+
+def rendered_prims(stage):
+    """Prims a final-frame renderer draws: imageable, visible, purpose default or render."""
+    out = []
+    for prim in stage.Traverse():
+        img = UsdGeom.Imageable(prim)
+        if not img or prim.IsA(UsdGeom.Xform) or prim.IsA(UsdGeom.Scope):
+            continue
+        if img.ComputePurpose() in (UsdGeom.Tokens.default_, UsdGeom.Tokens.render) and \
+                img.ComputeVisibility() != UsdGeom.Tokens.invisible:
+            out.append(prim)
+    return out
+
+
+def test_a_renderer_draws_the_water_surface_not_beads(tmp_path):
+    """With a surface, no particle prim has a purpose a renderer draws (the twin is a guide, the instancer a
+    proxy; both keep their arrays), and the surface carries the water material: a smooth dielectric with the
+    IOR of water; the walls are clear glass. Without a surface the twin is what renders."""
+    from pxr import UsdShade
+
+    from warp_pcisph.export.static import GLASS_IOR, WATER_IOR
+
+    path = tmp_path / "w.usd"
+    x0 = write(path, frames=2)
+    stage = Usd.Stage.Open(str(path))
+    drawn = rendered_prims(stage)
+    assert not [p for p in drawn if p.IsA(UsdGeom.Points) or p.IsA(UsdGeom.PointInstancer)], drawn
+    assert stage.GetPrimAtPath(SURFACE_PATH) in drawn
+    twin = UsdGeom.Points(stage.GetPrimAtPath(FLUID_POINTS_PATH))
+    assert twin.GetPurposeAttr().Get() == UsdGeom.Tokens.guide and len(twin.GetPointsAttr().Get(1)) == len(x0)
+    assert UsdGeom.PrimvarsAPI(twin).GetPrimvar("density").Get(1) is not None
+
+    def inputs(prim):
+        material = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
+        shader = UsdShade.Shader(material.GetPrim().GetChild("PreviewSurface"))
+        return material.GetPath().name, {i.GetBaseName(): i.Get() for i in shader.GetInputs()}
+
+    name, water = inputs(stage.GetPrimAtPath(SURFACE_PATH))
+    assert name == "Water" and water["ior"] == pytest.approx(1.33) and WATER_IOR == pytest.approx(1.33)
+    assert water["roughness"] <= 0.05 and 0.0 < water["opacity"] < 0.5
+    name, wall = inputs(stage.GetPrimAtPath("/World/Tank/Walls"))
+    assert name == "Wall" and wall["ior"] == pytest.approx(GLASS_IOR) and wall["opacity"] <= 0.1
+    assert wall["roughness"] < 0.1
+
+    plain = tmp_path / "p.usd"
+    write(plain, frames=1, surface=False)
+    stage = Usd.Stage.Open(str(plain))
+    assert [p.GetPath() for p in rendered_prims(stage) if p.IsA(UsdGeom.Points)] == [Sdf.Path(FLUID_POINTS_PATH)]
+
+
+def test_obstacle_meshes_keep_their_scene_names(tmp_path):
+    """Prim names come from the scene's ``name=``: made valid identifiers and unique."""
+    from warp_pcisph.export.static import mesh_prim_names
+    from warp_pcisph.geometry.meshes import TriMesh
+
+    def mesh(name):
+        return TriMesh(name, np.zeros((3, 3), np.float32), np.array([[0, 1, 2]], np.int32), False, "test")
+
+    names = ["pillar", "pillar", "2 rocks", "Obstacle_00", "", "Pillar", "a-b.c"]
+    assert mesh_prim_names([mesh(n) for n in names]) == ["pillar", "pillar_1", "__rocks", "Mesh_Obstacle_00",
+                                                          "Mesh_04", "Pillar", "a_b_c"]

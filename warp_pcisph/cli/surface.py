@@ -56,8 +56,8 @@ def reconstructor(spacing: float, cell: float, iso: float, smoothing: int, threa
 
 def fps_note(fps: float) -> str:
     """The reminder on the run's last line: Blender plays at its own 24 fps unless told."""
-    return (f"{fps:g} fps: set Blender's frame rate to {fps:g} (Output Properties > Format > Frame Rate), "
-            "it keeps its own 24 otherwise")
+    return (f"{fps:g} fps: Blender's importer keeps its own 24; set it to {fps:g} (Output Properties > Format > "
+            "Frame Rate) or make a .blend with `warp-pcisph blender FILE.usd`")
 
 
 def add_parsers(sub) -> None:

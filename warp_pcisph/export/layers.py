@@ -6,9 +6,10 @@ Three prims can be animated by the per-frame layers, each with its own value-cli
 * ``/World/Fluid``: the PointInstancer (or, with ``points=True``, the Points) of the fluid;
 * ``/World/FluidPoints``: a UsdGeom.Points twin of the PointInstancer with the same arrays
   (crate stores an array that is written twice once, so it costs almost nothing on disk);
-  purpose ``render``, the instancer is its ``proxy``: viewers that draw proxies (usdview,
-  Houdini's viewport) show the instanced spheres, Blender imports the render purpose, i.e.
-  the point cloud, which carries density, pressure, speed, velocity and colour;
+  the instancer is its ``proxy`` (viewers that draw proxies, usdview and Houdini's viewport,
+  show the instanced spheres); the twin is ``render`` without a surface (Blender imports it:
+  the point cloud, with density, pressure, speed, velocity and colour) and ``guide`` with one,
+  so that a renderer draws the water's surface instead of beads;
 * ``/World/FluidSurface``: the free-surface mesh (``--surface``).
 """
 

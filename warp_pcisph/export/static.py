@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from ..util.frame import Box, SceneGeometry
@@ -9,13 +11,22 @@ from .colormap import srgb_to_linear
 from .schema import CONTAINER_PATH, LOOKS_PATH, OBSTACLES_PATH, TANK_PATH, pxr
 
 # displayColor values are linear; the designs were picked as sRGB
-WALL_COLOR = tuple(map(float, srgb_to_linear((0.8, 0.8, 0.82))))
-WALL_OPACITY = 0.35
+WALL_COLOR = tuple(map(float, srgb_to_linear((0.95, 0.95, 0.96))))
+WALL_OPACITY = 0.08
+"""Clear glass: a nearly transparent, smooth (roughness 0.05), IOR 1.5 wall that does not haze the water behind it."""
 OUTLINE_COLOR = tuple(map(float, srgb_to_linear((0.6, 0.6, 0.65))))
 OBSTACLE_COLOR = tuple(map(float, srgb_to_linear((0.75, 0.45, 0.25))))
 BOUNDARY_COLOR = tuple(map(float, srgb_to_linear((0.55, 0.55, 0.6))))
-WATER_COLOR = tuple(map(float, srgb_to_linear((0.45, 0.7, 0.95))))
-WATER_OPACITY = 0.6
+WATER_COLOR = tuple(map(float, srgb_to_linear((0.15, 0.38, 0.49))))
+"""A dark blue-green: what an opacity-blended surface adds over what is behind it (water absorbs red first)."""
+WATER_OPACITY = 0.35
+WATER_ROUGHNESS = 0.02
+WATER_IOR = 1.33
+"""UsdPreviewSurface has no transmission: the water material is a smooth (roughness 0.02), IOR 1.33 dielectric
+at opacity 0.35. Blender's importer (5.0) maps opacity to the Principled BSDF's Alpha, ior to IOR, roughness to
+Roughness (and nothing to Transmission); ``warp-pcisph blender`` turns it into full transmission."""
+GLASS_ROUGHNESS = 0.05
+GLASS_IOR = 1.5
 # the walls a renderer sees: floor, back (-z) and both ends (-x, +x); front (+z) and top stay open
 WALL_FACES = ("-y", "-x", "+x", "-z")
 
@@ -88,6 +99,39 @@ def define_material(stage, name: str, color, opacity: float = 1.0, roughness: fl
     return material
 
 
+def wall_material(stage):
+    """The clear-glass material of the tank's walls and of a container mesh (``/World/Looks/Wall``)."""
+    return define_material(stage, "Wall", WALL_COLOR, opacity=WALL_OPACITY, roughness=GLASS_ROUGHNESS, ior=GLASS_IOR)
+
+
+def water_material(stage):
+    """The water material of the free surface (``/World/Looks/Water``)."""
+    return define_material(stage, "Water", WATER_COLOR, opacity=WATER_OPACITY, roughness=WATER_ROUGHNESS,
+                           ior=WATER_IOR)
+
+
+def mesh_prim_names(meshes) -> list[str]:
+    """Prim names of obstacle meshes from their scene names: made valid USD identifiers
+    (``Tf.MakeValidIdentifier``: a character that may not be in one becomes ``_``, a leading digit too) and
+    unique (``name``, ``name_1``, ...), never one of the box obstacles' ``Obstacle_NN``; an empty name becomes
+    ``Mesh_NN``."""
+    from pxr import Tf  # noqa: PLC0415
+
+    used: set[str] = set()
+    out = []
+    for i, mesh in enumerate(meshes):
+        base = Tf.MakeValidIdentifier(str(mesh.name)) if str(mesh.name).strip() else f"Mesh_{i:02d}"
+        if re.fullmatch(r"Obstacle_\d+", base):
+            base = f"Mesh_{base}"
+        name, k = base, 0
+        while name in used:
+            k += 1
+            name = f"{base}_{k}"
+        used.add(name)
+        out.append(name)
+    return out
+
+
 def bind_material(prim, material) -> None:
     from pxr import UsdShade  # noqa: PLC0415
 
@@ -104,7 +148,7 @@ def define_tank(stage, geometry: SceneGeometry) -> None:
     tank_xf = UsdGeom.Xform.Define(stage, TANK_PATH)
     walls = define_box_mesh(stage, TANK_PATH + "/Walls", tank, WALL_FACES, True, WALL_COLOR)
     walls.CreateDisplayOpacityAttr().Set(Vt.FloatArray([WALL_OPACITY]))
-    bind_material(walls, define_material(stage, "Wall", WALL_COLOR, opacity=WALL_OPACITY))
+    bind_material(walls, wall_material(stage))
     outline = define_box_mesh(stage, TANK_PATH + "/Outline", tank, ("-y", "+x", "-x", "+z", "-z"), True, OUTLINE_COLOR)
     outline.CreatePurposeAttr().Set(UsdGeom.Tokens.guide)
     tank_xf.GetPrim().SetCustomDataByKey("box", {"lo": Gf.Vec3d(*tank.lo), "hi": Gf.Vec3d(*tank.hi)})
@@ -170,18 +214,19 @@ def define_triangle_mesh(stage, path: str, mesh, color, opacity: float | None = 
 
 
 def define_meshes(stage, geometry: SceneGeometry) -> None:
-    """Obstacle meshes under ``/World/Obstacles/Mesh_NN`` and the container mesh at ``/World/Container``,
-    with the materials of the box obstacles and walls."""
+    """Obstacle meshes under ``/World/Obstacles/NAME`` (:func:`mesh_prim_names`) and the container mesh at
+    ``/World/Container``, with the materials of the box obstacles and walls."""
     if geometry.obstacle_meshes:
         material = define_material(stage, "Obstacle", OBSTACLE_COLOR, roughness=0.6)
         motions = {m.target: m for m in geometry.motions}
+        names = mesh_prim_names(geometry.obstacle_meshes)
         for i, mesh in enumerate(geometry.obstacle_meshes):
-            prim = define_triangle_mesh(stage, f"{OBSTACLES_PATH}/Mesh_{i:02d}", mesh, OBSTACLE_COLOR, opacity=1.0,
+            prim = define_triangle_mesh(stage, f"{OBSTACLES_PATH}/{names[i]}", mesh, OBSTACLE_COLOR, opacity=1.0,
                                         motion=motions.get(f"obstacle_meshes[{i}]"))
             bind_material(prim, material)
     if geometry.container_mesh is not None:
         prim = define_triangle_mesh(stage, CONTAINER_PATH, geometry.container_mesh, WALL_COLOR, opacity=WALL_OPACITY)
-        bind_material(prim, define_material(stage, "Wall", WALL_COLOR, opacity=WALL_OPACITY))
+        bind_material(prim, wall_material(stage))
 
 
 def boundary_layer(geometry: SceneGeometry, points: bool):

@@ -39,8 +39,8 @@ from .colormap import VIRIDIS, speed_colors
 from .files import NAME_RESERVE, check_output_path
 from .schema import (BOUNDARY_LAYER_NAME, BOUNDARY_PATH, FLUID_PATH, FLUID_POINTS_PATH, FRAME_TEMPLATE, MANIFEST_NAME,
                      SURFACE_PATH, WORLD_PATH, frame_file_name, frames_dir_for, pxr)
-from .static import (WATER_COLOR, WATER_OPACITY, bind_material, boundary_layer, define_material, define_meshes,
-                     define_obstacles, define_tank, vec3f_list)
+from .static import (WATER_COLOR, WATER_OPACITY, bind_material, boundary_layer, define_meshes, define_obstacles,
+                     define_tank, vec3f_list, water_material)
 
 __all__ = ["UsdExporter", "check_output_path", "speed_colors", "VIRIDIS", "NAME_RESERVE"]
 
@@ -68,9 +68,10 @@ class UsdExporter:
         speed_range: ``(vmin, vmax)`` [m/s] of the displayColor colour map; default
             ``(0, sqrt(2 g H))`` with H the tank height (free-fall speed over the tank).
         points_twin: beside the PointInstancer, a ``UsdGeom.Points`` prim
-            ``/World/FluidPoints`` with the same per-frame arrays (purpose ``render``; the
-            instancer becomes its ``proxy``). Blender reads per-point attributes only from
-            Points. Ignored with ``points=True``.
+            ``/World/FluidPoints`` with the same per-frame arrays (the instancer becomes a
+            ``proxy``; the twin's purpose is ``render``, or ``guide`` when a surface is written,
+            so that renderers draw the surface, not beads). Blender reads per-point attributes
+            only from Points. Ignored with ``points=True``.
         surface: a :class:`~warp_pcisph.surface.SurfaceReconstructor`; every frame then also
             gets the free-surface mesh ``/World/FluidSurface``.
         run_id: stored in the root (``customLayerData["runId"]``).
@@ -303,7 +304,8 @@ class UsdExporter:
         fluid.GetPrim().SetCustomDataByKey("particleRadius", r)
 
     def _define_twin(self, stage) -> None:
-        """The Points twin of the instancer: render purpose, the instancer as its proxy."""
+        """The Points twin of the instancer, the instancer as its proxy; purpose ``render`` without a surface,
+        ``guide`` with one (the surface is then what renders; importers that take guides still get the points)."""
         _, Sdf, _, UsdGeom, Vt = pxr()
         r = float(self.geometry.particle_radius)
         twin = UsdGeom.Points.Define(stage, FLUID_POINTS_PATH)
@@ -318,8 +320,11 @@ class UsdExporter:
             _describe(pv.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr(), name,
                       units)
         pv.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
-        twin.CreatePurposeAttr().Set(UsdGeom.Tokens.render)
-        twin.CreateProxyPrimRel().SetTargets([Sdf.Path(FLUID_PATH)])
+        if self.surface is None:
+            twin.CreatePurposeAttr().Set(UsdGeom.Tokens.render)
+            twin.CreateProxyPrimRel().SetTargets([Sdf.Path(FLUID_PATH)])
+        else:
+            twin.CreatePurposeAttr().Set(UsdGeom.Tokens.guide)
         UsdGeom.Imageable(stage.GetPrimAtPath(FLUID_PATH)).CreatePurposeAttr().Set(UsdGeom.Tokens.proxy)
         twin.GetPrim().SetCustomDataByKey("twinOf", FLUID_PATH)
 
@@ -346,8 +351,7 @@ class UsdExporter:
             "isoLevel": float(getattr(rec, "iso", 0.0)),
             "smoothingIterations": int(getattr(rec, "smoothing", 0)),
         })
-        bind_material(mesh, define_material(stage, "Water", WATER_COLOR, opacity=WATER_OPACITY, roughness=0.05,
-                                            ior=1.33))
+        bind_material(mesh, water_material(stage))
 
     def _surface_particles(self, frame: Frame):
         """Positions and velocities the surface is made of: finite, and inside the tank padded
