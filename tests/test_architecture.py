@@ -17,7 +17,7 @@ RANKS = {
     "solvers": 4,
     "sim": 5,
     "motion": 6, "mesh_shapes": 6, "export": 6,
-    "validation": 7,
+    "validation": 7, "render": 7,
     "cli": 8,
     "__main__": 9, "": 9,
     "scenes": 10, "data": 10,

@@ -1,4 +1,4 @@
-"""Command line: ``warp-pcisph run | scenes | info | surface | pack | validate | bench``.
+"""Command line: ``warp-pcisph run | scenes | info | surface | pack | preview | blender | render | validate | bench``.
 
 Exit codes are listed in :mod:`warp_pcisph.errors`.
 """
@@ -39,6 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
     from .surface import add_parsers as add_surface_parsers
 
     add_surface_parsers(sub)
+
+    from .render import add_parsers as add_render_parsers
+
+    add_render_parsers(sub)
 
     from ..validation import add_arguments as add_validation_arguments
 
@@ -103,8 +107,27 @@ def cmd_bench(args) -> int:
     return run_bench(args)
 
 
+def cmd_preview(args) -> int:
+    from .render import cmd_preview as preview
+
+    return preview(args)
+
+
+def cmd_blender(args) -> int:
+    from .render import cmd_blender as blender
+
+    return blender(args)
+
+
+def cmd_render(args) -> int:
+    from .render import cmd_render as render
+
+    return render(args)
+
+
 COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "surface": cmd_surface, "pack": cmd_pack,
-            "validate": cmd_validate, "bench": cmd_bench}
+            "preview": cmd_preview, "blender": cmd_blender, "render": cmd_render, "validate": cmd_validate,
+            "bench": cmd_bench}
 
 
 def _init_warp_quietly() -> None:
@@ -137,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         signals.check()
-        if args.command in ("run", "surface", "validate", "bench"):
+        if args.command in ("run", "surface", "preview", "validate", "bench"):
             _init_warp_quietly()
         if args.command in ("validate", "bench"):
             signals.arm()  # no checkpoint to write: stop at once

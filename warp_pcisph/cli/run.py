@@ -304,6 +304,10 @@ def _drive(sim, args, o: Outputs, append_until, stats_offset, duration) -> int:
             print(f"surface: {per * 1e3:.0f} ms per frame, {exporter.surface_seconds:.1f} s of the run's "
                   f"{t_run:.1f} s ({share:.0%})")
         print(f"wrote {o.out} ({exporter.frames_written} frames at {fps_note(sim.fps)})")
+        if getattr(args, "preview", None) is not None and exporter.frames_written:
+            from .render import run_preview
+
+            run_preview(args.preview, o.out)
     return status
 
 
@@ -348,6 +352,8 @@ def run_arguments(r) -> None:
                    help="write OUT.checkpoint every K frames and on SIGINT/SIGTERM")
     r.add_argument("--resume", metavar="FILE.checkpoint", help="continue the run of a checkpoint, appending to its USD")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--preview", nargs="?", const="", metavar="FILE.png",
+                   help="after the run, a PNG of its last frame (default: the USD's name with .png)")
 
 
 __all__ = ["cmd_run", "run_arguments", "Outputs"]
