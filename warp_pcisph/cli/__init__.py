@@ -1,4 +1,5 @@
-"""Command line: ``warp-pcisph run | scenes | info | surface | pack | preview | blender | render | validate | bench``.
+"""Command line: ``warp-pcisph run | scenes | info | surface | pack | export | preview | blender | render |
+validate | bench``.
 
 Exit codes are listed in :mod:`warp_pcisph.errors`.
 """
@@ -107,6 +108,12 @@ def cmd_bench(args) -> int:
     return run_bench(args)
 
 
+def cmd_export(args) -> int:
+    from .surface import cmd_export as export
+
+    return export(args)
+
+
 def cmd_preview(args) -> int:
     from .render import cmd_preview as preview
 
@@ -126,8 +133,8 @@ def cmd_render(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "scenes": cmd_scenes, "info": cmd_info, "surface": cmd_surface, "pack": cmd_pack,
-            "preview": cmd_preview, "blender": cmd_blender, "render": cmd_render, "validate": cmd_validate,
-            "bench": cmd_bench}
+            "export": cmd_export, "preview": cmd_preview, "blender": cmd_blender, "render": cmd_render,
+            "validate": cmd_validate, "bench": cmd_bench}
 
 
 def _init_warp_quietly() -> None:

@@ -1,4 +1,4 @@
-"""The surface flags of ``run``, and the ``surface`` and ``pack`` commands."""
+"""The surface flags of ``run``, and the ``surface``, ``pack`` and ``export`` commands."""
 
 from __future__ import annotations
 
@@ -74,6 +74,11 @@ def add_parsers(sub) -> None:
     k.add_argument("file", help="a .usd/.usda/.usdc file written by warp-pcisph")
     k.add_argument("out", nargs="?", metavar="OUT.usdz", help="output .usdz (default FILE.usdz) or .usdc/.usd")
 
+    e = sub.add_parser("export", help="the run in other formats: --vtk DIR writes VTK files for ParaView "
+                                      "(particles and surface per frame, .pvd time series)")
+    e.add_argument("file", help="a .usd/.usda/.usdc file written by warp-pcisph")
+    e.add_argument("--vtk", required=True, metavar="DIR", help="folder for the .vtu files and .pvd series")
+
 
 def cmd_surface(args) -> int:
     from ..export.cache import mesh_cache, open_cache, read_geometry
@@ -93,6 +98,16 @@ def cmd_surface(args) -> int:
     frames = mesh_cache(src, out, rec, progress=report)
     wall = time.perf_counter() - t
     print(f"wrote {out} ({frames} frames with surface meshes, {wall / max(frames, 1) * 1e3:.0f} ms per frame)")
+    return EXIT_OK
+
+
+def cmd_export(args) -> int:
+    from ..export.vtk import export_vtk
+
+    t = time.perf_counter()
+    got = export_vtk(args.file, args.vtk)
+    surface = f" and {got['surface']}" if got["surface"] else ""
+    print(f"wrote {got['particles']}{surface} ({got['frames']} frames, {time.perf_counter() - t:.1f} s)")
     return EXIT_OK
 
 
