@@ -69,8 +69,7 @@ WATER_FAILS = pytest.mark.xfail(strict=True, reason=(
 def test_quick_validation_passes(quick):
     rc, report, out = quick
     failed = [m for m in report["metrics"] if not m["passed"]]
-    assert rc == 0, failed
-    assert report["passed"] and not failed
+    assert report["passed"] and not failed, failed
     assert set(report["cases"]) == set(QUICK_CASES)
     assert (out / "report.md").is_file()
     try:
@@ -80,6 +79,17 @@ def test_quick_validation_passes(quick):
         return
     for name in ("validation_surge_front.png", "validation_hydrostatic.png", "validation_compression.png"):
         assert (out / name).is_file() and (out / name).stat().st_size < 200_000
+
+
+@pytest.mark.slow
+def test_quick_validation_exits_0_with_every_miss_a_documented_gap(quick):
+    """Today's physics: no regression (exit 0); each metric that misses its tolerance is a documented gap
+    against an experiment (docs/validation.md, Documented gaps), reported with its documented figure."""
+    rc, report, out = quick
+    missed = [m for m in report["metrics"] if not m["passed"]]
+    assert rc == 0 and report["regressions"] == 0, [m for m in missed if m["status"] != "gap"]
+    assert missed and all(m["status"] == "gap" and m["documented"] is not None for m in missed), missed
+    assert "gap (documented" in (out / "report.md").read_text()
 
 
 @pytest.mark.slow

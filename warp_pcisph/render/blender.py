@@ -42,6 +42,18 @@ def stage_times(path) -> tuple[float, int]:
     return float(stage.GetTimeCodesPerSecond()), int(stage.GetEndTimeCode())
 
 
+def guide_names(path) -> list[str]:
+    """Names of the file's guide-purpose geometry (the Points twin, the tank's outline): imported with the
+    importer's *Guide* option for their data, hidden from the render."""
+    from ..export.cache import open_cache
+    from ..export.schema import pxr
+
+    _, _, _, UsdGeom, _ = pxr()
+    stage, _ = open_cache(path)
+    return sorted({p.GetName() for p in stage.Traverse()
+                   if p.IsA(UsdGeom.Gprim) and UsdGeom.Imageable(p).ComputePurpose() == UsdGeom.Tokens.guide})
+
+
 def parse_frames(text: str | None, last: int) -> tuple[int, int]:
     """``a:b`` (inclusive), ``a`` or None (every frame) as a pair of frame indices within 0..last."""
     if text is None:
@@ -61,6 +73,7 @@ def run_blender(usd, *, blend=None, render: dict | None = None, timeout: float |
     """Run :mod:`blender_scene` on ``usd`` in the 'ready' mode; returns the JSON it printed."""
     fps, last = stage_times(usd)
     cfg = {"usd": str(pathlib.Path(usd).resolve()), "mode": "ready", "fps": fps, "frames": [0, last],
+           "hide": guide_names(usd),
            "blend": str(pathlib.Path(blend).resolve()) if blend else None, "render": render}
     cmd = blender_command() + [json.dumps(cfg)]
     try:

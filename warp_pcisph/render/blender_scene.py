@@ -20,18 +20,30 @@ import bpy
 from mathutils import Vector
 
 WATER = {"Transmission Weight": 1.0, "IOR": 1.33, "Roughness": 0.02, "Alpha": 1.0,
-         "Base Color": (0.92, 0.97, 1.0, 1.0)}
+         "Base Color": (0.55, 0.82, 0.95, 1.0)}
 """The Principled BSDF inputs of clear water in Cycles/EEVEE: full transmission, the IOR of water (1.33),
-a smooth surface. UsdPreviewSurface has no transmission input, so the USD material carries the IOR and a
+a smooth surface, tinted blue-green as deep water is. UsdPreviewSurface has no transmission input, so the USD material carries the IOR and a
 low opacity; Blender maps opacity to Alpha."""
+
+
+SKY = (0.32, 0.36, 0.42)
+"""The 'ready' scene's uniform world colour (linear): a pale overcast sky instead of Blender's dark grey."""
+
+
+def set_world(color) -> None:
+    """A uniform world colour (linear RGB), on the world's Background node when it has one."""
+    world = bpy.context.scene.world
+    world.color = color
+    nodes = world.node_tree.nodes if world.node_tree else []
+    for n in nodes:
+        if n.type == "BACKGROUND":
+            n.inputs["Color"].default_value = (*color, 1.0)
 
 
 def import_usd(path: str, guides: bool) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    world = bpy.data.worlds.new("World")  # what a new Blender file has: a uniform dark-grey world
-    world.color = (0.0509, 0.0509, 0.0509)
-    scene.world = world
+    bpy.context.scene.world = bpy.data.worlds.new("World")
+    set_world((0.0509, 0.0509, 0.0509))  # what a new Blender file has: a uniform dark-grey world
     bpy.ops.wm.usd_import(filepath=path, import_guide=guides)
 
 
@@ -75,18 +87,20 @@ def add_camera_and_light(aspect: float) -> None:
     bpy.context.scene.collection.objects.link(sun)
 
 
-def make_ready(fps: float, frames) -> dict:
-    """The scene's frame rate and range, the points hidden from the render and the viewport (their attributes
-    stay on the object), the imported Water material turned into clear water (:data:`WATER`)."""
+def make_ready(fps: float, frames, guides) -> dict:
+    """The scene's frame rate and range, the guide prims (``guides``: the points, the tank's outline) hidden
+    from the render and the viewport (their attributes stay on the objects), the imported Water material
+    turned into clear water (:data:`WATER`)."""
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = fps_pair(fps)
     scene.frame_start, scene.frame_end = int(frames[0]), int(frames[1])
     hidden = []
     for o in bpy.data.objects:
-        if o.type == "POINTCLOUD":
+        if o.name.split(".")[0] in guides:
             o.hide_render = True
             o.hide_viewport = True
             hidden.append(o.name)
+    set_world(SKY)  # something for the water to refract and reflect
     water = bpy.data.materials.get("Water")
     if water is not None:
         bsdf = next((n for n in water.node_tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
@@ -109,8 +123,14 @@ def set_output(spec) -> None:
     r = scene.render
     r.engine = "CYCLES"
     scene.cycles.samples = int(spec["samples"])
-    scene.cycles.use_denoising = False
     scene.cycles.device = "CPU"
+    # refraction through a surface lit by a small sun: no caustics, clamped indirect light, denoised where
+    # Blender was built with OpenImageDenoise (few samples otherwise leave fireflies)
+    scene.cycles.caustics_refractive = False
+    scene.cycles.caustics_reflective = False
+    scene.cycles.sample_clamp_indirect = 2.0
+    scene.cycles.blur_glossy = 1.0
+    scene.cycles.use_denoising = bool(getattr(bpy.app.build_options, "openimagedenoise", False))
     r.resolution_x, r.resolution_y, r.resolution_percentage = int(spec["width"]), int(spec["height"]), 100
     r.filepath = spec["path"]
     if spec["path"].lower().endswith(".mp4"):
@@ -128,7 +148,7 @@ def main(cfg: dict) -> dict:
     import_usd(cfg["usd"], guides=cfg["mode"] == "ready")
     out = {"objects": sorted(o.name for o in bpy.data.objects)}
     if cfg["mode"] == "ready":
-        out.update(make_ready(cfg["fps"], cfg["frames"]))
+        out.update(make_ready(cfg["fps"], cfg["frames"], set(cfg.get("hide", []))))
     spec = cfg.get("render")
     width, height = (spec["width"], spec["height"]) if spec else (1280, 720)
     add_camera_and_light(width / height)

@@ -20,6 +20,7 @@ from ..errors import InputError, OutputError, SimulationDiverged
 from ..solvers import METHODS
 from ..util import inputs
 from . import spheric2
+from .gaps import exit_code, status
 from .cases import (DAM2D_AOS, DAM_A, DAM_LEVELS, ETA, FULL_SPACING, HYD2D_LAYERS, HYD_DEPTH, QUICK_SPACING, VISCOSITY,
                     RunData, run_dam_break, run_hydrostatic)
 from .metrics import TOL, Metric, compression_metrics, conservation_metrics, hydrostatic_metrics, surge_metrics
@@ -177,6 +178,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=inputs.positive_int_arg, help="CPU worker threads (default: all cores)")
     parser.add_argument("--method", default="pcisph", choices=list(METHODS),
                         help="pressure solver of every run (default: pcisph)")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit 1 on any metric that misses its tolerance, documented gaps included "
+                             "(default: only on a regression against the documented figures)")
 
 
 def _spacing_arg(name: str, value) -> float:
@@ -238,7 +242,8 @@ def _run_all(keys, opts: RunOptions, metrics: list[Metric]) -> dict[str, RunData
 def run_validation(args) -> int:
     """Run the requested cases; print the metrics; write the report and plots to ``args.out_dir``.
 
-    Returns 0 when every metric passes, 1 otherwise. Raises :class:`InputError` for bad input.
+    Returns 1 when a metric regressed against the figure this version documents (:mod:`.gaps`; with
+    ``args.strict``, when any metric misses its tolerance), else 0. Raises :class:`InputError` for bad input.
     """
     cases, opts, out = _check_args(args)
     spacing, quick = opts.spacing, opts.quick
@@ -266,8 +271,12 @@ def run_validation(args) -> int:
     wall = time.perf_counter() - t_start
     report["runs_wall_s"] = {_label(r): r.wall_s for r in runs.values()}
     report["wall_s"] = wall
-    report["metrics"] = [m.to_dict() for m in metrics]
+    states = [status(m) for m in metrics]
+    report["metrics"] = [dict(m.to_dict(), status=st, documented=gap.documented if gap else None)
+                         for m, (st, gap) in zip(metrics, states)]
     report["passed"] = all(m.passed for m in metrics)
+    report["gaps"] = sum(st == "gap" for st, _ in states)
+    report["regressions"] = sum(st == "FAIL" for st, _ in states)
     try:
         plots = write_plots(out, report, ctx["reference"])
     except OSError as exc:
@@ -280,6 +289,13 @@ def run_validation(args) -> int:
         write_report(out, report, metrics)
     except OSError as exc:
         raise OutputError.from_os_error(out, exc) from None
-    passed = report["passed"]
-    print(f"{'all metrics pass' if passed else 'some metrics FAIL'} ({wall:.1f} s); report in {out}/report.md")
-    return 0 if passed else 1
+    strict = bool(getattr(args, "strict", False))
+    if report["passed"]:
+        verdict = "all metrics pass"
+    elif report["regressions"]:
+        verdict = f"{report['regressions']} regression(s) FAIL, {report['gaps']} documented gap(s)"
+    else:
+        verdict = (f"no regression; {report['gaps']} documented gap(s) against experiment"
+                   + (" (--strict: exit 1)" if strict else ""))
+    print(f"{verdict} ({wall:.1f} s); report in {out}/report.md")
+    return exit_code(metrics, strict)

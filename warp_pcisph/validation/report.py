@@ -138,13 +138,28 @@ def _fmt(v: float) -> str:
 
 
 def metrics_table(metrics: list[Metric]) -> str:
-    """Markdown table of the metrics."""
-    lines = ["| case | metric | value | tolerance | result |", "|---|---|---|---|---|"]
+    """Markdown table of the metrics: value, tolerance and status (``pass``; ``gap``: a documented miss
+    against an experiment, with its documented figure; ``FAIL``: a regression), then one line per gap or
+    regression saying why and where it is documented."""
+    from .gaps import DOC, status
+
+    lines = ["| case | metric | value | tolerance | status |", "|---|---|---|---|---|"]
+    notes = []
     for m in metrics:
         tol = "reported" if m.tol == float("inf") else f"{m.op} {_fmt(m.tol)}"
         note = f" ({m.note})" if m.note else ""
-        lines.append(f"| {m.case} | {m.name}{note} | {_fmt(m.value)} | {tol} | {'pass' if m.passed else '**FAIL**'} |")
-    return "\n".join(lines)
+        state, gap = status(m)
+        shown = {"pass": "pass", "gap": f"gap (documented {_fmt(gap.documented) if gap else ''})",
+                 "FAIL": "**FAIL** (regression)"}[state]
+        lines.append(f"| {m.case} | {m.name}{note} | {_fmt(m.value)} | {tol} | {shown} |")
+        if state == "gap":
+            notes.append(f"- gap: {m.case} / {m.name}: {_fmt(m.value)}, documented {_fmt(gap.documented)} "
+                         f"(a regression beyond {_fmt(gap.limit(m.op))}): {gap.reason}. See {DOC}")
+        elif state == "FAIL":
+            why = (f"worse than the documented {_fmt(gap.documented)} by more than {gap.margin:.0%}" if gap
+                   else "misses its tolerance and no gap is documented for it")
+            notes.append(f"- FAIL: {m.case} / {m.name}: {_fmt(m.value)} {why}. See {DOC}")
+    return "\n".join(lines + ([""] + notes if notes else []))
 
 
 
