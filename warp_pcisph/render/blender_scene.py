@@ -22,8 +22,8 @@ from mathutils import Vector
 WATER = {"Transmission Weight": 1.0, "IOR": 1.33, "Roughness": 0.02, "Alpha": 1.0,
          "Base Color": (0.55, 0.82, 0.95, 1.0)}
 """The Principled BSDF inputs of clear water in Cycles/EEVEE: full transmission, the IOR of water (1.33),
-a smooth surface, tinted blue-green as deep water is. UsdPreviewSurface has no transmission input, so the USD material carries the IOR and a
-low opacity; Blender maps opacity to Alpha."""
+a smooth surface, tinted blue-green as deep water is. UsdPreviewSurface has no transmission input, so the
+USD material carries the IOR and a low opacity; Blender maps opacity to Alpha."""
 
 
 SKY = (0.32, 0.36, 0.42)
