@@ -173,3 +173,91 @@ def test_blender_shows_the_moving_paddle_moving(tmp_path):
         assert np.abs(blender - np.array([usd[0], -usd[2], usd[1]])).max() < 1e-5, (k, blender, usd)
         moved.append(usd[0])
     assert abs(moved[2] - moved[0] - 0.025) < 1e-6, moved  # 0.05 m x (0.2 s / 0.4 s ramp) x sin(π/2) by frame 6 (0.2 s)
+
+
+BLEND_INFO = """
+import json, sys
+import bpy
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+sc = bpy.context.scene
+water = bpy.data.materials["Water"]
+bsdf = next(n for n in water.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+print("JSON " + json.dumps({
+    "fps": sc.render.fps / sc.render.fps_base, "frame_start": sc.frame_start, "frame_end": sc.frame_end,
+    "camera": sc.camera.name if sc.camera else None, "lights": [o.name for o in sc.objects if o.type == "LIGHT"],
+    "hidden": sorted(o.name for o in sc.objects if o.hide_render),
+    "points": {o.name: sorted(a.name for a in o.data.attributes) for o in sc.objects if o.type == "POINTCLOUD"},
+    "transmission": bsdf.inputs["Transmission Weight"].default_value, "ior": bsdf.inputs["IOR"].default_value}))
+"""
+
+
+def mp4_video(path) -> tuple[float, int]:
+    """(frames per second, frame count) of an MP4's video track, read from its boxes (mdhd, stts)."""
+    data = pathlib.Path(path).read_bytes()
+
+    def boxes(start, end):
+        while start + 8 <= end:
+            size, kind = int.from_bytes(data[start:start + 4], "big"), data[start + 4:start + 8].decode("latin-1")
+            yield kind, start + 8, start + size
+            start += size
+
+    def find(start, end, path_):
+        for kind, a, b in boxes(start, end):
+            if kind == path_[0]:
+                return (a, b) if len(path_) == 1 else find(a, b, path_[1:])
+        return None
+
+    moov = find(0, len(data), ["moov"])
+    for kind, a, b in boxes(*moov):
+        if kind != "trak":
+            continue
+        hdlr = find(a, b, ["mdia", "hdlr"])
+        if data[hdlr[0] + 8:hdlr[0] + 12] != b"vide":
+            continue
+        mdhd = find(a, b, ["mdia", "mdhd"])[0]
+        timescale = int.from_bytes(data[mdhd + 12:mdhd + 16] if data[mdhd] == 0 else data[mdhd + 20:mdhd + 24], "big")
+        stts = find(a, b, ["mdia", "minf", "stbl", "stts"])[0]
+        n = int.from_bytes(data[stts + 4:stts + 8], "big")
+        entries = [(int.from_bytes(data[stts + 8 + 8 * i:stts + 12 + 8 * i], "big"),
+                    int.from_bytes(data[stts + 12 + 8 * i:stts + 16 + 8 * i], "big")) for i in range(n)]
+        return timescale / entries[0][1], sum(c for c, _ in entries)
+    raise AssertionError("no video track")
+
+
+def cli(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run([sys.executable, "-m", "warp_pcisph", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.subprocess
+def test_blender_command_makes_a_ready_blend(run_usd, tmp_path):
+    """The .blend: the file's 20 fps and frames 0..3, a camera and a sun, the points' attributes there but the
+    guides hidden from the render, the water made refracting (transmission 1, IOR 1.33)."""
+    proc = cli("blender", run_usd, "-o", tmp_path / "s.blend")
+    assert proc.returncode == 0, proc.stderr
+    assert "20 fps, frames 0..3; points hidden: FluidPoints, Outline" in proc.stdout
+    info = subprocess.run([sys.executable, "-c", BLEND_INFO, str(tmp_path / "s.blend")], capture_output=True,
+                          text=True, timeout=600)
+    got = json.loads(next(ln for ln in info.stdout.splitlines() if ln.startswith("JSON "))[5:])
+    assert got["fps"] == 20 and (got["frame_start"], got["frame_end"]) == (0, 3)
+    assert got["camera"] == "Camera" and got["lights"] == ["Sun"]
+    assert got["hidden"] == ["FluidPoints", "Outline"]
+    assert {"density", "pressure", "speed", "velocity"} <= set(got["points"]["FluidPoints"])
+    assert got["transmission"] == 1.0 and got["ior"] == pytest.approx(1.33)
+
+
+@pytest.mark.subprocess
+def test_render_command_writes_a_video_at_the_files_fps(run_usd, tmp_path):
+    """An MP4 of frames 0..3 at the file's 20 fps: 4 frames in its video track; and one frame as a PNG."""
+    proc = cli("render", run_usd, "-o", tmp_path / "v.mp4", "--width", "96", "--height", "54", "--samples", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert mp4_video(tmp_path / "v.mp4") == (20.0, 4)
+    proc = cli("render", run_usd, "-o", tmp_path / "f.png", "--frames", "2", "--width", "96", "--height", "54",
+               "--samples", "2")
+    assert proc.returncode == 0, proc.stderr
+    png = (tmp_path / "f.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and (int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")) \
+        == (96, 54)
+    bad = cli("render", run_usd, "-o", tmp_path / "x.png", "--frames", "2:9")
+    assert bad.returncode == 2 and "--frames: '2:9' must be A:B or A with 0 <= A <= B <= 3" in bad.stderr
