@@ -30,8 +30,8 @@ def run_surface_arguments(r) -> None:
                    help="no UsdGeom.Points twin of the PointInstancer (the twin carries the attributes into Blender)")
     add_surface_arguments(r, "--surface-", defaults=False)
     r.add_argument("--surface", action=argparse.BooleanOptionalAction, default=None,
-                   help="write the free-surface mesh of every frame (default: on; ~15 %% of the simulation time "
-                        "on the default scene, ~2.5x the file size)")
+                   help="write the free-surface mesh of every frame (default: on; the run's last lines say what it "
+                        "cost; ~2.5x the file size)")
 
 
 def surface_settings(args) -> dict | None:
