@@ -261,3 +261,24 @@ def test_render_command_writes_a_video_at_the_files_fps(run_usd, tmp_path):
         == (96, 54)
     bad = cli("render", run_usd, "-o", tmp_path / "x.png", "--frames", "2:9")
     assert bad.returncode == 2 and "--frames: '2:9' must be A:B or A with 0 <= A <= B <= 3" in bad.stderr
+
+
+@pytest.mark.subprocess
+def test_blender_keeps_the_scene_names(tmp_path):
+    """An obstacle mesh added with name="pillar" (and a second one named the same) arrives in Blender as the
+    objects "pillar" and "pillar_1"."""
+    from warp_pcisph import Scene
+    from warp_pcisph.export.usd import UsdExporter
+    from warp_pcisph.geometry.shapes import box_mesh
+
+    sc = Scene(name="names", spacing=0.05, duration=0.05, fps=20.0)
+    sc.set_tank((0, 0, 0), (1.0, 0.6, 0.6))
+    sc.add_fluid_block((0, 0, 0), (0.3, 0.3, 0.6))
+    sc.add_obstacle_mesh(box_mesh((0.6, 0.0, 0.2), (0.7, 0.3, 0.3)), name="pillar")
+    sc.add_obstacle_mesh(box_mesh((0.8, 0.0, 0.2), (0.9, 0.3, 0.3)), name="pillar")
+    sim = sc.build(threads=1)
+    with UsdExporter(tmp_path / "n.usd", sim.geometry) as ex:
+        ex.write_frame(sim.frame_data())
+    sim.close()
+    got = blender_import(tmp_path / "n.usd", [0])
+    assert {"pillar", "pillar_1"} <= set(got["objects"]), sorted(got["objects"])
