@@ -92,3 +92,23 @@ def test_png_writer_round_trip_and_srgb(tmp_path):
     assert linear_to_srgb(np.array([0.0, 0.214, 1.0, 2.0])) == pytest.approx([0.0, 0.5, 1.0, 1.0], abs=1e-3)
     write_png(tmp_path / "b.png", np.full((2, 3, 3), 0.2158, np.float32))  # sRGB 128/255
     assert (read_png(tmp_path / "b.png") == 128).all()
+
+
+def test_blender_commands_without_blender_say_what_to_install(tmp_path, monkeypatch, capsys):
+    """Without bpy and without a blender executable, ``blender`` and ``render`` stop with one line (exit 2)
+    naming the extra, and write nothing."""
+    import importlib.util
+    import shutil
+
+    path = tmp_path / "b.usd"
+    write(path, surface=False, frames=1)
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bpy" else real(name, *a))
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    assert main(["blender", str(path), "-o", str(tmp_path / "s.blend")]) == 2
+    assert main(["render", str(path), "-o", str(tmp_path / "v.mp4")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("pip install 'warp-pcisph[blender]'" in line for line in err), err
+    assert main(["render", str(path), "-o", str(tmp_path / "v.avi")]) == 2
+    assert "must end in .png or .mp4" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.usd", "b.usd.frames"]
