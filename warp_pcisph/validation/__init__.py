@@ -37,7 +37,9 @@ data), :mod:`.metrics` (each case's metrics against its tolerances), :mod:`.sphe
 (table, Markdown, plots), :mod:`.driver` (the case registry and ``run_validation``).
 
 Tolerances and what they catch are listed in ``docs/validation.md``; every metric has a
-stated tolerance and a pass/fail.
+stated tolerance and a status: pass, a documented gap against an experiment (:mod:`.gaps`:
+the figure this version documents and why), or a regression. ``validate`` exits 1 on a
+regression only (``--strict``: on any miss).
 """
 
 from .cases import (DAM_A, DAM_DEPTH_LAYERS, DAM_LEVELS, DAM_T_END, DAM_TANK_LENGTH, DAM_Z_LIMIT, ETA, FRONT_BAND,
