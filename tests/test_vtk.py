@@ -63,3 +63,20 @@ def test_vtk_export_refuses_a_bad_target(tmp_path, capsys):
     assert len(err) == 3 and all(line.startswith("warp-pcisph: error: ") for line in err), err
     assert "is not a folder" in err[0] and "does not exist" in err[1] and "does not exist" in err[2]
     assert not (tmp_path / "v").exists()
+
+
+def test_vtk_files_round_trip_large_and_empty_arrays(tmp_path):
+    """Arrays over several zlib blocks come back exactly; an empty piece (every particle gone) is a valid file
+    with no points, written uncompressed (meshio itself cannot read a piece without cells)."""
+    meshio = pytest.importorskip("meshio")
+    from warp_pcisph.export.vtk import BLOCK, vtu_text
+
+    rng = np.random.default_rng(3)
+    x = rng.random((BLOCK // 4, 3), dtype=np.float32)  # 3 blocks of positions
+    (tmp_path / "big.vtu").write_text(vtu_text(x, {"p": x[:, 0].copy()}))
+    got = meshio.read(tmp_path / "big.vtu")
+    np.testing.assert_array_equal(got.points, x)
+    np.testing.assert_array_equal(got.point_data["p"].reshape(-1), x[:, 0])
+    (tmp_path / "empty.vtu").write_text(vtu_text(np.zeros((0, 3), np.float32), {"p": np.zeros(0, np.float32)}))
+    root = ET.parse(tmp_path / "empty.vtu").getroot()
+    assert root.get("compressor") is None and root.find(".//Piece").get("NumberOfPoints") == "0"

@@ -4,8 +4,8 @@ Per frame k: ``NAME_particles_K.vtu`` (every particle as a vertex cell, with the
 ``velocity`` [m/s], ``speed`` [m/s], ``density`` [kg/m^3], ``pressure`` [Pa] and ``id``) and, when the
 file has a free surface, ``NAME_surface_K.vtu`` (its triangles, with ``normal`` and ``speed``); a
 ``.pvd`` collection per series (``NAME_particles.pvd``, ``NAME_surface.pvd``) gives ParaView the
-frames' times [s]. VTK XML UnstructuredGrid files with base64 binary arrays, written by this module
-(the format needs no library); meshio and ParaView read them. Coordinates are the USD's (Y up, metres).
+frames' times [s]. VTK XML UnstructuredGrid files with zlib-compressed base64 binary arrays, written by
+this module (the format needs no library); meshio and ParaView read them. Coordinates are the USD's (Y up, metres).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import os
 import pathlib
+import zlib
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -26,14 +27,26 @@ _TYPES = {np.dtype(np.float32): "Float32", np.dtype(np.float64): "Float64", np.d
           np.dtype(np.int64): "Int64", np.dtype(np.uint8): "UInt8"}
 
 
-def _array(name: str, values: np.ndarray) -> str:
-    """A ``DataArray`` in VTK's inline binary form: base64 of a UInt32 byte count followed by the data."""
+BLOCK = 1 << 16
+"""Bytes per zlib block of an array (VTK's compressed layout)."""
+
+
+def _array(name: str, values: np.ndarray, compress: bool = True) -> str:
+    """A ``DataArray`` in VTK's inline binary form, zlib-compressed (``vtkZLibDataCompressor``): base64 of
+    the UInt32 header (block count, block size, size of the last partial block, compressed sizes), then
+    base64 of the compressed blocks; uncompressed: base64 of the UInt32 byte count and the data."""
     v = np.ascontiguousarray(values)
     if v.dtype not in _TYPES:
         v = v.astype(np.float32)
     comps = 1 if v.ndim == 1 else v.shape[1]
     raw = v.astype(v.dtype.newbyteorder("<"), copy=False).tobytes()
-    data = base64.b64encode(np.uint32(len(raw)).tobytes() + raw).decode("ascii")
+    if not compress:
+        data = base64.b64encode(np.uint32(len(raw)).tobytes() + raw).decode("ascii")
+        return (f'<DataArray type="{_TYPES[v.dtype]}" Name={quoteattr(name)} NumberOfComponents="{comps}" '
+                f'format="binary">{data}</DataArray>')
+    blocks = [zlib.compress(raw[i:i + BLOCK], 6) for i in range(0, len(raw), BLOCK)]
+    header = np.array([len(blocks), BLOCK, len(raw) % BLOCK, *map(len, blocks)], dtype="<u4")
+    data = base64.b64encode(header.tobytes()).decode("ascii") + base64.b64encode(b"".join(blocks)).decode("ascii")
     return (f'<DataArray type="{_TYPES[v.dtype]}" Name={quoteattr(name)} NumberOfComponents="{comps}" '
             f'format="binary">{data}</DataArray>')
 
@@ -48,12 +61,14 @@ def vtu_text(points: np.ndarray, point_data: dict[str, np.ndarray], triangles: n
         tri = np.ascontiguousarray(triangles, dtype=np.int64).reshape(-1, 3)
         conn, offsets, types = tri.reshape(-1), 3 * np.arange(1, len(tri) + 1, dtype=np.int64), VTK_TRIANGLE
     cells = len(offsets)
-    pd = "".join(_array(k, np.asarray(v)) for k, v in point_data.items())
+    z = n > 0 and cells > 0  # compressed, except an empty piece (readers differ on zero blocks)
+    pd = "".join(_array(k, np.asarray(v), z) for k, v in point_data.items())
+    comp = ' compressor="vtkZLibDataCompressor"' if z else ""
     return ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
-            f'header_type="UInt32"><UnstructuredGrid><Piece NumberOfPoints="{n}" NumberOfCells="{cells}">'
-            f'<PointData>{pd}</PointData><Points>{_array("Points", pts)}</Points><Cells>'
-            f'{_array("connectivity", conn)}{_array("offsets", offsets)}'
-            f'{_array("types", np.full(cells, types, np.uint8))}</Cells></Piece></UnstructuredGrid></VTKFile>\n')
+            f'header_type="UInt32"{comp}><UnstructuredGrid><Piece NumberOfPoints="{n}" NumberOfCells="{cells}">'
+            f'<PointData>{pd}</PointData><Points>{_array("Points", pts, z)}</Points><Cells>'
+            f'{_array("connectivity", conn, z)}{_array("offsets", offsets, z)}'
+            f'{_array("types", np.full(cells, types, np.uint8), z)}</Cells></Piece></UnstructuredGrid></VTKFile>\n')
 
 
 def pvd_text(entries: list[tuple[float, str]]) -> str:
