@@ -86,8 +86,10 @@ def cmd_render(args) -> int:
     if args.frames is None and out.suffix.lower() in IMAGE_SUFFIXES:
         frames = (last, last)
     t = time.perf_counter()
-    got = run_blender(path, render=render_spec(out, frames, args.width, args.height, args.samples))
+    spec = render_spec(out, frames, args.width, args.height, args.samples)
+    got = run_blender(path, render=spec)
     n = frames[1] - frames[0] + 1
-    print(f"wrote {out} (frames {frames[0]}..{frames[1]}: {n} at {got['fps']:g} fps, {args.width}x{args.height}, "
+    shown = out if "#" not in spec["path"] else out.with_name(out.stem + ".####" + out.suffix)
+    print(f"wrote {shown} (frames {frames[0]}..{frames[1]}: {n} at {got['fps']:g} fps, {args.width}x{args.height}, "
           f"{args.samples} samples, {time.perf_counter() - t:.1f} s)")
     return EXIT_OK
