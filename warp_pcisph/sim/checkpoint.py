@@ -82,6 +82,8 @@ def fingerprint(scene) -> str:
     d = dataclasses.asdict(scene)
     for key in ("duration", "description", "max_particles", "allow_escape"):
         d.pop(key, None)
+    if d.get("surface_tension", {}).get("model") == "none":  # off: the fingerprint of a scene without the option
+        d.pop("surface_tension")
     from ..solvers import METHODS
 
     for name in sorted(set(METHODS) - set(d)):  # made on first use: the same whether used yet or not

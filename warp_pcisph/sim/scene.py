@@ -27,6 +27,7 @@ from ..errors import InputError
 from ..geometry.meshes import TriMesh, check_scene_meshes, place_mesh
 from ..geometry.motion import attach, check_scene_motions, motion_arg, usd_motion_arg
 from ..solvers import METHODS, SolverDFSPH, SolverPCISPH, SolverWCSPH
+from ..solvers.surface_tension import SurfaceTensionConfig
 from ..util import inputs
 from ..util.frame import Box, Vec3
 from ..util.sizes import BASE_BYTES, BYTES_PER_BOUNDARY, BYTES_PER_FLUID, available_memory
@@ -84,6 +85,8 @@ class Scene:
     """Options of :class:`~warp_pcisph.solvers.SolverDFSPH`."""
     boundary: BoundaryConfig = field(default_factory=BoundaryConfig)
     """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.sampling.BoundaryConfig`)."""
+    surface_tension: SurfaceTensionConfig = field(default_factory=SurfaceTensionConfig)
+    """Surface tension and wall wetting (:class:`~warp_pcisph.solvers.surface_tension.SurfaceTensionConfig`)."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)
     """Time step rule (:class:`~warp_pcisph.sim.timestep.TimeStepConfig`)."""
     settle: SettleConfig = field(default_factory=SettleConfig)
@@ -262,6 +265,8 @@ class Scene:
             raise InputError(f"time: expected a TimeStepConfig, got {self.time!r}")
         if not isinstance(self.settle, SettleConfig):
             raise InputError(f"settle: expected a SettleConfig, got {self.settle!r}")
+        if not isinstance(self.surface_tension, SurfaceTensionConfig):
+            raise InputError(f"surface_tension: expected a SurfaceTensionConfig, got {self.surface_tension!r}")
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad field and its value."""
@@ -275,6 +280,7 @@ class Scene:
             getattr(self, name).validate()
         self.time.validate()
         self.settle.validate()
+        self.surface_tension.validate()
         inputs.positive("duration", self.duration)
         inputs.positive("fps", self.fps)
         if self.duration * self.fps < 1.0 - 1e-9:

@@ -12,7 +12,7 @@ import warp as wp
 
 from .. import boundary as boundaries
 from ..errors import InputError, SimulationDiverged
-from ..solvers import METHODS, Control
+from ..solvers import METHODS, Control, surface_tension
 from ..sph.launcher import Launcher, default_thread_count
 from ..util import inputs
 from ..util.frame import Frame, SceneGeometry
@@ -70,6 +70,8 @@ class Simulation:
                                    self.device, self.model.grid_dims)
             self.solver = solver_cls(self.model, self.boundary, self.launcher, scene.solver_config(),
                                      pressure_factor=float(scene.time.pressure_factor))
+            self.solver.set_surface_tension(surface_tension.build(self.model, self.boundary, self.launcher,
+                                                                  getattr(scene, "surface_tension", None)))
             self.solver.prepare(self.state)
             self.max_speed, self.fluid_height, escaped, _ = self.solver.tally(self.state)
         t = scene.time
@@ -129,7 +131,7 @@ class Simulation:
         speed = max(self.max_speed, self.sources.max_speed)  # an emitter's new particles move at its speed
         return dt_bounds(self.scene.time, spacing=self.model.spacing, viscosity=self.solver.effective_viscosity(),
                          signal_speed=self.solver.signal_speed(speed),
-                         solver_bound=self.solver.max_dt(self.fluid_height))
+                         solver_bound=self.solver.max_dt(self.fluid_height), capillary=self.solver.capillary_dt())
 
     def _check_first_dt(self) -> None:
         """A step below ``dt_min`` before anything moved is bad input, not a divergence: name the bound."""

@@ -59,15 +59,20 @@ def viscous_dt(config: TimeStepConfig, spacing: float, viscosity: float) -> floa
 
 
 def dt_bounds(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float,
-              solver_bound: float) -> dict[str, float]:
+              solver_bound: float, capillary: float = math.inf) -> dict[str, float]:
     """Each bound an adaptive step obeys [s], by what sets it: ``"time.dt_max"``, ``"pressure"``
-    (``pressure_factor`` × the solver's bound), ``"viscous"`` (C s²/ν) and ``"cfl"`` (λ s / speed)."""
-    return {
+    (``pressure_factor`` × the solver's bound), ``"viscous"`` (C s²/ν) and ``"cfl"`` (λ s / speed); with
+    surface tension (a finite ``capillary``) also ``"capillary"``, sqrt(ρ0 s³ / (2π σ))
+    (:func:`~warp_pcisph.solvers.surface_tension.capillary_dt`)."""
+    bounds = {
         "time.dt_max": config.dt_max,
         "pressure": config.pressure_factor * solver_bound,
         "viscous": viscous_dt(config, spacing, viscosity),
         "cfl": config.cfl * spacing / signal_speed if signal_speed > 0 else math.inf,
     }
+    if capillary < math.inf:
+        bounds["capillary"] = capillary
+    return bounds
 
 
 def adaptive_dt(config: TimeStepConfig, *, spacing: float, viscosity: float, signal_speed: float,
@@ -88,6 +93,7 @@ BOUND_TEXT = {
     "time.dt_max": "time.dt_max",
     "viscous": "the explicit-viscosity bound time.viscous_factor s^2 / viscosity",
     "cfl": "the CFL bound time.cfl s / speed",
+    "capillary": "the capillary bound sqrt(rest_density s^3 / (2 pi surface_tension.sigma))",
 }
 """Each bound of :func:`dt_bounds` in words (the solver's ``pressure`` bound describes itself)."""
 
@@ -108,7 +114,8 @@ def check_first_dt(bounds: dict[str, float], config: TimeStepConfig, solver_fiel
     a divergence): the solver's field for its bound, ``viscosity`` for the viscous one."""
     which = min(bounds, key=bounds.get)
     if bounds[which] < config.dt_min:
-        field = {"pressure": solver_field, "viscous": "viscosity"}.get(which, which)
+        field = {"pressure": solver_field, "viscous": "viscosity", "capillary": "surface_tension.sigma"}.get(which,
+                                                                                                           which)
         text = solver_text if which == "pressure" else BOUND_TEXT[which]
         raise InputError(f"{field}: the first time step would be {bounds[which]:.3g} s, set by {text}, below "
                          f"time.dt_min = {config.dt_min:g} s (viscosity {viscosity:g} m^2/s, with the artificial "

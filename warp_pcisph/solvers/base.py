@@ -90,11 +90,21 @@ class SolverBase:
         self.fluid_height = 0.0
         self.rest_density_force = 0
         """1: ρ0 in place of ρ_i in the pressure force's p/ρ² (a method's choice; 0 here)."""
+        self.tension = None
+        """The run's :class:`~warp_pcisph.solvers.surface_tension.SurfaceTension` (set by the simulation), or None."""
 
     def _set_sound_speed(self, c: float) -> None:
         """The speed of sound c [m/s] of the artificial viscosity: α c h (``Scene.artificial_viscosity``)."""
         self.sound_speed = float(c)
         self.alpha_ch = self.model.artificial_viscosity * self.sound_speed * self.model.h
+
+    def set_surface_tension(self, tension) -> None:
+        """Use ``tension`` (a :class:`~warp_pcisph.solvers.surface_tension.SurfaceTension`, or None) in the
+        non-pressure stage; the artificial viscosity's speed of sound becomes at least its
+        :meth:`~warp_pcisph.solvers.surface_tension.SurfaceTension.sound_speed`."""
+        self.tension = tension
+        if tension is not None:
+            self._set_sound_speed(max(self.sound_speed, tension.sound_speed()))
 
     def effective_viscosity(self) -> float:
         """ν plus the artificial viscosity's equivalent α c h / 10 (Monaghan 2005, 3D) [m²/s], for the viscous step
@@ -144,6 +154,8 @@ class SolverBase:
             [state.x, state.v, state.rho, self.neighbors.lists, self.boundary.data, m.gravity_wp, m.viscosity,
              self.alpha_ch, m.mass, m.rest_density, dt, factor, self.a_nonp, self.x_pred, out],
         )
+        if self.tension is not None:
+            self.tension.apply(state, self.neighbors.lists, dt, self.a_nonp, self.x_pred)
 
     def _pressure_accel(self, state, rho, p, dt: float) -> None:
         m = self.model
@@ -229,3 +241,8 @@ class SolverBase:
     def max_dt(self, fluid_height: float) -> float:
         """A method-specific bound on the time step [s] (none by default)."""
         return math.inf
+
+    def capillary_dt(self) -> float:
+        """The surface tension's step bound [s] (:meth:`~warp_pcisph.solvers.surface_tension.SurfaceTension.max_dt`;
+        inf without surface tension)."""
+        return self.tension.max_dt() if self.tension is not None else math.inf
