@@ -19,4 +19,5 @@ def make_scene() -> Scene:
     scene.set_tank((0.0, 0.0, 0.0), (0.3, 0.35, 0.3))
     scene.add_obstacle_mesh(drinking_glass_mesh((0.15, 0.0, 0.15), 0.08, 0.2, 0.006, 0.012), name="glass")
     scene.add_emitter((0.15, 0.3, 0.15), (0.0, -1.0, 0.0), 0.025, 1.0, stop=1.0)
+    scene.surface_tension.model = "akinci2013"
     return scene

@@ -70,7 +70,7 @@ class Simulation:
                                    self.device, self.model.grid_dims)
             self.solver = solver_cls(self.model, self.boundary, self.launcher, scene.solver_config(),
                                      pressure_factor=float(scene.time.pressure_factor))
-            self.solver.set_surface_tension(surface_tension.build(self.model, self.boundary, self.launcher,
+            self.solver.set_surface_tension(surface_tension.build(self.model, self.launcher,
                                                                   getattr(scene, "surface_tension", None)))
             self.solver.prepare(self.state)
             self.max_speed, self.fluid_height, escaped, _ = self.solver.tally(self.state)

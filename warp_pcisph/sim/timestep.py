@@ -62,8 +62,8 @@ def dt_bounds(config: TimeStepConfig, *, spacing: float, viscosity: float, signa
               solver_bound: float, capillary: float = math.inf) -> dict[str, float]:
     """Each bound an adaptive step obeys [s], by what sets it: ``"time.dt_max"``, ``"pressure"``
     (``pressure_factor`` × the solver's bound), ``"viscous"`` (C s²/ν) and ``"cfl"`` (λ s / speed); with
-    surface tension (a finite ``capillary``) also ``"capillary"``, sqrt(ρ0 s³ / (2π σ))
-    (:func:`~warp_pcisph.solvers.surface_tension.capillary_dt`)."""
+    surface tension (a finite ``capillary``) also ``"capillary"``, a fraction of sqrt(ρ0 s³ / (2π σ))
+    (:meth:`~warp_pcisph.solvers.surface_tension.SurfaceTension.max_dt`)."""
     bounds = {
         "time.dt_max": config.dt_max,
         "pressure": config.pressure_factor * solver_bound,
@@ -93,7 +93,7 @@ BOUND_TEXT = {
     "time.dt_max": "time.dt_max",
     "viscous": "the explicit-viscosity bound time.viscous_factor s^2 / viscosity",
     "cfl": "the CFL bound time.cfl s / speed",
-    "capillary": "the capillary bound sqrt(rest_density s^3 / (2 pi surface_tension.sigma))",
+    "capillary": "the capillary bound 0.5 sqrt(rest_density s^3 / (2 pi surface_tension.sigma))",
 }
 """Each bound of :func:`dt_bounds` in words (the solver's ``pressure`` bound describes itself)."""
 

@@ -13,8 +13,11 @@ C the paper's cohesion spline (32/(π h⁹)) ((h−r)³ r³ for h/2 < r ≤ h, 2
 surface is the Kirkwood–Buff result (J. G. Kirkwood, F. P. Buff, J. Chem. Phys. 17, 1949) in its energy
 form, σ = −(n0²/2) ∫∫ φ over pairs on either side of a plane, φ(r) = −∫_r^h f the pair potential of
 the force f = γ m² C. With n0 m = ρ0 this is σ = γ ρ0² h^(d−1) λ_d (:func:`cohesion_lambda`,
-λ_2 = 0.00118, λ_3 = 0.000552), so γ = σ / (ρ0² h^(d−1) λ_d). The curvature term is left out of this
-mapping (it adds to the tension); the Laplace pressure it gives is measured in docs/theory.md.
+λ_2 = 0.00391, λ_3 = 0.00298; in 3D this is Kirkwood & Buff's (π/8) ∫ r⁴ C dr), so
+γ = σ / (ρ0² h^(d−1) λ_d). The curvature term is left out of this mapping. A pair cohesion also
+holds an internal pressure in the liquid (the surface layer's net inward pull, of order 10 σ / h), so
+the pressure inside a drop is that plus the Laplace pressure, not the Laplace pressure alone
+(docs/theory.md, "Surface tension", measures both).
 """
 
 import functools
