@@ -30,7 +30,7 @@ def test_scenes_lists_every_builtin():
     proc = cli("scenes")
     assert proc.returncode == 0
     names = [ln.split()[0] for ln in proc.stdout.splitlines()]
-    assert names == ["dam_break", "dam_break_2d", "glass", "hydrostatic_cylinder", "hydrostatic_tank",
+    assert names == ["dam_break", "dam_break_2d", "drop", "glass", "hydrostatic_cylinder", "hydrostatic_tank",
                      "hydrostatic_tank_2d", "mesh_obstacle", "obstacle", "paddle", "spheric2"]
     assert all(len(ln.split(None, 1)) == 2 for ln in proc.stdout.splitlines())
 

@@ -10,7 +10,8 @@ import warp_pcisph as wps
 def test_shipped_scene_loads_and_steps(device, name):
     sc = wps.load_scene(name)
     assert sc.name == name and sc.description
-    sc.spacing = min([0.05] + [e.radius for e in sc.emitters])  # an emitter is at least one spacing wide
+    side = min(sc.tank.size[:sc.dim]) if sc.tank is not None else 1.0  # the drop's box is 2 cm
+    sc.spacing = min([0.05, side / 10] + [e.radius for e in sc.emitters])  # an emitter is at least one spacing wide
     sim = sc.build()
     for _ in range(3):
         rec = sim.step()

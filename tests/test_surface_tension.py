@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from warp_pcisph import InputError, Scene, Simulation
+from warp_pcisph import InputError, Scene, Simulation, load_scene
 from warp_pcisph.sim.options import set_setting
 from warp_pcisph.solvers.akinci_tension import cohesion_lambda, gamma_from_sigma
 from warp_pcisph.solvers.surface_tension import capillary_dt
@@ -140,3 +140,33 @@ def test_laplace_pressure_of_a_drop(device):
     p_id = np.empty_like(p)
     p_id[ids] = p
     assert float(p_id[inner].mean()) == pytest.approx(SIGMA / r_eq, rel=0.2)
+
+
+def _jet(model: str) -> dict[float, tuple[float, float]]:
+    """The glass scene's jet at s = 5 mm after 0.3 s: per height [m], (radius [m], falling speed [m/s]) of the
+    particles within one spacing of it and 4 cm of the axis (the radius of a uniform disc, sqrt(2 <r²>))."""
+    sc = load_scene("glass")
+    sc.spacing, sc.duration = 0.005, 0.3
+    sc.surface_tension.model = model
+    sim = sc.build(threads=2)
+    sim.run()
+    x, v = sim.positions(), sim.velocities()
+    out = {}
+    for height in (0.27, 0.24, 0.19, 0.14):
+        r = np.linalg.norm(x[:, [0, 2]] - 0.15, axis=1)
+        near = (np.abs(x[:, 1] - height) < sc.spacing) & (r < 0.04)
+        out[height] = (math.sqrt(2 * np.mean(r[near] ** 2)), -float(v[near, 1].mean()))
+    return out
+
+
+@pytest.mark.slow
+def test_glass_jet_thins_as_continuity_says():
+    """With surface tension the jet's radius follows r2 = r1 sqrt(v1 / v2) within 20 % (measured 1.5 % and 5 %);
+    without it the jet keeps its radius as it speeds up (measured 25.2 mm at every height, 19-30 % too wide)."""
+    jet = _jet("akinci2013")
+    for upper, lower in ((0.27, 0.19), (0.24, 0.14)):
+        (r1, v1), (r2, v2) = jet[upper], jet[lower]
+        assert v2 > 1.15 * v1  # it falls faster
+        assert r2 == pytest.approx(r1 * math.sqrt(v1 / v2), rel=0.2)
+    plain = _jet("none")
+    assert plain[0.14][0] > 0.98 * plain[0.27][0]

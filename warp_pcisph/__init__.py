@@ -24,6 +24,7 @@ _LAZY = {
     "RunSummary": "util.stats", "StepRecord": "util.stats", "StepStats": "util.stats",
     "TimeStepConfig": "sim.timestep",
     "SettleConfig": "sim.settle",
+    "SurfaceTensionConfig": "solvers.surface_tension",
     "TriMesh": "geometry.meshes",
 }
 
@@ -60,6 +61,7 @@ __all__ = [
     "SolverWCSPH",
     "StepRecord",
     "StepStats",
+    "SurfaceTensionConfig",
     "TimeStepConfig",
     "TriMesh",
     "WarpPcisphError",

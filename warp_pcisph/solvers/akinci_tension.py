@@ -57,57 +57,69 @@ def gamma_from_sigma(sigma: float, rest_density: float, h: float, dim: int) -> f
 
 @wp.func
 def cohesion_spline(r: float, h: float):
-    """Akinci et al. 2013's C(r) [1/m^3]."""
+    """Akinci et al. 2013's C(r) [1/m^3] (0 outside (0, h])."""
     c = float(0.0)
     if r <= h and r > 0.0:
         a = (h - r) * (h - r) * (h - r) * r * r * r
+        h3 = h * h * h
         if 2.0 * r > h:
             c = a
         else:
-            h3 = h * h * h
             c = 2.0 * a - h3 * h3 / 64.0
-    h3 = h * h * h
-    return c * 32.0 / (3.14159265358979 * h3 * h3 * h3)
+        c = c * 32.0 / (3.14159265358979 * h3 * h3 * h3)
+    return c
 
 
 @wp.kernel
 def akinci_normals(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32),
                    nl: NeighborLists, mass: float,
                    # outputs
-                   normal: wp.array(dtype=wp.vec3)):
-    """n_i = h Σ_j (m/ρ_j) ∇W_ij [1]."""
+                   normal: wp.array(dtype=wp.vec4)):
+    """(n_i, ρ_i) with n_i = h Σ_j (m/ρ_j) ∇W_ij [1] (ρ_i [kg/m^3] beside it: the force pass reads one vector per
+    neighbour)."""
     i = wp.tid() + offset
     xi = x[i]
     n = wp.vec3(0.0, 0.0, 0.0)
     slots = nl.fluid_slots
     for k in range(nl.fluid_count[i]):
         j = nl.fluid[i * slots + k]
-        n += (xi - x[j]) * (nl.fluid_grad[i * slots + k] * mass / rho[j])
-    normal[i] = n * nl.h
+        n += (xi - x[j]) * (nl.fluid_grad[i * slots + k] / rho[j])
+    n = n * (mass * nl.h)
+    normal[i] = wp.vec4(n[0], n[1], n[2], rho[i])
 
 
 @wp.kernel
-def akinci_force(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32),
-                 normal: wp.array(dtype=wp.vec3), nl: NeighborLists, mass: float, rho0: float, gamma: float,
-                 dt: float,
+def akinci_force(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), normal: wp.array(dtype=wp.vec4),
+                 nl: NeighborLists, mass: float, rho0: float, gamma: float, dt: float,
                  # outputs
                  a_nonp: wp.array(dtype=wp.vec3), x_pred: wp.array(dtype=wp.vec3)):
-    """a_i = −γ Σ_j K_ij (m C(r) x_ij / r + n_i − n_j) (module doc); added to a_nonp, dt² a_i to x_pred."""
+    """a_i = −γ Σ_j K_ij (m C(r) x_ij / r + n_i − n_j) (module doc); added to a_nonp, dt² a_i to x_pred.
+
+    C(r) is evaluated inline as :func:`cohesion_spline` defines it, its constants hoisted out of the loop."""
     i = wp.tid() + offset
     xi = x[i]
-    ni = normal[i]
-    ri = rho[i]
+    pi = normal[i]
+    ni = wp.vec3(pi[0], pi[1], pi[2])
+    h = nl.h
+    h3 = h * h * h
+    half_h = 0.5 * h
+    tail = h3 * h3 / 64.0
+    m_norm = mass * 32.0 / (3.14159265358979 * h3 * h3 * h3)
     a = wp.vec3(0.0, 0.0, 0.0)
     slots = nl.fluid_slots
     for k in range(nl.fluid_count[i]):
         j = nl.fluid[i * slots + k]
         d = xi - x[j]
         r = wp.length(d)
-        kij = 2.0 * rho0 / (ri + rho[j])
-        coh = wp.vec3(0.0, 0.0, 0.0)
-        if r > 1.0e-9 * nl.h:
-            coh = d * (mass * cohesion_spline(r, nl.h) / r)
-        a -= (coh + ni - normal[j]) * kij
+        pj = normal[j]
+        term = ni - wp.vec3(pj[0], pj[1], pj[2])
+        if r > 1.0e-9 * h and r <= h:
+            w = h - r
+            c = w * w * w * r * r * r
+            if r <= half_h:
+                c = 2.0 * c - tail
+            term += d * (m_norm * c / r)
+        a -= term * (2.0 * rho0 / (pi[3] + pj[3]))
     a = a * gamma
     a_nonp[i] = a_nonp[i] + a
     x_pred[i] = x_pred[i] + a * (dt * dt)

@@ -40,15 +40,17 @@ the square rounds up with none lost (PCISPH survives 1.0 × only by halving its 
 class SurfaceTensionConfig:
     """Surface tension (``Scene.surface_tension``; ``--set surface_tension.model=akinci2013``).
 
-    Attributes:
-        model: ``"none"`` (no surface tension, nothing launched) or ``"akinci2013"`` (cohesion and
-            curvature, Akinci, Akinci & Teschner 2013).
-        sigma: the surface tension coefficient σ [N/m]; water against air at 20 °C is 0.0728. The
-            model's own constant follows from it (:func:`~warp_pcisph.solvers.akinci_tension.gamma_from_sigma`).
+    With a model other than ``"none"`` the adaptive step also obeys the capillary bound
+    (:meth:`SurfaceTension.max_dt`) and the artificial viscosity's speed of sound is at least
+    :meth:`SurfaceTension.sound_speed`.
     """
 
     model: str = "none"
+    """``"none"`` (no surface tension, nothing launched) or ``"akinci2013"`` (cohesion and curvature,
+    Akinci, Akinci & Teschner 2013: :mod:`warp_pcisph.solvers.akinci_tension`)."""
     sigma: float = 0.0728
+    """The surface tension coefficient σ [N/m]; water against air at 20 °C is 0.0728. The model's own
+    constant follows from it (:func:`~warp_pcisph.solvers.akinci_tension.gamma_from_sigma`)."""
 
     def validate(self) -> None:
         """Raise :class:`~warp_pcisph.errors.InputError` naming the first bad field (prefixed ``surface_tension.``)."""
@@ -80,8 +82,9 @@ class SurfaceTension:
         self.sigma = float(config.sigma)
         self.gamma = gamma_from_sigma(self.sigma, model.rest_density, model.h, model.dim)
         """Akinci's γ for σ at the run's support radius (:func:`.akinci_tension.gamma_from_sigma`)."""
-        self.normal = wp.zeros(model.capacity, dtype=wp.vec3, device=model.device)
-        """Akinci's surface normals n_i = h Σ_j (m/ρ_j) ∇W_ij of the last step [1] (storage order)."""
+        self.normal = wp.zeros(model.capacity, dtype=wp.vec4, device=model.device)
+        """Akinci's surface normal n_i = h Σ_j (m/ρ_j) ∇W_ij [1] and ρ_i [kg/m^3] of the last step, as
+        (n_x, n_y, n_z, ρ_i) (storage order)."""
 
     def sound_speed(self) -> float:
         """10 × the phase speed sqrt(π σ / (ρ0 s)) of the shortest capillary wave the particles resolve
@@ -97,8 +100,8 @@ class SurfaceTension:
         """a_nonp += a_st and x_pred += dt² a_st over the step's lists (the normals, then the force)."""
         m, n = self.model, state.particle_count
         self.launcher.launch(akinci_normals, n, [state.x, state.rho, lists, m.mass, self.normal])
-        self.launcher.launch(akinci_force, n, [state.x, state.rho, self.normal, lists, m.mass, m.rest_density,
-                                               self.gamma, dt, a_nonp, x_pred])
+        self.launcher.launch(akinci_force, n, [state.x, self.normal, lists, m.mass, m.rest_density, self.gamma, dt,
+                                               a_nonp, x_pred])
 
 
 def build(model, launcher, config: SurfaceTensionConfig | None) -> SurfaceTension | None:
