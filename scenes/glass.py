@@ -9,11 +9,15 @@ def make_scene() -> Scene:
     one closed solid mesh) on the floor of a 0.3 x 0.35 x 0.3 m tank; a circular jet of radius 2.5 cm, 30 cm above
     the floor, pours down at 1 m/s for 1 s into the cup, which holds it, then it settles until t = 3 s.
 
-    The cup's walls are 0.6 spacings thick; rendered with a glass material it reads as a drinking glass.
-    Measured (s = 0.01 m, 2 threads, 3 s): with the default particle walls every particle stays in the cup, none
-    nearer its surface than 0.37 s, largest speed 0.01 m/s at 3 s; with ``--boundary implicit`` none enters the
-    glass either, but 190 of the 1,600 rest within 0.25 s of its surface and 4.5 % of the particles' steps end
-    with a centre put back on it (the thin wall's density map holds less than a half-space's: docs/theory.md).
+    The water has water's surface tension (``surface_tension.model = "akinci2013"``): the jet thins as it
+    speeds up, as continuity says (within 5 % at s = 5 mm; without it the jet keeps its radius, docs/theory.md).
+    With it (s = 0.01 m, 3 s, 2 threads): none escaped, 4 particles rest outside the cup, largest speed
+    0.23 m/s at 3 s. The cup's walls are 0.6 spacings thick; rendered with a glass material it reads as a
+    drinking glass. Measured without surface tension (s = 0.01 m, 2 threads, 3 s): with the default particle
+    walls every particle stays in the cup, none nearer its surface than 0.37 s, largest speed 0.01 m/s at 3 s;
+    with ``--boundary implicit`` none enters the glass either, but 190 of the 1,600 rest within 0.25 s of its
+    surface and 4.5 % of the particles' steps end with a centre put back on it (the thin wall's density map
+    holds less than a half-space's: docs/theory.md).
     """
     scene = Scene(name="glass", spacing=0.01, duration=3.0, fps=30.0)
     scene.set_tank((0.0, 0.0, 0.0), (0.3, 0.35, 0.3))
