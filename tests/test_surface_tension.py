@@ -96,7 +96,6 @@ def _sphericity(x: np.ndarray, s: float) -> float:
     return math.pi ** (1 / 3) * (6 * mesh.volume()) ** (2 / 3) / area
 
 
-@pytest.mark.slow
 def test_cube_relaxes_to_a_sphere(device):
     """A 1 cm cube of water (s = 1 mm, 1,000 particles) in zero gravity: after one capillary time
     t_c = sqrt(ρ0 L³ / σ) = 0.117 s its surface mesh has sphericity above 0.97; without surface
@@ -117,7 +116,6 @@ def test_cube_relaxes_to_a_sphere(device):
     assert psi["akinci2013"] > 0.97
 
 
-@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="a pair cohesion holds an internal pressure of order 10 sigma/h inside the "
                    "drop besides the Laplace pressure sigma/R (docs/theory.md, Surface tension)")
 def test_laplace_pressure_of_a_drop(device):
