@@ -1,4 +1,4 @@
-"""The surface flags of ``run``, and the ``surface`` and ``pack`` commands."""
+"""The surface flags of ``run``, and the ``surface``, ``pack`` and ``export`` commands."""
 
 from __future__ import annotations
 
@@ -30,8 +30,8 @@ def run_surface_arguments(r) -> None:
                    help="no UsdGeom.Points twin of the PointInstancer (the twin carries the attributes into Blender)")
     add_surface_arguments(r, "--surface-", defaults=False)
     r.add_argument("--surface", action=argparse.BooleanOptionalAction, default=None,
-                   help="write the free-surface mesh of every frame (default: on; ~15 %% of the simulation time "
-                        "on the default scene, ~2.5x the file size)")
+                   help="write the free-surface mesh of every frame (default: on; the run's last lines say what it "
+                        "cost; ~2.5x the file size)")
 
 
 def surface_settings(args) -> dict | None:
@@ -56,8 +56,8 @@ def reconstructor(spacing: float, cell: float, iso: float, smoothing: int, threa
 
 def fps_note(fps: float) -> str:
     """The reminder on the run's last line: Blender plays at its own 24 fps unless told."""
-    return (f"{fps:g} fps: set Blender's frame rate to {fps:g} (Output Properties > Format > Frame Rate), "
-            "it keeps its own 24 otherwise")
+    return (f"{fps:g} fps: Blender's importer keeps its own 24; set it to {fps:g} (Output Properties > Format > "
+            "Frame Rate) or make a .blend with `warp-pcisph blender FILE.usd`")
 
 
 def add_parsers(sub) -> None:
@@ -73,6 +73,11 @@ def add_parsers(sub) -> None:
     k = sub.add_parser("pack", help="one self-contained file with every frame (usdz, or a flattened .usdc)")
     k.add_argument("file", help="a .usd/.usda/.usdc file written by warp-pcisph")
     k.add_argument("out", nargs="?", metavar="OUT.usdz", help="output .usdz (default FILE.usdz) or .usdc/.usd")
+
+    e = sub.add_parser("export", help="the run in other formats: --vtk DIR writes VTK files for ParaView "
+                                      "(particles and surface per frame, .pvd time series)")
+    e.add_argument("file", help="a .usd/.usda/.usdc file written by warp-pcisph")
+    e.add_argument("--vtk", required=True, metavar="DIR", help="folder for the .vtu files and .pvd series")
 
 
 def cmd_surface(args) -> int:
@@ -93,6 +98,16 @@ def cmd_surface(args) -> int:
     frames = mesh_cache(src, out, rec, progress=report)
     wall = time.perf_counter() - t
     print(f"wrote {out} ({frames} frames with surface meshes, {wall / max(frames, 1) * 1e3:.0f} ms per frame)")
+    return EXIT_OK
+
+
+def cmd_export(args) -> int:
+    from ..export.vtk import export_vtk
+
+    t = time.perf_counter()
+    got = export_vtk(args.file, args.vtk)
+    surface = f" and {got['surface']}" if got["surface"] else ""
+    print(f"wrote {got['particles']}{surface} ({got['frames']} frames, {time.perf_counter() - t:.1f} s)")
     return EXIT_OK
 
 
