@@ -27,8 +27,8 @@ def validate(config) -> None:
     inputs.choice("pcisph.step_rule", config.step_rule, STEP_RULES)
     inputs.integer("pcisph.grow_below", config.grow_below, minimum=1)
     inputs.integer("pcisph.shrink_above", config.shrink_above, minimum=1)
-    if config.shrink_above < config.grow_below:
-        raise InputError(f"pcisph.shrink_above: must be >= pcisph.grow_below ({config.grow_below!r}), "
+    if config.shrink_above < config.grow_below - 1:
+        raise InputError(f"pcisph.shrink_above: must be >= pcisph.grow_below - 1 ({config.grow_below - 1!r}), "
                          f"got {config.shrink_above!r}")
     inputs.positive("pcisph.step_ceiling", config.step_ceiling)
 
