@@ -2,6 +2,8 @@
 
 import math
 
+import numpy as np
+
 import pytest
 
 import warp_pcisph as wps
@@ -64,3 +66,26 @@ def test_the_iteration_rule_takes_fewer_steps_at_the_same_compression():
     # the ceiling: never more than step_ceiling (0.85) x the depth bound of the height the step started from
     start = [bound[0]] + bound[:-1]
     assert all(r.dt <= 0.85 * b * (1 + 1e-9) for r, b in zip(follow[1:], start[1:]))
+
+
+def test_the_factor_survives_a_checkpoint(tmp_path):
+    def scene():
+        sc = wps.load_scene("dam_break")
+        sc.spacing, sc.duration, sc.fps = 0.05, 0.3, 20.0
+        return sc
+
+    whole = scene().build(threads=1)
+    whole.run()
+    x, factor = whole.positions(), whole.solver.step_factor
+    whole.close()
+    first = scene().build(threads=1)
+    first.run(duration=0.15)
+    saved = first.solver.step_factor
+    first.save_checkpoint(tmp_path / "a.checkpoint")
+    first.close()
+    assert saved > 1.0  # the rule has moved the step by then, so the resume needs the factor
+    resumed = wps.Simulation.resume(tmp_path / "a.checkpoint")
+    assert resumed.solver.step_factor == saved
+    resumed.run()
+    assert np.array_equal(resumed.positions(), x) and resumed.solver.step_factor == factor
+    resumed.close()
