@@ -46,8 +46,11 @@ def test_vertical_settling_compresses_the_column_to_the_solvers_equilibrium(devi
     cold-started solver needs to hold them: p ≈ k δ_within ρ0 e with δ_within = |g| H / (k η f²)
     gives e(y) = f² η (H − y) / H (f = ``time.pressure_factor`` = 0.7). Measured at s = 0.05 m, layer
     by layer from the floor: 0.424, 0.355, 0.329, 0.191, 0.182 % against 0.449, 0.368, 0.286, 0.204,
-    0.123 % (the layers pair up, the top layer is the free surface)."""
+    0.123 % (the layers pair up, the top layer is the free surface). The relation needs one f, so the
+    step is the depth rule's (``pcisph.step_rule = "depth"``): the default rule moves f between 0.7 and
+    0.85 while settling (its bottom layer measured 0.586 %, f ≈ 0.80)."""
     sc = _tank()
+    sc.pcisph.step_rule = "depth"
     sim = sc.build(threads=1)
     assert sim.settle_steps > 50 and sim.time == 0.0 and sim.summary().steps == 0
     assert np.abs(sim.velocities()).max() == 0.0
