@@ -10,7 +10,7 @@ import warp_pcisph as wps
 from warp_pcisph import InputError
 from warp_pcisph.solvers.step_control import GROW, SHRINK, next_factor
 
-CFG = wps.SolverPCISPH.Config()  # grows below 4 iterations, shrinks above 5
+CFG = wps.SolverPCISPH.Config(shrink_above=5)  # grows below 4 iterations, holds at 4-5, shrinks above 5
 
 
 def test_the_factor_grows_holds_and_shrinks_with_the_iterations():
@@ -56,7 +56,7 @@ def _dam(rule):
 
 def test_the_iteration_rule_takes_fewer_steps_at_the_same_compression():
     """Measured (0.05 m dam break, 0.5 s): the depth rule 173 steps at 3.44 iterations, the iteration rule
-    142 steps at 3.51 iterations, up to 0.886 x the depth bound; both hold every step at or below η = 1 %."""
+    148 steps at 3.45 iterations, up to 0.850 x the depth bound; both hold every step at or below η = 1 %."""
     depth, _ = _dam("depth")
     follow, bound = _dam("iterations")
     assert len(follow) < 0.9 * len(depth)

@@ -181,7 +181,7 @@ class SolverPCISPH(SolverBase):
         grow_below: int = 4
         """``step_rule = "iterations"``: a step set by the pressure bound that converged in fewer
         iterations grows the next one by 1.1 (SPlisHSPlasH: 5, with 2 minimum iterations)."""
-        shrink_above: int = 5
+        shrink_above: int = 3
         """``step_rule = "iterations"``: a step that took more iterations shrinks the next one by 0.9
         (SPlisHSPlasH: 10)."""
         step_ceiling: float = 0.85
