@@ -339,10 +339,18 @@ WRITER = textwrap.dedent(
 )
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT unblocked and at its default, whatever the test process inherited or a
+    native library of an earlier test left (both survive exec, and would keep the interrupt from the writer)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_writer(path, sleep):
     code = WRITER.format(repo=str(REPO), tests=str(REPO / "tests"), path=str(path), sleep=sleep)
     return subprocess.Popen(
-        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO)
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
+        preexec_fn=_default_sigint,
     )
 
 
