@@ -60,8 +60,8 @@ WATER_FAILS = pytest.mark.xfail(strict=True, reason=(
     "known gaps against the experiments, kept as the model's, not hidden by a calibration: with water's "
     "viscosity (nu = 1e-6 + artificial viscosity alpha = 0.1) the quick validation misses the fine-run surge "
     "MAE 0.209 (<= 0.2), max error 0.575 (<= 0.5), front change ratio 0.513 (<= 0.5): the fine front runs ahead "
-    "of the experiment toward the inviscid limit (gate release, docs/validation.md); and the tank's late/early "
-    "kinetic energy 0.28 (<= 0.25). The tolerances stay; a change that meets them must remove this mark."))
+    "of the experiment toward the inviscid limit (gate release, docs/validation.md). The tolerances stay; a "
+    "change that meets them must remove this mark."))
 
 
 @pytest.mark.slow
@@ -148,10 +148,9 @@ def test_quick_incompressibility_and_conservation(quick):
 
 
 @pytest.mark.slow
-@WATER_FAILS
 def test_quick_tank_kinetic_energy_decays(quick):
-    """Measured 0.28 (0.048 at nu = 0.01); builds that differed only in the rounding order of a sum
-    gave 0.23 and 0.31: with water's viscosity this ratio sits at its tolerance (docs/validation.md)."""
+    """Measured 0.159 with the step that follows PCISPH's iteration count; 0.28 with the depth rule's step, where
+    builds that differed only in the rounding order of a sum gave 0.23 and 0.31 (docs/validation.md)."""
     _, report, _ = quick
     assert report["cases"]["conservation"]["kinetic_energy"]["ratio"] <= V.TOL["ke_ratio"]
 

@@ -20,8 +20,6 @@ SURGE = ("the fine front converges to the inviscid front, which runs ahead of th
          "gate release costs it (no gate is modelled)")
 SURGE2D = ("a true 2D column at these spacings is still converging (observed order 0.87); its front runs "
            "ahead of the experiment as the 3D slab's does")
-KE = ("the tank's kinetic energy decays with water's viscosity only; its late/early ratio sits at the "
-      "tolerance and moves with the rounding order of a sum (0.23-0.31)")
 P1 = ("the box pressure at the first impact alternates between frames at coarse spacings (the water bounces "
       "off the box face) and settles on the measured plateau from 1 cm")
 
@@ -51,7 +49,6 @@ GAPS: tuple[Gap, ...] = (
     Gap("surge_front", "MAE Z/a vs a=1.125in, a/s=20", 0.2093, SURGE),
     Gap("surge_front", "max |error| Z/a, a/s=20", 0.5752, SURGE),
     Gap("surge_front", "front change M->M/2 over change 2M->M", 0.5131, SURGE),
-    Gap("conservation", "tank at rest: late/early mean kinetic energy", 0.2815, KE, margin=0.25),
     Gap("spheric2", "|P1 first-impact peak / measured - 1|, s=0.05", 3.869, P1),
     Gap("spheric2", "|P1 peak time - measured|, s=0.05", 0.115, P1),
     Gap("spheric2", "P1 total variation / measured (0-0.6 s), s=0.05", 14.99, P1),
