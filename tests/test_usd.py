@@ -340,8 +340,8 @@ WRITER = textwrap.dedent(
 
 
 def _default_sigint() -> None:
-    """In the child before exec: SIGINT unblocked and at its default, whatever the test process inherited or a
-    native library of an earlier test left (both survive exec, and would keep the interrupt from the writer)."""
+    """In the child before exec: SIGINT unblocked and at its default. A suite started as a background job of a
+    non-interactive shell runs with SIGINT ignored, which survives exec and would keep the interrupt from the writer."""
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
