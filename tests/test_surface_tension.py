@@ -11,6 +11,8 @@ from warp_pcisph.solvers.akinci_tension import cohesion_lambda, gamma_from_sigma
 from warp_pcisph.solvers.surface_tension import capillary_dt
 from warp_pcisph.surface.reconstructor import SurfaceReconstructor
 
+trapezoid = getattr(np, "trapezoid", None) or np.trapz  # NumPy 1.x (the blender extra pins it) has only trapz
+
 SIGMA = 0.0728  # water against air [N/m]
 
 
@@ -50,7 +52,7 @@ def test_cohesion_mapping_is_kirkwood_buff():
     f = γ m² C, here with h = 1, ρ0 = 1."""
     r = np.linspace(0.0, 1.0, 200001)
     c = np.where(r > 0.5, (1 - r) ** 3 * r**3, 2 * (1 - r) ** 3 * r**3 - 1 / 64) * 32 / math.pi
-    assert cohesion_lambda(3) == pytest.approx(math.pi / 8 * np.trapz(r**4 * c, r), rel=1e-4)
+    assert cohesion_lambda(3) == pytest.approx(math.pi / 8 * trapezoid(r**4 * c, r), rel=1e-4)
     assert cohesion_lambda(2) == pytest.approx(0.003908, rel=1e-3)
     h = 0.002
     assert gamma_from_sigma(SIGMA, 1000.0, h, 3) == pytest.approx(SIGMA / (1000.0**2 * h**2 * cohesion_lambda(3)))

@@ -28,6 +28,8 @@ import warp as wp
 
 from ..sph.neighbors import NeighborLists
 
+_trapezoid = getattr(np, "trapezoid", None) or np.trapz  # NumPy 2 renamed trapz; NumPy 1.x has only trapz
+
 
 @functools.cache
 def cohesion_lambda(dim: int) -> float:
@@ -46,8 +48,8 @@ def cohesion_lambda(dim: int) -> float:
         t = np.linspace(0.0, 1.0, 2001)
         rr = np.sqrt(t[None, :] ** 2 + zeta[:, None] ** 2)
         vals = np.interp(rr, r, phi, right=0.0)
-        big_phi = 2.0 * np.trapz(vals, t, axis=1)
-    return float(-0.5 * np.trapz(zeta * big_phi, zeta))
+        big_phi = 2.0 * _trapezoid(vals, t, axis=1)
+    return float(-0.5 * _trapezoid(zeta * big_phi, zeta))
 
 
 def gamma_from_sigma(sigma: float, rest_density: float, h: float, dim: int) -> float:
