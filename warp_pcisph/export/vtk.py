@@ -40,13 +40,12 @@ def _array(name: str, values: np.ndarray, compress: bool = True) -> str:
         v = v.astype(np.float32)
     comps = 1 if v.ndim == 1 else v.shape[1]
     raw = v.astype(v.dtype.newbyteorder("<"), copy=False).tobytes()
-    if not compress:
+    if compress:
+        blocks = [zlib.compress(raw[i:i + BLOCK], 6) for i in range(0, len(raw), BLOCK)]
+        header = np.array([len(blocks), BLOCK, len(raw) % BLOCK, *map(len, blocks)], dtype="<u4")
+        data = base64.b64encode(header.tobytes()).decode("ascii") + base64.b64encode(b"".join(blocks)).decode("ascii")
+    else:
         data = base64.b64encode(np.uint32(len(raw)).tobytes() + raw).decode("ascii")
-        return (f'<DataArray type="{_TYPES[v.dtype]}" Name={quoteattr(name)} NumberOfComponents="{comps}" '
-                f'format="binary">{data}</DataArray>')
-    blocks = [zlib.compress(raw[i:i + BLOCK], 6) for i in range(0, len(raw), BLOCK)]
-    header = np.array([len(blocks), BLOCK, len(raw) % BLOCK, *map(len, blocks)], dtype="<u4")
-    data = base64.b64encode(header.tobytes()).decode("ascii") + base64.b64encode(b"".join(blocks)).decode("ascii")
     return (f'<DataArray type="{_TYPES[v.dtype]}" Name={quoteattr(name)} NumberOfComponents="{comps}" '
             f'format="binary">{data}</DataArray>')
 

@@ -86,7 +86,7 @@ class Scene:
     boundary: BoundaryConfig = field(default_factory=BoundaryConfig)
     """How walls and obstacles act on the fluid (:class:`~warp_pcisph.boundary.sampling.BoundaryConfig`)."""
     surface_tension: SurfaceTensionConfig = field(default_factory=SurfaceTensionConfig)
-    """Surface tension and wall wetting (:class:`~warp_pcisph.solvers.surface_tension.SurfaceTensionConfig`)."""
+    """Surface tension (:class:`~warp_pcisph.solvers.surface_tension.SurfaceTensionConfig`)."""
     time: TimeStepConfig = field(default_factory=TimeStepConfig)
     """Time step rule (:class:`~warp_pcisph.sim.timestep.TimeStepConfig`)."""
     settle: SettleConfig = field(default_factory=SettleConfig)

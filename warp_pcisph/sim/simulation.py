@@ -70,8 +70,7 @@ class Simulation:
                                    self.device, self.model.grid_dims)
             self.solver = solver_cls(self.model, self.boundary, self.launcher, scene.solver_config(),
                                      pressure_factor=float(scene.time.pressure_factor))
-            self.solver.set_surface_tension(surface_tension.build(self.model, self.launcher,
-                                                                  getattr(scene, "surface_tension", None)))
+            self.solver.set_surface_tension(surface_tension.build(self.model, self.launcher, scene.surface_tension))
             self.solver.prepare(self.state)
             self.max_speed, self.fluid_height, escaped, _ = self.solver.tally(self.state)
         t = scene.time

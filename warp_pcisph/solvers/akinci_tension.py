@@ -57,21 +57,6 @@ def gamma_from_sigma(sigma: float, rest_density: float, h: float, dim: int) -> f
     return sigma / (rest_density**2 * h ** (dim - 1) * cohesion_lambda(dim))
 
 
-@wp.func
-def cohesion_spline(r: float, h: float):
-    """Akinci et al. 2013's C(r) [1/m^3] (0 outside (0, h])."""
-    c = float(0.0)
-    if r <= h and r > 0.0:
-        a = (h - r) * (h - r) * (h - r) * r * r * r
-        h3 = h * h * h
-        if 2.0 * r > h:
-            c = a
-        else:
-            c = 2.0 * a - h3 * h3 / 64.0
-        c = c * 32.0 / (3.14159265358979 * h3 * h3 * h3)
-    return c
-
-
 @wp.kernel
 def akinci_normals(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=wp.float32),
                    nl: NeighborLists, mass: float,
@@ -97,7 +82,7 @@ def akinci_force(offset: int, chunk: int, x: wp.array(dtype=wp.vec3), normal: wp
                  a_nonp: wp.array(dtype=wp.vec3), x_pred: wp.array(dtype=wp.vec3)):
     """a_i = −γ Σ_j K_ij (m C(r) x_ij / r + n_i − n_j) (module doc); added to a_nonp, dt² a_i to x_pred.
 
-    C(r) is evaluated inline as :func:`cohesion_spline` defines it, its constants hoisted out of the loop."""
+    C(r) is the cohesion spline of the module doc, its constants hoisted out of the loop."""
     i = wp.tid() + offset
     xi = x[i]
     pi = normal[i]

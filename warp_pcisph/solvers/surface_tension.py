@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from ..errors import InputError
 from ..sph.neighbors import NeighborLists
 from ..util import inputs
 from .akinci_tension import akinci_force, akinci_normals, gamma_from_sigma
@@ -54,8 +53,6 @@ class SurfaceTensionConfig:
 
     def validate(self) -> None:
         """Raise :class:`~warp_pcisph.errors.InputError` naming the first bad field (prefixed ``surface_tension.``)."""
-        if not isinstance(self.model, str):
-            raise InputError(f"surface_tension.model: expected one of {', '.join(MODELS)}, got {self.model!r}")
         inputs.choice("surface_tension.model", self.model, MODELS)
         inputs.positive("surface_tension.sigma", self.sigma)
 
